@@ -1,0 +1,1 @@
+//! The dualarm command: launch, stop, status, plot, replay, spy, export, bench

@@ -1,0 +1,1 @@
+//! Typed RON configuration of the dualarm stack: robot descriptions, scenarios, loading with precise errors

@@ -1,0 +1,1 @@
+//! Raw bindgen bindings to liblcm (lcm.h, eventlog.h)

@@ -1,0 +1,1 @@
+//! Safe Rust API over liblcm: typed publish/subscribe, poll loop support, event logs

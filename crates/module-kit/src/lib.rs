@@ -1,0 +1,1 @@
+//! The dualarm module runtime: contract, lifecycle, poll loop, config loading, status, signals

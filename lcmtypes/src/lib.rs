@@ -1,0 +1,1 @@
+//! The dualarm stack's LCM message types, generated from lcmtypes/*.lcm at build time

@@ -1,0 +1,1 @@
+//! dualarm arm-io module

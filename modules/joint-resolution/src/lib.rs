@@ -1,0 +1,1 @@
+//! dualarm joint-resolution module

@@ -1,0 +1,1 @@
+//! dualarm kinematics module

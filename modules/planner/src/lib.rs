@@ -1,0 +1,1 @@
+//! dualarm planner module

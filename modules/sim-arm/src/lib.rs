@@ -1,0 +1,1 @@
+//! dualarm sim-arm module

@@ -1,0 +1,1 @@
+//! Support code for the launch-level integration tests in `tests/` (separate processes over LCM).
