@@ -1,1 +1,14 @@
-//! Typed RON configuration of the dualarm stack: robot descriptions, scenarios, loading with precise errors
+//! Typed RON configuration of the dualarm stack.
+//!
+//! Layout: [`load`] reads and deserializes a RON file into any serde type and turns every
+//! failure into a [`ConfigError`] that names the file, line, column and key; [`Validator`]
+//! collects semantic errors (ranges, ordering, feasibility) after parsing and locates their
+//! key in the source text; [`units`] holds the explicit-unit angle types used in files
+//! (`Deg(90)`, `Rad(1.5708)`). Everything downstream of loading is SI (radians, metres).
+//! Paths inside a config file are relative to that file ([`resolve_path`]).
+
+pub mod load;
+pub mod units;
+
+pub use load::{ConfigError, LoadedFile, Validator, load, load_str, resolve_path};
+pub use units::{Angle, Angles};

@@ -17,20 +17,34 @@ pub enum DecodeError {
     #[error("fingerprint mismatch: expected {expected:#018x}, found {found:#018x}")]
     BadFingerprint { expected: u64, found: u64 },
     #[error("message truncated: needed {needed} more bytes at offset {offset}, {remaining} left")]
-    Truncated { offset: usize, needed: usize, remaining: usize },
+    Truncated {
+        offset: usize,
+        needed: usize,
+        remaining: usize,
+    },
     #[error("{count} trailing bytes after the message")]
     TrailingBytes { count: usize },
     #[error("invalid length {value} for field `{field}`")]
     InvalidLength { field: &'static str, value: i64 },
     #[error("invalid string in field `{field}`: {reason}")]
-    InvalidString { field: &'static str, reason: &'static str },
+    InvalidString {
+        field: &'static str,
+        reason: &'static str,
+    },
 }
 
 /// Why a message cannot be encoded.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum EncodeError {
-    #[error("length field `{length_field}` is {declared} but array `{field}` has {actual} elements")]
-    LengthMismatch { field: &'static str, length_field: &'static str, declared: i64, actual: usize },
+    #[error(
+        "length field `{length_field}` is {declared} but array `{field}` has {actual} elements"
+    )]
+    LengthMismatch {
+        field: &'static str,
+        length_field: &'static str,
+        declared: i64,
+        actual: usize,
+    },
     #[error("string field `{field}` contains a NUL byte")]
     NulInString { field: &'static str },
     #[error("string field `{field}` is too long for LCM ({len} bytes)")]
@@ -83,11 +97,16 @@ pub trait Message: Sized {
         let mut r = Reader::new(bytes);
         let found = r.read_u64()?;
         if found != Self::FINGERPRINT {
-            return Err(DecodeError::BadFingerprint { expected: Self::FINGERPRINT, found });
+            return Err(DecodeError::BadFingerprint {
+                expected: Self::FINGERPRINT,
+                found,
+            });
         }
         let msg = Self::decode_body(&mut r)?;
         if r.remaining() != 0 {
-            return Err(DecodeError::TrailingBytes { count: r.remaining() });
+            return Err(DecodeError::TrailingBytes {
+                count: r.remaining(),
+            });
         }
         Ok(msg)
     }
@@ -95,7 +114,9 @@ pub trait Message: Sized {
 
 /// The fingerprint at the start of `bytes`, if there are at least 8 bytes.
 pub fn peek_fingerprint(bytes: &[u8]) -> Option<u64> {
-    bytes.get(..8).map(|b| u64::from_be_bytes(b.try_into().expect("8 bytes")))
+    bytes
+        .get(..8)
+        .map(|b| u64::from_be_bytes(b.try_into().expect("8 bytes")))
 }
 
 /// Big-endian writer over a growable buffer.
@@ -153,7 +174,10 @@ impl<'a> Writer<'a> {
         if v.as_bytes().contains(&0) {
             return Err(EncodeError::NulInString { field });
         }
-        let len = i32::try_from(v.len() + 1).map_err(|_| EncodeError::StringTooLong { field, len: v.len() })?;
+        let len = i32::try_from(v.len() + 1).map_err(|_| EncodeError::StringTooLong {
+            field,
+            len: v.len(),
+        })?;
         self.write_i32(len);
         self.buf.extend_from_slice(v.as_bytes());
         self.buf.push(0);
@@ -169,9 +193,19 @@ pub fn string_size(v: &str) -> usize {
 
 /// Checks that a declared length field matches the array it dimensions.
 #[inline]
-pub fn check_len(field: &'static str, length_field: &'static str, declared: i64, actual: usize) -> Result<(), EncodeError> {
+pub fn check_len(
+    field: &'static str,
+    length_field: &'static str,
+    declared: i64,
+    actual: usize,
+) -> Result<(), EncodeError> {
     if declared < 0 || declared as u64 != actual as u64 {
-        return Err(EncodeError::LengthMismatch { field, length_field, declared, actual });
+        return Err(EncodeError::LengthMismatch {
+            field,
+            length_field,
+            declared,
+            actual,
+        });
     }
     Ok(())
 }
@@ -199,7 +233,11 @@ impl<'a> Reader<'a> {
     #[inline]
     fn take(&mut self, n: usize) -> Result<&'a [u8], DecodeError> {
         if self.remaining() < n {
-            return Err(DecodeError::Truncated { offset: self.pos, needed: n, remaining: self.remaining() });
+            return Err(DecodeError::Truncated {
+                offset: self.pos,
+                needed: n,
+                remaining: self.remaining(),
+            });
         }
         let s = &self.data[self.pos..self.pos + n];
         self.pos += n;
@@ -262,29 +300,49 @@ impl<'a> Reader<'a> {
     pub fn read_string(&mut self, field: &'static str) -> Result<String, DecodeError> {
         let len = self.read_i32()?;
         if len <= 0 {
-            return Err(DecodeError::InvalidLength { field, value: len as i64 });
+            return Err(DecodeError::InvalidLength {
+                field,
+                value: len as i64,
+            });
         }
         let bytes = self.take(len as usize)?;
         let (last, body) = bytes.split_last().expect("len >= 1");
         if *last != 0 {
-            return Err(DecodeError::InvalidString { field, reason: "missing NUL terminator" });
+            return Err(DecodeError::InvalidString {
+                field,
+                reason: "missing NUL terminator",
+            });
         }
         match std::str::from_utf8(body) {
             Ok(s) => Ok(s.to_owned()),
-            Err(_) => Err(DecodeError::InvalidString { field, reason: "not UTF-8" }),
+            Err(_) => Err(DecodeError::InvalidString {
+                field,
+                reason: "not UTF-8",
+            }),
         }
     }
     /// Validates a decoded length field before anything is allocated for it: it must be
     /// non-negative and `count` elements of at least `min_element_size` bytes each must fit
     /// in what remains (elements of size 0 are counted as 1 byte, so a hostile count can
     /// never make the decoder loop or allocate beyond the input's size).
-    pub fn array_len(&self, field: &'static str, count: i64, min_element_size: usize) -> Result<usize, DecodeError> {
+    pub fn array_len(
+        &self,
+        field: &'static str,
+        count: i64,
+        min_element_size: usize,
+    ) -> Result<usize, DecodeError> {
         if count < 0 {
-            return Err(DecodeError::InvalidLength { field, value: count });
+            return Err(DecodeError::InvalidLength {
+                field,
+                value: count,
+            });
         }
         let need = (count as u128) * (min_element_size.max(1) as u128);
         if need > self.remaining() as u128 {
-            return Err(DecodeError::InvalidLength { field, value: count });
+            return Err(DecodeError::InvalidLength {
+                field,
+                value: count,
+            });
         }
         Ok(count as usize)
     }
@@ -310,15 +368,27 @@ mod tests {
             Reader::new(&[0, 0, 0, 2, b'a', b'b']).read_string("s"),
             Err(DecodeError::InvalidString { .. })
         ));
-        assert!(matches!(Reader::new(&[0, 0, 0, 0]).read_string("s"), Err(DecodeError::InvalidLength { .. })));
-        assert!(matches!(Reader::new(&[0xff, 0xff, 0xff, 0xff]).read_string("s"), Err(DecodeError::InvalidLength { .. })));
-        assert!(matches!(Reader::new(&[0x7f, 0, 0, 0, 0]).read_string("s"), Err(DecodeError::Truncated { .. })));
+        assert!(matches!(
+            Reader::new(&[0, 0, 0, 0]).read_string("s"),
+            Err(DecodeError::InvalidLength { .. })
+        ));
+        assert!(matches!(
+            Reader::new(&[0xff, 0xff, 0xff, 0xff]).read_string("s"),
+            Err(DecodeError::InvalidLength { .. })
+        ));
+        assert!(matches!(
+            Reader::new(&[0x7f, 0, 0, 0, 0]).read_string("s"),
+            Err(DecodeError::Truncated { .. })
+        ));
     }
 
     #[test]
     fn nul_inside_string_is_an_encode_error() {
         let mut buf = Vec::new();
-        assert_eq!(Writer::new(&mut buf).write_str("s", "a\0b"), Err(EncodeError::NulInString { field: "s" }));
+        assert_eq!(
+            Writer::new(&mut buf).write_str("s", "a\0b"),
+            Err(EncodeError::NulInString { field: "s" })
+        );
     }
 
     #[test]
@@ -338,7 +408,10 @@ mod tests {
         w.write_f64(1.0);
         w.write_i32(-2);
         w.write_bool(true);
-        assert_eq!(buf, [0x3f, 0xf0, 0, 0, 0, 0, 0, 0, 0xff, 0xff, 0xff, 0xfe, 1]);
+        assert_eq!(
+            buf,
+            [0x3f, 0xf0, 0, 0, 0, 0, 0, 0, 0xff, 0xff, 0xff, 0xfe, 1]
+        );
         let mut r = Reader::new(&buf);
         assert_eq!(r.read_f64().unwrap(), 1.0);
         assert_eq!(r.read_i32().unwrap(), -2);

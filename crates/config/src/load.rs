@@ -1,0 +1,478 @@
+//! Loading RON files with errors that name file, line, column and key.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+
+/// A configuration problem, located as precisely as the source allows.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct ConfigError {
+    /// The file (as given to the loader).
+    pub file: PathBuf,
+    /// 1-based line and column, when known.
+    pub line: Option<usize>,
+    pub column: Option<usize>,
+    /// Dotted key path, e.g. `gains.m` or `arms[1].joints[3].d`; empty for file-level errors.
+    pub key: String,
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+            if let Some(col) = self.column {
+                write!(f, ":{col}")?;
+            }
+        }
+        if self.key.is_empty() {
+            write!(f, ": {}", self.message)
+        } else {
+            write!(f, ": key `{}`: {}", self.key, self.message)
+        }
+    }
+}
+
+impl ConfigError {
+    /// A file-level error (missing file, unreadable, ...).
+    pub fn file(file: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        ConfigError {
+            file: file.into(),
+            line: None,
+            column: None,
+            key: String::new(),
+            message: message.into(),
+        }
+    }
+}
+
+/// A file's path and text, kept so that later errors can be located and the text can be
+/// republished verbatim (LAUNCH_CONFIG).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadedFile {
+    pub path: PathBuf,
+    pub text: String,
+}
+
+impl LoadedFile {
+    pub fn read(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError::file(path, format!("cannot read: {e}")))?;
+        Ok(LoadedFile {
+            path: path.to_path_buf(),
+            text,
+        })
+    }
+
+    /// Starts a validator for semantic checks on what was parsed from this file.
+    pub fn validator(&self) -> Validator<'_> {
+        Validator {
+            file: self,
+            errors: Vec::new(),
+        }
+    }
+
+    /// Resolves a path written inside this file (relative to the file's folder).
+    pub fn resolve(&self, relative: impl AsRef<Path>) -> PathBuf {
+        resolve_path(&self.path, relative)
+    }
+}
+
+/// Resolves `relative` against the folder of `config_file` (absolute paths stay).
+pub fn resolve_path(config_file: impl AsRef<Path>, relative: impl AsRef<Path>) -> PathBuf {
+    let relative = relative.as_ref();
+    if relative.is_absolute() {
+        return relative.to_path_buf();
+    }
+    match config_file.as_ref().parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir.join(relative),
+        _ => relative.to_path_buf(),
+    }
+}
+
+fn options() -> ron::Options {
+    // IMPLICIT_SOME: optional settings can be written without `Some(...)`.
+    ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+}
+
+/// Reads and deserializes `path`. The returned [`LoadedFile`] keeps the text for
+/// [`Validator`] and for republishing.
+pub fn load<T: DeserializeOwned>(path: impl AsRef<Path>) -> Result<(T, LoadedFile), ConfigError> {
+    let file = LoadedFile::read(path)?;
+    let value = load_str(&file.path, &file.text)?;
+    Ok((value, file))
+}
+
+/// Deserializes RON `text` that came from `path` (used for error messages only).
+pub fn load_str<T: DeserializeOwned>(path: impl AsRef<Path>, text: &str) -> Result<T, ConfigError> {
+    let path = path.as_ref();
+    let spanned = |e: ron::error::SpannedError, key: String| ConfigError {
+        file: path.to_path_buf(),
+        line: Some(e.span.start.line),
+        column: Some(e.span.start.col),
+        key,
+        message: e.code.to_string(),
+    };
+    let mut de = ron::Deserializer::from_str_with_options(text, &options())
+        .map_err(|e| spanned(e, String::new()))?;
+    let value: T = match serde_path_to_error::deserialize(&mut de) {
+        Ok(v) => v,
+        Err(e) => {
+            let key = clean_path(&e.path().to_string());
+            let code = e.into_inner();
+            return Err(spanned(de.span_error(code), key));
+        }
+    };
+    de.end()
+        .map_err(|code| spanned(de.span_error(code), String::new()))?;
+    Ok(value)
+}
+
+/// serde_path_to_error writes `?` for an unknown position and `.` before fields.
+fn clean_path(p: &str) -> String {
+    if p == "." || p == "?" {
+        String::new()
+    } else {
+        p.to_string()
+    }
+}
+
+/// Collects semantic errors for one file; each error is located by its key path.
+pub struct Validator<'a> {
+    file: &'a LoadedFile,
+    errors: Vec<ConfigError>,
+}
+
+impl<'a> Validator<'a> {
+    /// Records an error at `key` (dotted path, `[i]` for sequence elements).
+    pub fn error(&mut self, key: impl Into<String>, message: impl Into<String>) {
+        let key = key.into();
+        let pos = locate_key(&self.file.text, &key);
+        self.errors.push(ConfigError {
+            file: self.file.path.clone(),
+            line: pos.map(|p| p.0),
+            column: pos.map(|p| p.1),
+            key,
+            message: message.into(),
+        });
+    }
+
+    /// Checks `ok`; otherwise records `message` at `key`.
+    pub fn check(&mut self, ok: bool, key: impl Into<String>, message: impl FnOnce() -> String) {
+        if !ok {
+            self.error(key, message());
+        }
+    }
+
+    /// A finite number, else an error at `key`.
+    pub fn finite(&mut self, key: &str, value: f64) -> bool {
+        let ok = value.is_finite();
+        self.check(ok, key, || format!("must be a finite number, got {value}"));
+        ok
+    }
+
+    /// `value > 0` (and finite).
+    pub fn positive(&mut self, key: &str, value: f64) -> bool {
+        let ok = value.is_finite() && value > 0.0;
+        self.check(ok, key, || format!("must be > 0, got {value}"));
+        ok
+    }
+
+    /// `lo <= value <= hi` (and finite).
+    pub fn in_range(&mut self, key: &str, value: f64, lo: f64, hi: f64) -> bool {
+        let ok = value.is_finite() && value >= lo && value <= hi;
+        self.check(ok, key, || format!("must be in [{lo}, {hi}], got {value}"));
+        ok
+    }
+
+    /// Adds errors found elsewhere (e.g. in a file this one names).
+    pub fn extend(&mut self, errors: impl IntoIterator<Item = ConfigError>) {
+        self.errors.extend(errors);
+    }
+
+    pub fn is_ok(&self) -> bool {
+        self.errors.is_empty()
+    }
+
+    /// The first error (the others are in [`Validator::into_errors`]), or Ok.
+    pub fn finish(self) -> Result<(), ConfigError> {
+        match self.errors.into_iter().next() {
+            None => Ok(()),
+            Some(e) => Err(e),
+        }
+    }
+
+    pub fn into_errors(self) -> Vec<ConfigError> {
+        self.errors
+    }
+}
+
+/// Best-effort position (line, column; 1-based) of a dotted key path in RON text: each
+/// field name is searched as `name:` after the previous one, and `[i]` selects the i-th
+/// element of the sequence that follows. Comments and strings are skipped.
+pub fn locate_key(text: &str, key: &str) -> Option<(usize, usize)> {
+    let bytes = text.as_bytes();
+    let mut pos = 0usize;
+    let mut found = None;
+    for segment in split_key(key) {
+        match segment {
+            Segment::Field(name) => {
+                let at = find_field(bytes, pos, name)?;
+                found = Some(at);
+                pos = at + name.len();
+            }
+            Segment::Index(i) => {
+                let at = find_element(bytes, pos, i)?;
+                found = Some(at);
+                pos = at;
+            }
+        }
+    }
+    found.map(|at| line_col(text, at))
+}
+
+enum Segment<'k> {
+    Field(&'k str),
+    Index(usize),
+}
+
+fn split_key(key: &str) -> Vec<Segment<'_>> {
+    let mut out = Vec::new();
+    for part in key.split('.').filter(|s| !s.is_empty()) {
+        let (name, rest) = match part.find('[') {
+            Some(i) => (&part[..i], &part[i..]),
+            None => (part, ""),
+        };
+        if !name.is_empty() {
+            out.push(Segment::Field(name));
+        }
+        for idx in rest.split('[').filter(|s| !s.is_empty()) {
+            if let Ok(i) = idx.trim_end_matches(']').parse() {
+                out.push(Segment::Index(i));
+            }
+        }
+    }
+    out
+}
+
+/// Iterates over byte offsets of code (not comments, not string contents).
+fn code_offsets(bytes: &[u8], start: usize) -> impl Iterator<Item = usize> + '_ {
+    let mut i = start;
+    std::iter::from_fn(move || {
+        loop {
+            if i >= bytes.len() {
+                return None;
+            }
+            match bytes[i] {
+                b'/' if bytes.get(i + 1) == Some(&b'/') => {
+                    while i < bytes.len() && bytes[i] != b'\n' {
+                        i += 1;
+                    }
+                }
+                b'/' if bytes.get(i + 1) == Some(&b'*') => {
+                    i += 2;
+                    while i + 1 < bytes.len() && !(bytes[i] == b'*' && bytes[i + 1] == b'/') {
+                        i += 1;
+                    }
+                    i += 2;
+                }
+                b'"' => {
+                    i += 1;
+                    while i < bytes.len() && bytes[i] != b'"' {
+                        if bytes[i] == b'\\' {
+                            i += 1;
+                        }
+                        i += 1;
+                    }
+                    i += 1;
+                }
+                _ => {
+                    let at = i;
+                    i += 1;
+                    return Some(at);
+                }
+            }
+        }
+    })
+}
+
+fn is_ident(b: u8) -> bool {
+    b.is_ascii_alphanumeric() || b == b'_'
+}
+
+fn find_field(bytes: &[u8], start: usize, name: &str) -> Option<usize> {
+    let n = name.as_bytes();
+    for at in code_offsets(bytes, start) {
+        if bytes[at..].starts_with(n) && (at == 0 || !is_ident(bytes[at - 1])) {
+            let mut j = at + n.len();
+            while j < bytes.len() && bytes[j].is_ascii_whitespace() {
+                j += 1;
+            }
+            if bytes.get(j) == Some(&b':') {
+                return Some(at);
+            }
+        }
+    }
+    None
+}
+
+/// Offset of the `index`-th element of the first sequence (`[...]`) at or after `start`.
+fn find_element(bytes: &[u8], start: usize, index: usize) -> Option<usize> {
+    let mut depth = 0i32;
+    let mut count = 0usize;
+    let mut expecting = false;
+    for at in code_offsets(bytes, start) {
+        let b = bytes[at];
+        if b.is_ascii_whitespace() {
+            continue;
+        }
+        if depth == 0 {
+            if b == b'[' {
+                depth = 1;
+                expecting = true;
+            }
+            continue;
+        }
+        if depth == 1 && expecting && b != b']' && b != b',' {
+            if count == index {
+                return Some(at);
+            }
+            expecting = false;
+        }
+        match b {
+            b'[' | b'(' | b'{' => depth += 1,
+            b']' | b')' | b'}' => {
+                depth -= 1;
+                if depth == 0 {
+                    return None;
+                }
+            }
+            b',' if depth == 1 => {
+                count += 1;
+                expecting = true;
+            }
+            _ => {}
+        }
+    }
+    None
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rfind('\n').map_or(offset, |nl| offset - nl - 1) + 1;
+    (line, col)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::Deserialize;
+
+    #[derive(Debug, Deserialize, PartialEq)]
+    #[serde(deny_unknown_fields)]
+    struct Gains {
+        k: f64,
+        m: f64,
+        #[serde(default)]
+        note: Option<String>,
+    }
+
+    #[derive(Debug, Deserialize, PartialEq)]
+    #[serde(deny_unknown_fields)]
+    struct Top {
+        name: String,
+        gains: Gains,
+        points: Vec<(f64, f64)>,
+    }
+
+    const GOOD: &str = "(\n    name: \"x\",\n    gains: (k: 2, m: 0.2, note: \"n\"),\n    points: [(0, 1), (2, 3), (4, 5)],\n)\n";
+
+    #[test]
+    fn parses_integers_as_floats_and_implicit_some() {
+        let t: Top = load_str("a.ron", GOOD).unwrap();
+        assert_eq!(t.gains.k, 2.0);
+        assert_eq!(t.gains.note.as_deref(), Some("n"));
+        assert_eq!(t.points[2], (4.0, 5.0));
+    }
+
+    #[test]
+    fn unknown_key_names_file_line_column_and_key() {
+        let text = GOOD.replace("m: 0.2", "mm: 0.2");
+        let e = load_str::<Top>("cfg/a.ron", &text).unwrap_err();
+        assert_eq!(e.file, PathBuf::from("cfg/a.ron"));
+        assert_eq!(e.line, Some(3));
+        assert!(e.column.is_some());
+        assert!(e.key.starts_with("gains"), "{e}");
+        assert!(e.message.contains("mm"), "{e}");
+        assert!(e.to_string().starts_with("cfg/a.ron:3:"), "{e}");
+    }
+
+    #[test]
+    fn syntax_error_has_line_and_column() {
+        let text = GOOD.replace("k: 2,", "k: 2,,");
+        let e = load_str::<Top>("a.ron", &text).unwrap_err();
+        assert_eq!(e.line, Some(3), "{e}");
+        assert!(e.column.unwrap() > 10, "{e}");
+    }
+
+    #[test]
+    fn wrong_type_names_key() {
+        let text = GOOD.replace("k: 2", "k: \"two\"");
+        let e = load_str::<Top>("a.ron", &text).unwrap_err();
+        assert_eq!(e.key, "gains.k", "{e}");
+        assert_eq!(e.line, Some(3));
+    }
+
+    #[test]
+    fn trailing_characters_are_an_error() {
+        let e = load_str::<Top>("a.ron", &format!("{GOOD} )")).unwrap_err();
+        assert!(e.line.is_some(), "{e}");
+    }
+
+    #[test]
+    fn missing_file_is_named() {
+        let e = load::<Top>("/nonexistent/x.ron").unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/x.ron"), "{e}");
+        assert!(e.message.contains("cannot read"));
+    }
+
+    #[test]
+    fn validator_locates_keys() {
+        let file = LoadedFile {
+            path: "a.ron".into(),
+            text: GOOD.to_string(),
+        };
+        let mut v = file.validator();
+        v.in_range("gains.m", 1.5, 0.0, 1.0);
+        v.error("points[2]", "bad point");
+        v.error("points[0]", "bad point");
+        let errs = v.into_errors();
+        assert_eq!((errs[0].line, errs[0].column), (Some(3), Some(19)));
+        assert!(errs[0].message.contains("1.5"));
+        assert_eq!((errs[1].line, errs[1].column), (Some(4), Some(30)));
+        assert_eq!((errs[2].line, errs[2].column), (Some(4), Some(14)));
+    }
+
+    #[test]
+    fn locate_skips_comments_and_strings() {
+        let text = "// m: 1\n(name: \"m: x\", /* m: */ m: 3)";
+        assert_eq!(locate_key(text, "m"), Some((2, 25)));
+    }
+
+    #[test]
+    fn resolve_is_relative_to_the_file() {
+        assert_eq!(
+            resolve_path("config/a/b.ron", "../c.ron"),
+            PathBuf::from("config/a/../c.ron")
+        );
+        assert_eq!(resolve_path("b.ron", "c.ron"), PathBuf::from("c.ron"));
+        assert_eq!(
+            resolve_path("x/b.ron", "/abs.ron"),
+            PathBuf::from("/abs.ron")
+        );
+    }
+}
