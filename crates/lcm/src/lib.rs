@@ -1,1 +1,54 @@
-//! Safe Rust API over liblcm: typed publish/subscribe, poll loop support, event logs
+//! Safe Rust API over liblcm 1.3.
+//!
+//! Layout: [`Lcm`] owns one `lcm_t` (create, publish, subscribe, handle, fileno);
+//! [`Subscription`] is the handle a subscribe call returns (dropping it unsubscribes, deferred
+//! when that happens inside a handler); [`RawMessage`] is what raw handlers see; typed
+//! subscriptions decode with [`Message`] and count what fails to decode per subscription
+//! instead of calling the handler; [`eventlog`] reads and writes LCM log files through
+//! liblcm's eventlog API. One [`Error`] type for the crate.
+//!
+//! Threading: an [`Lcm`] and its subscriptions belong to the thread that created them (the
+//! type is neither `Send` nor `Sync`); handlers run on that thread inside
+//! [`Lcm::handle_timeout`] and friends. A handler may publish and subscribe; it may drop a
+//! [`Subscription`] (the unsubscribe is deferred until dispatch returns, because liblcm
+//! 1.3.1 corrupts memory when `lcm_unsubscribe` runs inside a handler). A panicking handler
+//! never unwinds into C: the panic is caught, the message counted, and the next handle call
+//! returns [`Error::HandlerPanicked`].
+
+pub mod eventlog;
+mod lcm;
+
+pub use crate::lcm::{DEFAULT_URL, Lcm, RawMessage, Subscription, SubscriptionStats};
+pub use eventlog::{Event, EventLog};
+pub use lcm_codec::{DecodeError, EncodeError, Message};
+
+/// Errors of the LCM binding.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("cannot create LCM instance for {url:?}{hint}")]
+    Create { url: String, hint: &'static str },
+    #[error("invalid channel name {channel:?}: {reason}")]
+    InvalidChannel {
+        channel: String,
+        reason: &'static str,
+    },
+    #[error("cannot subscribe to {channel:?}")]
+    Subscribe { channel: String },
+    #[error("publish on {channel:?} failed")]
+    Publish { channel: String },
+    #[error("message for {channel:?} is too large ({size} bytes)")]
+    MessageTooLarge { channel: String, size: usize },
+    #[error("encoding a message for {channel:?}: {source}")]
+    Encode {
+        channel: String,
+        source: EncodeError,
+    },
+    #[error("lcm_handle failed")]
+    Handle,
+    #[error("a message handler for {channel:?} panicked: {message}")]
+    HandlerPanicked { channel: String, message: String },
+    #[error("event log {path:?}: {reason}")]
+    EventLog { path: String, reason: String },
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;
