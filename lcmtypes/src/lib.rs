@@ -25,6 +25,8 @@
 //! The generated types are byte-compatible with lcm-gen 1.3.1's C, Java and Python code
 //! (checked by this crate's tests against the real lcm-gen).
 
+#![forbid(unsafe_code)]
+
 pub use lcm_codec::{DecodeError, EncodeError, Message};
 
 include!(concat!(env!("OUT_DIR"), "/lcmtypes.rs"));

@@ -8,9 +8,11 @@ use crate::Error;
 use crate::ast::{ConstValue, Dimension, Member, MemberType, Primitive, Struct};
 use crate::schema::Schema;
 
-/// Lints the generated code may trip (names are the `.lcm` file's, long generated bodies).
-const ALLOWS: &str =
-    "#[allow(non_snake_case, non_upper_case_globals, clippy::all, clippy::pedantic)]";
+/// Lints the generated code may trip under a user's lint settings: names are the `.lcm`
+/// file's, fields carry only the docs the `.lcm` comments give, and style lints have no say
+/// over generated code.
+const ALLOWS: &str = "#[allow(non_snake_case, non_upper_case_globals, missing_docs, unused_qualifications, \
+                      clippy::all, clippy::pedantic, clippy::nursery)]";
 
 /// Rust keywords that can be used as raw identifiers (`r#type`).
 const RAW_KEYWORDS: &[&str] = &[
@@ -573,8 +575,17 @@ impl Ctx<'_> {
                 MemberType::Primitive(_) => unreachable!("fixed-size primitives are handled above"),
             };
         }
-        if let Some(n) = self.fixed_size_from(m, k + 1) {
-            return format!("{}.len() * {n}", place.expr);
+        match self.fixed_size_from(m, k + 1) {
+            Some(0) => return "0".to_owned(),
+            Some(1) => return format!("{}.len()", place.expr),
+            Some(n) => return format!("{}.len() * {n}", place.expr),
+            None => {}
+        }
+        if k + 1 == m.dims.len() && matches!(m.ty, MemberType::Struct(_)) {
+            return format!(
+                "{}.iter().map({}::Message::encoded_body_size).sum::<usize>()",
+                place.expr, self.codec
+            );
         }
         let e = format!("e{k}");
         let inner = self.size_expr(
