@@ -10,5 +10,5 @@
 pub mod load;
 pub mod units;
 
-pub use load::{ConfigError, LoadedFile, Validator, load, load_str, resolve_path};
+pub use load::{ConfigError, FileSet, LoadedFile, Validator, load, load_str, resolve_path};
 pub use units::{Angle, Angles};

@@ -476,3 +476,66 @@ mod tests {
         );
     }
 }
+
+/// Every file a process read for its configuration, each read once: a module config names a
+/// scenario, the scenario names a robot description, and two modules' loaders asking for
+/// the same scenario get the same text. The launcher republishes these texts (LAUNCH_CONFIG).
+#[derive(Debug, Default, Clone)]
+pub struct FileSet {
+    files: Vec<LoadedFile>,
+}
+
+impl FileSet {
+    pub fn new() -> Self {
+        FileSet::default()
+    }
+
+    /// Reads `path` (once) and deserializes it.
+    pub fn load<T: DeserializeOwned>(
+        &mut self,
+        path: impl AsRef<Path>,
+    ) -> Result<(T, LoadedFile), ConfigError> {
+        let file = self.read(path)?;
+        let value = load_str(&file.path, &file.text)?;
+        Ok((value, file))
+    }
+
+    /// Reads `path` (once) and returns its text.
+    pub fn read(&mut self, path: impl AsRef<Path>) -> Result<LoadedFile, ConfigError> {
+        let path = path.as_ref();
+        let key = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+        if let Some(f) = self
+            .files
+            .iter()
+            .find(|f| std::fs::canonicalize(&f.path).unwrap_or_else(|_| f.path.clone()) == key)
+        {
+            return Ok(f.clone());
+        }
+        let file = LoadedFile::read(path)?;
+        self.files.push(file.clone());
+        Ok(file)
+    }
+
+    /// The files read so far, in the order they were first read.
+    pub fn files(&self) -> &[LoadedFile] {
+        &self.files
+    }
+}
+
+#[cfg(test)]
+mod fileset_tests {
+    use super::*;
+
+    #[test]
+    fn a_file_is_read_once_and_listed_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("a.ron");
+        std::fs::write(&p, "(x: 1)").unwrap();
+        let mut set = FileSet::new();
+        let first = set.read(&p).unwrap();
+        std::fs::write(&p, "(x: 2)").unwrap();
+        let again = set.read(dir.path().join(".").join("a.ron")).unwrap();
+        assert_eq!(first.text, again.text, "cached text, not re-read");
+        assert_eq!(set.files().len(), 1);
+    }
+}

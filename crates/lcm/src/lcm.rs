@@ -57,6 +57,8 @@ struct Inner {
     /// > 0 while liblcm is dispatching (inside lcm_handle*).
     dispatch_depth: Cell<u32>,
     /// Slots whose handle was dropped during dispatch: unsubscribed after dispatch returns.
+    /// Boxed on purpose: liblcm holds their addresses until the unsubscribe.
+    #[allow(clippy::vec_box)]
     deferred: RefCell<Vec<Box<Slot>>>,
     /// The first handler panic since the last handle call returned (channel, message).
     panic: RefCell<Option<(String, String)>>,

@@ -1,1 +1,74 @@
-//! The dualarm module runtime: contract, lifecycle, poll loop, config loading, status, signals
+//! The dualarm module runtime: the one way a dualarm process runs.
+//!
+//! Layout: a process implements [`Module`] (`configure` → `new` → `start` → callbacks →
+//! `stop`) and its `main` is `module_kit::run::<MyModule>()` (or [`run_with_tools`] when the
+//! binary also has tool subcommands such as `fk`). The runtime ([`runtime`]) owns the
+//! lifecycle: MODULE_STATUS Starting → Running → Stopping → Stopped, Faulted on an error;
+//! STACK_CONTROL stop/hold/resume/reset; 1 Hz status plus on every change. The process
+//! side ([`process`]) parses the contract's flags (`--config`, `--lcm-url`,
+//! `--check-config`, `--name`), loads the config once ([`load_setup`]), blocks SIGINT and
+//! SIGTERM into a signalfd before liblcm starts its thread, and runs one single-threaded
+//! `ppoll()` loop over the LCM fd, the signal fd and any fd the module registers. The
+//! [`Harness`] drives the same runtime on `memq://` with a [`ManualClock`] and an injected
+//! shutdown, so module tests need no processes and no sleeps. [`timing`] has the
+//! fixed-rate [`Ticker`] (overrun counting) and the [`Watchdog`] (monotonic, safety only).
+
+pub mod clock;
+mod context;
+mod harness;
+mod module;
+pub mod process;
+mod runtime;
+pub mod timing;
+
+pub use clock::{Clock, ManualClock, MonotonicClock};
+pub use context::{Context, Counters, DEFAULT_QUEUE_CAPACITY};
+pub use harness::{Collected, Harness};
+pub use module::{Meta, Module};
+pub use process::{CommonArgs, init_tracing, load_setup, run, run_with_tools};
+pub use runtime::{Exit, Outcome, State};
+pub use timing::{Tick, Ticker, TickerId, Watchdog, WatchdogState};
+
+/// Default channel names of the stack (architecture.md).
+pub mod channels {
+    pub const MODULE_STATUS: &str = "MODULE_STATUS";
+    pub const STACK_CONTROL: &str = "STACK_CONTROL";
+    pub const LAUNCH_STATUS: &str = "LAUNCH_STATUS";
+    pub const LAUNCH_CONFIG: &str = "LAUNCH_CONFIG";
+    pub const EE_STATE: &str = "EE_STATE";
+    pub const EE_VELOCITY_COMMAND: &str = "EE_VELOCITY_COMMAND";
+    pub const PLANNER_STATUS: &str = "PLANNER_STATUS";
+    pub const RESOLUTION_STATUS: &str = "RESOLUTION_STATUS";
+
+    /// `<ARM>_STATUS` for an arm name from the robot description.
+    pub fn arm_status(arm: &str) -> String {
+        format!("{}_STATUS", arm.to_uppercase())
+    }
+
+    /// `<ARM>_COMMAND` for an arm name from the robot description.
+    pub fn arm_command(arm: &str) -> String {
+        format!("{}_COMMAND", arm.to_uppercase())
+    }
+}
+
+/// No module-specific flags.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct NoArgs {}
+
+/// No tool subcommands.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum NoTools {}
+
+/// Errors of the runtime.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Lcm(#[from] lcm::Error),
+    #[error(transparent)]
+    Config(#[from] dualarm_config::ConfigError),
+    #[error("{what}: {source}")]
+    Io {
+        what: &'static str,
+        source: std::io::Error,
+    },
+}

@@ -1,0 +1,278 @@
+//! What a module sees of the runtime: publishing, subscribing, time, tickers, counters.
+
+use std::cell::RefCell;
+use std::collections::VecDeque;
+use std::fmt::Display;
+use std::os::fd::RawFd;
+use std::rc::Rc;
+use std::time::{Duration, Instant};
+
+use lcm::{Lcm, Message, RawMessage, Subscription};
+use lcmtypes::dualarm::StackControl;
+
+use crate::clock::Clock;
+use crate::timing::{Ticker, TickerId};
+use crate::{Error, Meta};
+
+/// Default queue capacity of each subscription (liblcm's own default of 30 overflows
+/// during the scheduler stalls of small machines).
+pub const DEFAULT_QUEUE_CAPACITY: usize = 1000;
+
+/// Items dispatched by LCM handlers, in arrival order.
+pub(crate) enum Incoming<Msg> {
+    Module(Msg, Meta),
+    Control(StackControl),
+}
+
+pub(crate) type Inbox<Msg> = Rc<RefCell<VecDeque<Incoming<Msg>>>>;
+
+/// The standard counters of MODULE_STATUS.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub messages_in: i64,
+    pub messages_out: i64,
+    pub bad_inputs: i64,
+    pub overruns: i64,
+    pub watchdog_trips: i64,
+}
+
+/// The runtime as a module sees it.
+pub struct Context<Msg> {
+    pub(crate) name: String,
+    pub(crate) lcm: Rc<Lcm>,
+    pub(crate) clock: Rc<dyn Clock>,
+    pub(crate) inbox: Inbox<Msg>,
+    pub(crate) subscriptions: Vec<Subscription>,
+    pub(crate) tickers: Vec<Ticker>,
+    pub(crate) fds: Vec<RawFd>,
+    pub(crate) counters: Counters,
+    pub(crate) custom: Vec<(String, i64)>,
+    pub(crate) last_error: String,
+    pub(crate) latched_fault: Option<String>,
+    pub(crate) held: bool,
+    pub(crate) stop_request: Option<String>,
+    pub(crate) queue_capacity: usize,
+    pub(crate) status_dirty: bool,
+    last_bad_input_log: Option<Instant>,
+    suppressed_bad_inputs: u64,
+}
+
+impl<Msg: 'static> Context<Msg> {
+    pub(crate) fn new(name: String, lcm: Rc<Lcm>, clock: Rc<dyn Clock>) -> Self {
+        Context {
+            name,
+            lcm,
+            clock,
+            inbox: Rc::new(RefCell::new(VecDeque::new())),
+            subscriptions: Vec::new(),
+            tickers: Vec::new(),
+            fds: Vec::new(),
+            counters: Counters::default(),
+            custom: Vec::new(),
+            last_error: String::new(),
+            latched_fault: None,
+            held: false,
+            stop_request: None,
+            queue_capacity: DEFAULT_QUEUE_CAPACITY,
+            status_dirty: false,
+            last_bad_input_log: None,
+            suppressed_bad_inputs: 0,
+        }
+    }
+
+    /// Instance name (MODULE_STATUS name, STACK_CONTROL target).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Monotonic now (manual in tests).
+    pub fn now(&self) -> Instant {
+        self.clock.now()
+    }
+
+    /// The LCM instance (publish through [`Context::publish`] so messages are counted).
+    pub fn lcm(&self) -> &Lcm {
+        &self.lcm
+    }
+
+    /// Queue capacity for subscriptions made after this call.
+    pub fn set_queue_capacity(&mut self, capacity: usize) {
+        self.queue_capacity = capacity;
+    }
+
+    /// Subscribes to typed messages; `map` turns each into the module's input type.
+    /// Messages that fail to decode are counted (MODULE_STATUS decode_errors), not delivered.
+    pub fn subscribe<T, F>(&mut self, channel: &str, map: F) -> Result<(), Error>
+    where
+        T: Message + 'static,
+        F: Fn(T) -> Msg + 'static,
+    {
+        let inbox = self.inbox.clone();
+        let clock = self.clock.clone();
+        let sub = self.lcm.subscribe(channel, move |ch: &str, msg: T| {
+            let meta = Meta {
+                channel: ch.to_string(),
+                received: clock.now(),
+            };
+            inbox
+                .borrow_mut()
+                .push_back(Incoming::Module(map(msg), meta));
+        })?;
+        sub.set_queue_capacity(self.queue_capacity)?;
+        self.subscriptions.push(sub);
+        Ok(())
+    }
+
+    /// Subscribes raw bytes; `map` may drop a message by returning `None`.
+    pub fn subscribe_raw<F>(&mut self, channel: &str, mut map: F) -> Result<(), Error>
+    where
+        F: FnMut(&RawMessage<'_>) -> Option<Msg> + 'static,
+    {
+        let inbox = self.inbox.clone();
+        let clock = self.clock.clone();
+        let sub = self.lcm.subscribe_raw(channel, move |m| {
+            if let Some(msg) = map(m) {
+                let meta = Meta {
+                    channel: m.channel.to_string(),
+                    received: clock.now(),
+                };
+                inbox.borrow_mut().push_back(Incoming::Module(msg, meta));
+            }
+        })?;
+        sub.set_queue_capacity(self.queue_capacity)?;
+        self.subscriptions.push(sub);
+        Ok(())
+    }
+
+    /// Publishes and counts a typed message.
+    pub fn publish<T: Message>(&mut self, channel: &str, msg: &T) -> Result<(), Error> {
+        self.lcm.publish(channel, msg)?;
+        self.counters.messages_out += 1;
+        Ok(())
+    }
+
+    /// Publishes and counts raw bytes.
+    pub fn publish_raw(&mut self, channel: &str, data: &[u8]) -> Result<(), Error> {
+        self.lcm.publish_raw(channel, data)?;
+        self.counters.messages_out += 1;
+        Ok(())
+    }
+
+    /// A fixed-rate ticker; first tick one period from now.
+    pub fn add_ticker(&mut self, period: Duration) -> TickerId {
+        let first = self.now() + period;
+        self.tickers.push(Ticker::new(period, first));
+        TickerId(self.tickers.len() - 1)
+    }
+
+    /// Restarts a ticker's schedule from now (first tick one period from now).
+    pub fn restart_ticker(&mut self, id: TickerId) {
+        let now = self.now();
+        if let Some(t) = self.tickers.get_mut(id.0) {
+            *t = Ticker::new(t.period(), now + t.period());
+        }
+    }
+
+    /// Polls `fd` for readability in the loop; [`crate::Module::on_fd`] is called when it is.
+    pub fn register_fd(&mut self, fd: RawFd) {
+        if !self.fds.contains(&fd) {
+            self.fds.push(fd);
+        }
+    }
+
+    pub fn unregister_fd(&mut self, fd: RawFd) {
+        self.fds.retain(|&f| f != fd);
+    }
+
+    /// Counts a decoded message the module refused (non-finite, wrong shape, unknown
+    /// sender). Logged at most once per second.
+    pub fn bad_input(&mut self, what: impl Display) {
+        self.counters.bad_inputs += 1;
+        self.last_error = format!("bad input: {what}");
+        let now = self.now();
+        let due = self
+            .last_bad_input_log
+            .is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1));
+        if due {
+            let suppressed = std::mem::take(&mut self.suppressed_bad_inputs);
+            tracing::warn!(module = %self.name, suppressed, "{}", self.last_error);
+            self.last_bad_input_log = Some(now);
+        } else {
+            self.suppressed_bad_inputs += 1;
+        }
+    }
+
+    /// Counts a safety watchdog trip.
+    pub fn watchdog_trip(&mut self, what: impl Display) {
+        self.counters.watchdog_trips += 1;
+        tracing::warn!(module = %self.name, "watchdog: {what}");
+    }
+
+    /// Sets a module-specific counter shown in MODULE_STATUS.
+    pub fn set_counter(&mut self, name: &str, value: i64) {
+        match self.custom.iter_mut().find(|(n, _)| n == name) {
+            Some((_, v)) => *v = value,
+            None => self.custom.push((name.to_string(), value)),
+        }
+    }
+
+    /// Adds to a module-specific counter.
+    pub fn add_counter(&mut self, name: &str, delta: i64) {
+        let current = self.counter(name);
+        self.set_counter(name, current + delta);
+    }
+
+    pub fn counter(&self, name: &str) -> i64 {
+        self.custom
+            .iter()
+            .find(|(n, _)| n == name)
+            .map_or(0, |(_, v)| *v)
+    }
+
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// Records an error for MODULE_STATUS without changing state.
+    pub fn set_last_error(&mut self, error: impl Display) {
+        let e = error.to_string();
+        if e != self.last_error {
+            self.last_error = e;
+            self.status_dirty = true;
+        }
+    }
+
+    /// Enters Faulted but keeps running (a driver holding still until an explicit reset).
+    pub fn latch_fault(&mut self, reason: impl Display) {
+        let reason = reason.to_string();
+        if self.latched_fault.as_deref() != Some(reason.as_str()) {
+            tracing::error!(module = %self.name, "fault: {reason}");
+            self.last_error = reason.clone();
+            self.latched_fault = Some(reason);
+            self.status_dirty = true;
+        }
+    }
+
+    /// Leaves a latched fault (back to Running).
+    pub fn clear_fault(&mut self) {
+        if self.latched_fault.take().is_some() {
+            self.status_dirty = true;
+        }
+    }
+
+    pub fn fault(&self) -> Option<&str> {
+        self.latched_fault.as_deref()
+    }
+
+    /// STACK_CONTROL hold in effect.
+    pub fn is_held(&self) -> bool {
+        self.held
+    }
+
+    /// Asks the runtime to stop cleanly (Stopping → stop → exit 0) after this callback.
+    pub fn request_stop(&mut self, reason: impl Display) {
+        if self.stop_request.is_none() {
+            self.stop_request = Some(reason.to_string());
+        }
+    }
+}

@@ -1,0 +1,244 @@
+//! Drives a module's runtime on `memq://` with a manual clock: no processes, no sleeps.
+
+use std::cell::RefCell;
+use std::path::Path;
+use std::rc::Rc;
+use std::time::Duration;
+
+use lcm::{Lcm, Message, Subscription};
+use lcmtypes::dualarm::{ModuleStatus, StackControl};
+
+use crate::clock::{Clock, ManualClock};
+use crate::runtime::{Exit, Outcome, Runtime};
+use crate::{Context, Module, channels, load_setup};
+
+/// Messages of one channel collected by a test.
+pub struct Collected<T> {
+    items: Rc<RefCell<Vec<T>>>,
+    _sub: Subscription,
+}
+
+impl<T: Clone> Collected<T> {
+    /// Everything received so far.
+    pub fn all(&self) -> Vec<T> {
+        self.items.borrow().clone()
+    }
+    /// Everything received so far, clearing the list.
+    pub fn take(&self) -> Vec<T> {
+        std::mem::take(&mut *self.items.borrow_mut())
+    }
+    pub fn last(&self) -> Option<T> {
+        self.items.borrow().last().cloned()
+    }
+    pub fn len(&self) -> usize {
+        self.items.borrow().len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+fn collect_on<T: Message + Clone + 'static>(lcm: &Lcm, channel: &str) -> Collected<T> {
+    let items = Rc::new(RefCell::new(Vec::new()));
+    let sink = items.clone();
+    let sub = lcm
+        .subscribe(channel, move |_: &str, m: T| sink.borrow_mut().push(m))
+        .expect("memq subscribe");
+    sub.set_queue_capacity(0).expect("unlimited queue");
+    Collected { items, _sub: sub }
+}
+
+/// A module under test. The module's runtime is the one real processes use; only the
+/// provider (`memq://`), the clock and the shutdown trigger differ.
+pub struct Harness<M: Module> {
+    rt: Runtime<M>,
+    lcm: Rc<Lcm>,
+    clock: ManualClock,
+    exit: Option<Exit>,
+    statuses: Collected<ModuleStatus>,
+}
+
+const MAX_STEP_ROUNDS: usize = 1_000_000;
+
+impl<M: Module> Harness<M> {
+    /// Creates the module (publishes Starting, `new`) and starts it (Running). Errors from
+    /// `new`/`start` come back as the error they were.
+    pub fn new(setup: M::Setup) -> anyhow::Result<Self> {
+        Self::with_name(setup, M::KIND)
+    }
+
+    pub fn with_name(setup: M::Setup, name: &str) -> anyhow::Result<Self> {
+        let lcm = Rc::new(Lcm::new(Some("memq://"))?);
+        let clock = ManualClock::new();
+        // Subscribed before the module exists, so the Starting status is seen too.
+        let statuses = collect_on(&lcm, channels::MODULE_STATUS);
+        let mut rt = match Runtime::<M>::create(
+            setup,
+            name.to_string(),
+            lcm.clone(),
+            Rc::new(clock.clone()),
+        ) {
+            Ok(rt) => rt,
+            Err(Outcome::Fault(e)) => return Err(e),
+            Err(Outcome::Stop(r)) => anyhow::bail!("stopped during creation: {r}"),
+        };
+        if let Err(outcome) = rt.start() {
+            let exit = rt.shutdown(outcome);
+            anyhow::bail!("start failed: {}", exit.reason);
+        }
+        let h = Harness {
+            rt,
+            lcm,
+            clock,
+            exit: None,
+            statuses,
+        };
+        let _ = h.lcm.drain();
+        Ok(h)
+    }
+
+    /// Loads a config file exactly as the process would, then [`Harness::new`].
+    pub fn from_config(path: impl AsRef<Path>, args: &M::Args) -> anyhow::Result<Self> {
+        let (setup, _files) = load_setup::<M>(path.as_ref(), args)?;
+        Self::new(setup)
+    }
+
+    pub fn clock(&self) -> &ManualClock {
+        &self.clock
+    }
+
+    /// The shared `memq://` instance (the module publishes and subscribes on it).
+    pub fn lcm(&self) -> &Lcm {
+        &self.lcm
+    }
+
+    pub fn module(&self) -> &M {
+        &self.rt.module
+    }
+
+    pub fn module_mut(&mut self) -> &mut M {
+        &mut self.rt.module
+    }
+
+    pub fn context(&self) -> &Context<M::Msg> {
+        &self.rt.ctx
+    }
+
+    pub fn state(&self) -> crate::State {
+        self.rt.state()
+    }
+
+    /// Publishes a message for the module (delivered at the next step).
+    pub fn publish<T: Message>(&self, channel: &str, msg: &T) {
+        self.lcm.publish(channel, msg).expect("memq publish");
+    }
+
+    /// Publishes raw bytes (malformed input tests).
+    pub fn publish_raw(&self, channel: &str, data: &[u8]) {
+        self.lcm.publish_raw(channel, data).expect("memq publish");
+    }
+
+    /// Collects every message published on `channel` from now on.
+    pub fn collect<T: Message + Clone + 'static>(&self, channel: &str) -> Collected<T> {
+        collect_on(&self.lcm, channel)
+    }
+
+    /// Every MODULE_STATUS the module published, from Starting on.
+    pub fn statuses(&self) -> Vec<ModuleStatus> {
+        self.statuses.all()
+    }
+
+    /// The states of [`Harness::statuses`], consecutive repeats removed.
+    pub fn state_history(&self) -> Vec<crate::State> {
+        let mut out: Vec<crate::State> = Vec::new();
+        for s in self.statuses.all() {
+            let state = crate::State::from_code(s.state).expect("known state");
+            if out.last() != Some(&state) {
+                out.push(state);
+            }
+        }
+        out
+    }
+
+    /// Sends STACK_CONTROL (target "" = every module).
+    pub fn control(&self, command: i8, target: &str, reason: &str) {
+        let msg = StackControl {
+            utime: 0,
+            command,
+            target: target.into(),
+            reason: reason.into(),
+            sender: "harness".into(),
+        };
+        self.publish(channels::STACK_CONTROL, &msg);
+    }
+
+    /// Dispatches until nothing is pending at the current time. Returns the exit once the
+    /// module has shut down (stop or fault).
+    pub fn step(&mut self) -> Option<Exit> {
+        if self.exit.is_some() {
+            return self.exit.clone();
+        }
+        for _ in 0..MAX_STEP_ROUNDS {
+            let (outcome, handled) = self.rt.service();
+            if let Some(outcome) = outcome {
+                self.exit = Some(self.rt.shutdown(outcome));
+                // Let collectors see the final statuses.
+                let _ = self.lcm.drain();
+                return self.exit.clone();
+            }
+            if handled == 0 {
+                return None;
+            }
+        }
+        panic!("harness: module never became idle (a message loop?)");
+    }
+
+    /// Advances the manual clock by `by`, stopping at every tick deadline on the way so
+    /// ticks fire at their schedule, and dispatching at each.
+    pub fn advance(&mut self, by: Duration) -> Option<Exit> {
+        let target = self.clock.now() + by;
+        if let Some(exit) = self.step() {
+            return Some(exit);
+        }
+        loop {
+            let deadline = self.rt.next_deadline();
+            if deadline > target {
+                break;
+            }
+            self.clock.advance_to(deadline);
+            if let Some(exit) = self.step() {
+                return Some(exit);
+            }
+        }
+        self.clock.advance_to(target);
+        self.step()
+    }
+
+    /// Delivers SIGTERM as the process loop would.
+    pub fn terminate(&mut self) -> Exit {
+        if let Some(exit) = self.step() {
+            return exit;
+        }
+        let exit = self.rt.shutdown(Outcome::Stop("SIGTERM".into()));
+        let _ = self.lcm.drain();
+        self.exit = Some(exit.clone());
+        exit
+    }
+
+    /// Tells the module that a registered fd is readable.
+    pub fn fd_ready(&mut self, fd: std::os::fd::RawFd) -> Option<Exit> {
+        if self.exit.is_none()
+            && let Err(e) = self.rt.module.on_fd(&mut self.rt.ctx, fd)
+        {
+            let exit = self.rt.shutdown(Outcome::Fault(e));
+            let _ = self.lcm.drain();
+            self.exit = Some(exit);
+        }
+        self.step()
+    }
+
+    /// The exit, once the module has shut down.
+    pub fn exit(&self) -> Option<&Exit> {
+        self.exit.as_ref()
+    }
+}

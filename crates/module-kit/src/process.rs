@@ -1,0 +1,261 @@
+//! The process side: command line, config loading, signals, and the `ppoll()` loop.
+
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::time::Instant;
+
+use clap::{CommandFactory, FromArgMatches, Parser};
+use dualarm_config::{ConfigError, FileSet};
+use lcm::Lcm;
+
+use crate::runtime::{Outcome, Runtime, fault_before_start};
+use crate::{Error, Module, MonotonicClock, NoTools};
+
+/// The flags every module takes (architecture.md "Module contract").
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct CommonArgs {
+    /// The module's config file (RON).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// LCM URL [default: $LCM_DEFAULT_URL, else udpm://239.255.76.67:7667?ttl=0].
+    #[arg(long, value_name = "URL")]
+    pub lcm_url: Option<String>,
+    /// Load and validate the config only: errors on stderr, exit 0 if valid, 2 if not.
+    #[arg(long)]
+    pub check_config: bool,
+    /// Instance name for MODULE_STATUS and STACK_CONTROL targets [default: the module kind].
+    #[arg(long, value_name = "NAME")]
+    pub name: Option<String>,
+}
+
+#[derive(Parser)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+struct Cli<A: clap::Args, T: clap::Subcommand> {
+    #[command(flatten)]
+    common: CommonArgs,
+    #[command(flatten)]
+    module: A,
+    #[command(subcommand)]
+    tool: Option<T>,
+}
+
+/// Initialises tracing once (`RUST_LOG`, default `info`, to stderr).
+pub fn init_tracing() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .with_target(false)
+            .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+            .try_init();
+    });
+}
+
+/// Runs module `M` as this process and exits with its code.
+pub fn run<M: Module>() -> ! {
+    run_with_tools::<M, NoTools>(|tool| match tool {})
+}
+
+/// Like [`run`], for a binary that also has tool subcommands (`dualarm-kinematics fk ...`):
+/// a subcommand runs `tools` instead of the module; its return value is the exit code.
+pub fn run_with_tools<M: Module, T: clap::Subcommand>(tools: impl FnOnce(T) -> i32) -> ! {
+    let bin = std::env::args()
+        .next()
+        .and_then(|a| {
+            Path::new(&a)
+                .file_name()
+                .map(|f| f.to_string_lossy().into_owned())
+        })
+        .unwrap_or_else(|| M::KIND.to_string());
+    // clap wants a static name; this runs once per process.
+    let command = Cli::<M::Args, T>::command()
+        .name(&*bin.leak())
+        .about(M::ABOUT);
+    let matches = command.get_matches();
+    let cli = match Cli::<M::Args, T>::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    if let Some(tool) = cli.tool {
+        init_tracing();
+        std::process::exit(tools(tool));
+    }
+    std::process::exit(run_module::<M>(cli.common, cli.module))
+}
+
+/// Loads the module's config and everything it names, and validates it (`--check-config`).
+pub fn load_setup<M: Module>(
+    config: &Path,
+    args: &M::Args,
+) -> Result<(M::Setup, FileSet), ConfigError> {
+    let mut files = FileSet::new();
+    let (parsed, file) = files.load::<M::Config>(config)?;
+    let setup = M::configure(parsed, args, &file, &mut files)?;
+    Ok((setup, files))
+}
+
+fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
+    init_tracing();
+    let Some(config) = common.config else {
+        eprintln!("error: --config FILE is required (see --help)");
+        return 2;
+    };
+    let setup = match load_setup::<M>(&config, &args) {
+        Ok((setup, _files)) => setup,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return 2;
+        }
+    };
+    if common.check_config {
+        return 0;
+    }
+    // Before liblcm starts its receive thread, so that thread inherits the blocked mask
+    // and the signals reach only our signalfd.
+    let signals = match SignalFd::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return 1;
+        }
+    };
+    let name = common.name.unwrap_or_else(|| M::KIND.to_string());
+    let _span = tracing::info_span!("module", name = %name).entered();
+    let lcm = match Lcm::new(common.lcm_url.as_deref()) {
+        Ok(l) => Rc::new(l),
+        Err(e) => {
+            tracing::error!("{e}");
+            return 1;
+        }
+    };
+    let mut rt =
+        match Runtime::<M>::create(setup, name.clone(), lcm.clone(), Rc::new(MonotonicClock)) {
+            Ok(rt) => rt,
+            Err(Outcome::Fault(e)) => return fault_before_start(&lcm, &name, &e).code,
+            Err(Outcome::Stop(_)) => return 0,
+        };
+    tracing::info!(lcm_url = lcm.url(), "started");
+    if let Err(outcome) = rt.start() {
+        return rt.shutdown(outcome).code;
+    }
+    let outcome = event_loop(&mut rt, &signals);
+    rt.shutdown(outcome).code
+}
+
+/// SIGINT/SIGTERM/SIGHUP delivered through a file descriptor; SIGPIPE ignored (a dead
+/// launcher pipe must not kill a driver before it reaches its safe state).
+struct SignalFd {
+    fd: OwnedFd,
+}
+
+impl SignalFd {
+    fn install() -> Result<SignalFd, Error> {
+        // SAFETY: plain libc signal-mask calls on a zeroed sigset.
+        unsafe {
+            let mut set: libc::sigset_t = std::mem::zeroed();
+            libc::sigemptyset(&mut set);
+            for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+                libc::sigaddset(&mut set, sig);
+            }
+            if libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut()) != 0 {
+                return Err(Error::Io {
+                    what: "blocking signals",
+                    source: std::io::Error::last_os_error(),
+                });
+            }
+            libc::signal(libc::SIGPIPE, libc::SIG_IGN);
+            let fd = libc::signalfd(-1, &set, libc::SFD_NONBLOCK | libc::SFD_CLOEXEC);
+            if fd < 0 {
+                return Err(Error::Io {
+                    what: "signalfd",
+                    source: std::io::Error::last_os_error(),
+                });
+            }
+            Ok(SignalFd {
+                fd: OwnedFd::from_raw_fd(fd),
+            })
+        }
+    }
+
+    fn read(&self) -> Option<i32> {
+        let mut info: libc::signalfd_siginfo = unsafe { std::mem::zeroed() };
+        let size = std::mem::size_of::<libc::signalfd_siginfo>();
+        // SAFETY: reading one siginfo into a correctly sized buffer.
+        let n = unsafe {
+            libc::read(
+                self.fd.as_raw_fd(),
+                &mut info as *mut _ as *mut libc::c_void,
+                size,
+            )
+        };
+        (n as usize == size).then_some(info.ssi_signo as i32)
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        libc::SIGINT => "SIGINT",
+        libc::SIGTERM => "SIGTERM",
+        libc::SIGHUP => "SIGHUP",
+        _ => "signal",
+    }
+}
+
+fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
+    let lcm_fd = rt.ctx.lcm.fileno();
+    let sig_fd = signals.fd.as_raw_fd();
+    let mut pollfds: Vec<libc::pollfd> = Vec::with_capacity(8);
+    let mut extra: Vec<RawFd> = Vec::with_capacity(8);
+    loop {
+        if let (Some(outcome), _) = rt.service() {
+            return outcome;
+        }
+        extra.clear();
+        extra.extend_from_slice(&rt.ctx.fds);
+        pollfds.clear();
+        for fd in [lcm_fd, sig_fd].iter().chain(extra.iter()) {
+            pollfds.push(libc::pollfd {
+                fd: *fd,
+                events: libc::POLLIN,
+                revents: 0,
+            });
+        }
+        let wait = rt.next_deadline().saturating_duration_since(Instant::now());
+        let ts = libc::timespec {
+            tv_sec: wait.as_secs() as libc::time_t,
+            tv_nsec: wait.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: pollfds is a valid array of nfds entries.
+        let rc = unsafe {
+            libc::ppoll(
+                pollfds.as_mut_ptr(),
+                pollfds.len() as libc::nfds_t,
+                &ts,
+                std::ptr::null(),
+            )
+        };
+        if rc < 0 {
+            let err = std::io::Error::last_os_error();
+            if err.kind() == std::io::ErrorKind::Interrupted {
+                continue;
+            }
+            return Outcome::Fault(anyhow::anyhow!("ppoll: {err}"));
+        }
+        if pollfds[1].revents & libc::POLLIN != 0
+            && let Some(sig) = signals.read()
+        {
+            return Outcome::Stop(signal_name(sig).to_string());
+        }
+        for (i, fd) in extra.iter().enumerate() {
+            if pollfds[2 + i].revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP) != 0
+                && let Err(e) = rt.module.on_fd(&mut rt.ctx, *fd)
+            {
+                return Outcome::Fault(e);
+            }
+        }
+    }
+}

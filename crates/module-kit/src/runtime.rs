@@ -1,0 +1,356 @@
+//! The lifecycle state machine shared by real processes and the test harness.
+
+use std::rc::Rc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use lcm::Lcm;
+use lcmtypes::dualarm::{ModuleStatus, StackControl};
+
+use crate::clock::Clock;
+use crate::context::{Context, Incoming};
+use crate::timing::{Tick, TickerId};
+use crate::{Error, Module, channels};
+
+/// Module state as published in MODULE_STATUS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum State {
+    Starting,
+    Running,
+    Stopping,
+    Faulted,
+    Stopped,
+}
+
+impl State {
+    pub fn code(self) -> i8 {
+        match self {
+            State::Starting => ModuleStatus::STATE_STARTING,
+            State::Running => ModuleStatus::STATE_RUNNING,
+            State::Stopping => ModuleStatus::STATE_STOPPING,
+            State::Faulted => ModuleStatus::STATE_FAULTED,
+            State::Stopped => ModuleStatus::STATE_STOPPED,
+        }
+    }
+
+    pub fn from_code(code: i8) -> Option<State> {
+        [
+            State::Starting,
+            State::Running,
+            State::Stopping,
+            State::Faulted,
+            State::Stopped,
+        ]
+        .into_iter()
+        .find(|s| s.code() == code)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            State::Starting => "Starting",
+            State::Running => "Running",
+            State::Stopping => "Stopping",
+            State::Faulted => "Faulted",
+            State::Stopped => "Stopped",
+        }
+    }
+}
+
+/// Why the loop ended.
+#[derive(Debug)]
+pub enum Outcome {
+    /// STACK_CONTROL stop, a signal, or the module asked: exit 0.
+    Stop(String),
+    /// An error in a hook or in the runtime: exit 1.
+    Fault(anyhow::Error),
+}
+
+/// How a run ended, after the module's `stop`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Exit {
+    pub code: i32,
+    pub reason: String,
+}
+
+const STATUS_PERIOD: Duration = Duration::from_secs(1);
+/// Messages dispatched per loop iteration at most, so ticks are not starved by a flood.
+const MAX_DRAIN: usize = 10_000;
+
+pub(crate) struct Runtime<M: Module> {
+    pub(crate) module: M,
+    pub(crate) ctx: Context<M::Msg>,
+    state: State,
+    started: Instant,
+    next_status: Instant,
+    published: Option<(State, bool, String)>,
+    stopped: bool,
+}
+
+fn wall_utime() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as i64)
+}
+
+/// Publishes MODULE_STATUS Starting for `name` (before the module exists).
+fn publish_starting(lcm: &Lcm, name: &str) -> Result<(), Error> {
+    let msg = ModuleStatus {
+        utime: wall_utime(),
+        name: name.to_string(),
+        pid: std::process::id() as i32,
+        state: State::Starting.code(),
+        ..Default::default()
+    };
+    lcm.publish(channels::MODULE_STATUS, &msg)?;
+    Ok(())
+}
+
+impl<M: Module> Runtime<M> {
+    /// Publishes Starting, subscribes STACK_CONTROL, and calls `M::new`.
+    pub(crate) fn create(
+        setup: M::Setup,
+        name: String,
+        lcm: Rc<Lcm>,
+        clock: Rc<dyn Clock>,
+    ) -> Result<Self, Outcome> {
+        publish_starting(&lcm, &name).map_err(|e| Outcome::Fault(e.into()))?;
+        let mut ctx = Context::new(name, lcm, clock);
+        let inbox = ctx.inbox.clone();
+        let sub = ctx
+            .lcm
+            .subscribe(channels::STACK_CONTROL, move |_: &str, c: StackControl| {
+                inbox.borrow_mut().push_back(Incoming::Control(c))
+            })
+            .map_err(|e| Outcome::Fault(e.into()))?;
+        ctx.subscriptions.push(sub);
+        let module = M::new(setup, &mut ctx).map_err(Outcome::Fault)?;
+        let now = ctx.now();
+        Ok(Runtime {
+            module,
+            ctx,
+            state: State::Starting,
+            started: now,
+            next_status: now,
+            published: None,
+            stopped: false,
+        })
+    }
+
+    /// `M::start`, then Running.
+    pub(crate) fn start(&mut self) -> Result<(), Outcome> {
+        self.module.start(&mut self.ctx).map_err(Outcome::Fault)?;
+        self.state = State::Running;
+        self.publish_status_if_changed()
+            .map_err(|e| Outcome::Fault(e.into()))
+    }
+
+    pub(crate) fn state(&self) -> State {
+        if self.state == State::Running && self.ctx.latched_fault.is_some() {
+            State::Faulted
+        } else {
+            self.state
+        }
+    }
+
+    /// Dispatches everything pending and runs due ticks. `Some` when the loop must end.
+    /// Returns also the number of messages and ticks handled.
+    pub(crate) fn service(&mut self) -> (Option<Outcome>, usize) {
+        match self.service_inner() {
+            Ok((stop, n)) => (stop.map(Outcome::Stop), n),
+            Err(e) => (Some(Outcome::Fault(e)), 0),
+        }
+    }
+
+    fn service_inner(&mut self) -> anyhow::Result<(Option<String>, usize)> {
+        let mut handled = self.ctx.lcm.drain_at_most(MAX_DRAIN)?;
+        loop {
+            let next = self.ctx.inbox.borrow_mut().pop_front();
+            let Some(item) = next else { break };
+            match item {
+                Incoming::Module(msg, meta) => {
+                    self.ctx.counters.messages_in += 1;
+                    self.module.on_message(&mut self.ctx, msg, &meta)?;
+                }
+                Incoming::Control(c) => {
+                    if let Some(reason) = self.on_control(c)? {
+                        return Ok((Some(reason), handled));
+                    }
+                }
+            }
+            if let Some(reason) = self.ctx.stop_request.take() {
+                return Ok((Some(reason), handled));
+            }
+        }
+        let now = self.ctx.now();
+        for i in 0..self.ctx.tickers.len() {
+            if let Some((scheduled, missed)) = self.ctx.tickers[i].poll(now) {
+                self.ctx.counters.overruns += missed as i64;
+                let tick = Tick {
+                    id: TickerId(i),
+                    scheduled,
+                    now,
+                    missed,
+                };
+                self.module.on_tick(&mut self.ctx, &tick)?;
+                handled += 1;
+                if let Some(reason) = self.ctx.stop_request.take() {
+                    return Ok((Some(reason), handled));
+                }
+            }
+        }
+        self.publish_status_if_changed()?;
+        if now >= self.next_status {
+            self.publish_status()?;
+        }
+        Ok((None, handled))
+    }
+
+    fn on_control(&mut self, c: StackControl) -> anyhow::Result<Option<String>> {
+        if !c.target.is_empty() && c.target != self.ctx.name {
+            return Ok(None);
+        }
+        let why = if c.reason.is_empty() {
+            String::new()
+        } else {
+            format!(": {}", c.reason)
+        };
+        match c.command {
+            StackControl::COMMAND_STOP => return Ok(Some(format!("STACK_CONTROL stop{why}"))),
+            StackControl::COMMAND_HOLD => {
+                if !self.ctx.held {
+                    tracing::info!(module = %self.ctx.name, "hold{why}");
+                    self.ctx.held = true;
+                    self.ctx.status_dirty = true;
+                    self.module.on_hold(&mut self.ctx)?;
+                }
+            }
+            StackControl::COMMAND_RESUME => {
+                if self.ctx.held {
+                    tracing::info!(module = %self.ctx.name, "resume{why}");
+                    self.ctx.held = false;
+                    self.ctx.status_dirty = true;
+                    self.module.on_resume(&mut self.ctx)?;
+                }
+            }
+            StackControl::COMMAND_RESET => {
+                tracing::info!(module = %self.ctx.name, "reset{why}");
+                self.ctx.status_dirty = true;
+                self.module.on_reset(&mut self.ctx, &c.reason)?;
+            }
+            other => self
+                .ctx
+                .bad_input(format!("unknown STACK_CONTROL command {other}")),
+        }
+        Ok(None)
+    }
+
+    /// When the loop must wake at the latest (next tick or status).
+    pub(crate) fn next_deadline(&self) -> Instant {
+        self.ctx
+            .tickers
+            .iter()
+            .map(|t| t.next_deadline())
+            .fold(self.next_status, Instant::min)
+    }
+
+    fn status_message(&self) -> ModuleStatus {
+        let c = &self.ctx.counters;
+        let now = self.ctx.now();
+        ModuleStatus {
+            utime: wall_utime(),
+            name: self.ctx.name.clone(),
+            pid: std::process::id() as i32,
+            state: self.state().code(),
+            held: self.ctx.held,
+            uptime: now.saturating_duration_since(self.started).as_secs_f64(),
+            messages_in: c.messages_in,
+            messages_out: c.messages_out,
+            decode_errors: self.ctx.lcm.decode_errors() as i64,
+            bad_inputs: c.bad_inputs,
+            overruns: c.overruns,
+            watchdog_trips: c.watchdog_trips,
+            num_counters: self.ctx.custom.len() as i32,
+            counter_name: self.ctx.custom.iter().map(|(n, _)| n.clone()).collect(),
+            counter_value: self.ctx.custom.iter().map(|(_, v)| *v).collect(),
+            last_error: self.ctx.last_error.clone(),
+        }
+    }
+
+    pub(crate) fn publish_status(&mut self) -> Result<(), Error> {
+        let msg = self.status_message();
+        self.ctx.lcm.publish(channels::MODULE_STATUS, &msg)?;
+        self.published = Some((self.state(), self.ctx.held, self.ctx.last_error.clone()));
+        self.ctx.status_dirty = false;
+        self.next_status = self.ctx.now() + STATUS_PERIOD;
+        Ok(())
+    }
+
+    fn publish_status_if_changed(&mut self) -> Result<(), Error> {
+        let changed = self.published.as_ref().is_none_or(|(s, h, e)| {
+            *s != self.state()
+                || *h != self.ctx.held
+                || (self.ctx.status_dirty && *e != self.ctx.last_error)
+        });
+        if changed {
+            self.publish_status()
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Stopping (or Faulted) → `M::stop` → Stopped; returns the exit code. Idempotent.
+    pub(crate) fn shutdown(&mut self, outcome: Outcome) -> Exit {
+        if self.stopped {
+            return Exit {
+                code: 0,
+                reason: "already stopped".into(),
+            };
+        }
+        self.stopped = true;
+        let (code, reason) = match outcome {
+            Outcome::Stop(reason) => {
+                tracing::info!(module = %self.ctx.name, "stopping: {reason}");
+                self.state = State::Stopping;
+                (0, reason)
+            }
+            Outcome::Fault(e) => {
+                let text = format!("{e:#}");
+                tracing::error!(module = %self.ctx.name, "fault: {text}");
+                self.state = State::Faulted;
+                self.ctx.last_error = text.clone();
+                (1, text)
+            }
+        };
+        let _ = self.publish_status();
+        let mut code = code;
+        if let Err(e) = self.module.stop(&mut self.ctx) {
+            tracing::error!(module = %self.ctx.name, "stop failed: {e:#}");
+            self.ctx.last_error = format!("stop failed: {e:#}");
+            self.state = State::Faulted;
+            code = 1;
+        }
+        if code == 0 {
+            self.state = State::Stopped;
+        }
+        let _ = self.publish_status();
+        Exit { code, reason }
+    }
+}
+
+/// Shutdown for a module that failed before it existed (config or `new` error).
+pub(crate) fn fault_before_start(lcm: &Lcm, name: &str, error: &anyhow::Error) -> Exit {
+    let text = format!("{error:#}");
+    tracing::error!(module = %name, "fault: {text}");
+    let msg = ModuleStatus {
+        utime: wall_utime(),
+        name: name.to_string(),
+        pid: std::process::id() as i32,
+        state: State::Faulted.code(),
+        last_error: text.clone(),
+        ..Default::default()
+    };
+    let _ = lcm.publish(channels::MODULE_STATUS, &msg);
+    Exit {
+        code: 1,
+        reason: text,
+    }
+}
