@@ -1,0 +1,323 @@
+//! The driver's typed configuration: CAN wiring and limits of one arm.
+
+use std::time::Duration;
+
+use crate::bus::Backoff;
+use crate::frame::CanFrame;
+use crate::protocol::{ModuleId, Motion, ParamId, Request};
+use crate::{Error, Result};
+
+/// How joint velocities become motion commands.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CommandScheme {
+    /// Each cycle FSTEP_ACK to "current position + v·T", T = min(period, 50 ms) + 0.1 s: if commands
+    /// stop, a joint travels at most v·T and stops, without any module watchdog. The target is taken from
+    /// the last reported position, so in steady state a joint tracks T/(T + period) of the command
+    /// (0.92 at 100 Hz); the outer control loop closes that gap.
+    Step,
+    /// FVEL_ACK, with the module watchdog enabled at start-up and refreshed by `100#07` every cycle.
+    Velocity,
+}
+
+/// One joint: which module drives it and how its angle maps to the module's position.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointConfig {
+    pub module: u8,
+    /// +1 or −1: `joint = sign · module + offset`.
+    pub sign: f64,
+    /// rad
+    pub offset: f64,
+    /// A braked joint is halted at start-up and only polled, never sent a motion command (it would
+    /// release the brake).
+    pub actuated: bool,
+    /// Joint limits in the robot description's convention: rad, rad/s, rad/s².
+    pub min_position: f64,
+    pub max_position: f64,
+    pub max_velocity: f64,
+    /// Written to the module when given; otherwise the module keeps its own.
+    pub max_acceleration: Option<f64>,
+}
+
+impl JointConfig {
+    /// Module position (rad) of joint angle `q`.
+    pub fn to_module(&self, q: f64) -> f64 {
+        self.sign * (q - self.offset)
+    }
+
+    /// Joint angle of module position `p`.
+    pub fn to_joint(&self, p: f64) -> f64 {
+        self.sign * p + self.offset
+    }
+
+    /// The joint limits in module coordinates, (min, max).
+    pub fn module_limits(&self) -> (f64, f64) {
+        let (a, b) = (
+            self.to_module(self.min_position),
+            self.to_module(self.max_position),
+        );
+        (a.min(b), a.max(b))
+    }
+
+    fn module_id(&self) -> Result<ModuleId> {
+        ModuleId::new(self.module)
+    }
+}
+
+/// One arm on one bus.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmConfig {
+    /// The arm's name in the robot description (`left_arm`).
+    pub name: String,
+    /// Serial number of module 1, which identifies the arm (left 41261, right 41253 on the thesis robot).
+    /// `None` skips the check.
+    pub expected_serial: Option<u32>,
+    /// In the robot description's joint order.
+    pub joints: Vec<JointConfig>,
+    pub scheme: CommandScheme,
+    /// Control period.
+    pub period: Duration,
+    /// Replies to a cycle's commands must be in within this (at most one period).
+    pub reply_timeout: Duration,
+    /// A command older than this is stale: joints hold (zero velocity).
+    pub command_timeout: Duration,
+    /// Start-up requests: wait per attempt, and attempts before it is a fault.
+    pub startup_reply_timeout: Duration,
+    pub startup_attempts: u32,
+    /// GET used to poll braked joints: actual position (0x3C) or position+state+dio (0x62, newer firmware).
+    pub braked_poll: ParamId,
+    /// Nominal bitrate, for the bus load figure; the interface sets the real one.
+    pub bitrate: u32,
+    pub cycle_backoff: Backoff,
+    pub halt_backoff: Backoff,
+}
+
+impl ArmConfig {
+    /// Defaults: FSTEP scheme at 100 Hz, 8 ms reply timeout, 100 ms command timeout, 500 kbit/s.
+    pub fn new(name: &str, joints: Vec<JointConfig>) -> Self {
+        Self {
+            name: name.to_owned(),
+            expected_serial: None,
+            joints,
+            scheme: CommandScheme::Step,
+            period: Duration::from_millis(10),
+            reply_timeout: Duration::from_millis(8),
+            command_timeout: Duration::from_millis(100),
+            startup_reply_timeout: Duration::from_millis(20),
+            startup_attempts: 3,
+            braked_poll: ParamId::ActualPosition,
+            bitrate: 500_000,
+            cycle_backoff: Backoff::CYCLE,
+            halt_backoff: Backoff::HALT,
+        }
+    }
+
+    /// T of the FSTEP dead-man: min(period, 50 ms) + 0.1 s.
+    pub fn step_horizon(&self) -> Duration {
+        self.period.min(Duration::from_millis(50)) + Duration::from_millis(100)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let bad = |msg: String| Err(Error::Config(format!("arm {:?}: {msg}", self.name)));
+        if self.joints.is_empty() {
+            return bad("no joints".into());
+        }
+        let mut seen = 0u32;
+        for (i, j) in self.joints.iter().enumerate() {
+            let n = i + 1;
+            let id = match j.module_id() {
+                Ok(id) => id,
+                Err(e) => return bad(format!("joint {n}: {e}")),
+            };
+            if seen & (1 << id.get()) != 0 {
+                return bad(format!("joint {n}: module {id} is used twice"));
+            }
+            seen |= 1 << id.get();
+            if j.sign != 1.0 && j.sign != -1.0 {
+                return bad(format!("joint {n}: sign {} is not +1 or -1", j.sign));
+            }
+            if !j.offset.is_finite() {
+                return bad(format!("joint {n}: offset {} is not finite", j.offset));
+            }
+            if !(j.min_position.is_finite()
+                && j.max_position.is_finite()
+                && j.min_position < j.max_position)
+            {
+                return bad(format!(
+                    "joint {n}: limits [{}, {}] rad",
+                    j.min_position, j.max_position
+                ));
+            }
+            if !(j.max_velocity.is_finite() && j.max_velocity > 0.0) {
+                return bad(format!("joint {n}: max velocity {} rad/s", j.max_velocity));
+            }
+            if let Some(a) = j.max_acceleration
+                && !(a.is_finite() && a > 0.0)
+            {
+                return bad(format!("joint {n}: max acceleration {a} rad/s²"));
+            }
+        }
+        if self.expected_serial.is_some() && seen & (1 << 1) == 0 {
+            return bad("an expected serial needs module 1, which identifies the arm".into());
+        }
+        if self.period.is_zero() || self.period > Duration::from_secs(1) {
+            return bad(format!("period {:?} outside (0, 1 s]", self.period));
+        }
+        if self.reply_timeout.is_zero() || self.reply_timeout > self.period {
+            return bad(format!(
+                "reply timeout {:?} outside (0, period]",
+                self.reply_timeout
+            ));
+        }
+        if self.command_timeout.is_zero() {
+            return bad("command timeout is zero".into());
+        }
+        if self.startup_reply_timeout.is_zero() || self.startup_attempts == 0 {
+            return bad("start-up needs a reply timeout and at least one attempt".into());
+        }
+        if !matches!(
+            self.braked_poll,
+            ParamId::ActualPosition | ParamId::PositionStateDio
+        ) {
+            return bad(format!(
+                "braked joints are polled with 0x3C or 0x62, not {:?}",
+                self.braked_poll
+            ));
+        }
+        if self.bitrate == 0 {
+            return bad("bitrate is zero".into());
+        }
+        Ok(())
+    }
+
+    /// Worst-case fraction of the bitrate one cycle's traffic uses at this period: each actuated joint a
+    /// motion command and its reply, each braked joint a GET and its reply, plus `100#07` for FVEL.
+    pub fn estimated_bus_load(&self) -> Result<f64> {
+        let mut bits = 0u32;
+        let motion = match self.scheme {
+            CommandScheme::Step => Motion::Step {
+                position: 0.0,
+                time_ms: 0,
+            },
+            CommandScheme::Velocity => Motion::Velocity { velocity: 0.0 },
+        };
+        for j in &self.joints {
+            let m = j.module_id()?;
+            let (request, reply_len) = if j.actuated {
+                (Request::Motion(m, motion), 8)
+            } else {
+                (
+                    Request::GetParam(m, self.braked_poll),
+                    2 + self.braked_poll.value_len(),
+                )
+            };
+            bits += request.to_frame().wire_bits()
+                + CanFrame::standard(m.reply_id(), &[0; 8][..reply_len])?.wire_bits();
+        }
+        if self.scheme == CommandScheme::Velocity {
+            bits += Request::WatchdogRefresh.to_frame().wire_bits();
+        }
+        Ok(f64::from(bits) / self.period.as_secs_f64() / f64::from(self.bitrate))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn joint(module: u8, sign: f64, offset: f64) -> JointConfig {
+        JointConfig {
+            module,
+            sign,
+            offset,
+            actuated: true,
+            min_position: -2.0,
+            max_position: 2.0,
+            max_velocity: 0.349,
+            max_acceleration: None,
+        }
+    }
+
+    #[test]
+    fn sign_and_offset_map_both_ways() {
+        let j = joint(4, -1.0, 0.3);
+        assert_eq!(j.to_module(0.5), -0.2);
+        assert!((j.to_joint(j.to_module(1.234)) - 1.234).abs() < 1e-12);
+        // Joint [−2, 2] → module [−(2 − 0.3), −(−2 − 0.3)] = [−1.7, 2.3].
+        let (lo, hi) = j.module_limits();
+        assert!(
+            (lo + 1.7).abs() < 1e-12 && (hi - 2.3).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+    }
+
+    #[test]
+    fn step_horizon_follows_the_dead_man_rule() {
+        let mut c = ArmConfig::new("a", vec![joint(1, 1.0, 0.0)]);
+        assert_eq!(c.step_horizon(), Duration::from_millis(110));
+        c.period = Duration::from_millis(200);
+        assert_eq!(c.step_horizon(), Duration::from_millis(150));
+    }
+
+    #[test]
+    fn validation_rejects_each_bad_value() {
+        let good = ArmConfig::new("a", vec![joint(1, 1.0, 0.0), joint(2, -1.0, 0.0)]);
+        good.validate().unwrap();
+        type Change = Box<dyn Fn(&mut ArmConfig)>;
+        let cases: Vec<(&str, Change)> = vec![
+            ("no joints", Box::new(|c| c.joints.clear())),
+            (
+                "needs module 1",
+                Box::new(|c| {
+                    c.expected_serial = Some(41261);
+                    c.joints[0].module = 3;
+                }),
+            ),
+            ("used twice", Box::new(|c| c.joints[1].module = 1)),
+            ("out of range", Box::new(|c| c.joints[1].module = 0)),
+            ("sign", Box::new(|c| c.joints[0].sign = 0.5)),
+            ("offset", Box::new(|c| c.joints[0].offset = f64::NAN)),
+            ("limits", Box::new(|c| c.joints[0].min_position = 3.0)),
+            ("max velocity", Box::new(|c| c.joints[0].max_velocity = 0.0)),
+            (
+                "max acceleration",
+                Box::new(|c| c.joints[0].max_acceleration = Some(-1.0)),
+            ),
+            ("period", Box::new(|c| c.period = Duration::ZERO)),
+            (
+                "reply timeout",
+                Box::new(|c| c.reply_timeout = Duration::from_millis(11)),
+            ),
+            (
+                "command timeout",
+                Box::new(|c| c.command_timeout = Duration::ZERO),
+            ),
+            ("start-up", Box::new(|c| c.startup_attempts = 0)),
+            ("polled", Box::new(|c| c.braked_poll = ParamId::Serial)),
+            ("bitrate", Box::new(|c| c.bitrate = 0)),
+        ];
+        for (what, change) in cases {
+            let mut c = good.clone();
+            change(&mut c);
+            match c.validate() {
+                Err(Error::Config(msg)) => assert!(msg.contains(what), "{what}: {msg}"),
+                other => panic!("{what}: {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn bus_load_estimate_matches_the_spec_figure() {
+        // 7 joints at 100 Hz, FSTEP: 7 × (135 + 135) bits per 10 ms = 189 kbit/s, "about a third" of 500.
+        let joints = (1..=7).map(|m| joint(m, 1.0, 0.0)).collect();
+        let mut c = ArmConfig::new("a", joints);
+        let load = c.estimated_bus_load().unwrap();
+        assert!((load - 0.378).abs() < 1e-9, "{load}");
+        c.scheme = CommandScheme::Velocity;
+        // FVEL commands are 6 bytes (115 bits), plus 100#07 (65 bits).
+        let load = c.estimated_bus_load().unwrap();
+        assert!(
+            (load - (7.0 * (115.0 + 135.0) + 65.0) * 100.0 / 500_000.0).abs() < 1e-9,
+            "{load}"
+        );
+    }
+}

@@ -1,0 +1,332 @@
+//! The start-up sequence: one request at a time, each waiting for its reply (retried a few times, since
+//! every request here is idempotent), then the next.
+
+use std::time::Duration;
+
+use super::{ArmDriver, FaultKind, Phase};
+use crate::bus::CanBus;
+use crate::driver::{ArmConfig, CommandScheme};
+use crate::protocol::{
+    AckedCommand, ConfigWord, ModuleId, Motion, ParamId, ParamValue, Reply, Request, StateWord,
+};
+
+/// One request of the sequence; `usize` is a joint index.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Step {
+    /// Serial number of module 1.
+    Identify,
+    Firmware(usize),
+    Reset(usize),
+    CheckState(usize),
+    Set(usize, ParamValue),
+    ReadConfig(usize),
+    WriteConfig(usize),
+    ReadPosition(usize),
+    Halt(usize),
+    Hold(usize),
+}
+
+#[derive(Clone, Copy, Debug)]
+struct InFlight {
+    step: Step,
+    request: Request,
+    sent: Duration,
+    attempts: u32,
+}
+
+pub(super) struct Startup {
+    steps: Vec<Step>,
+    next: usize,
+    in_flight: Option<InFlight>,
+    config_words: Vec<Option<ConfigWord>>,
+}
+
+impl Startup {
+    pub(super) fn new(config: &ArmConfig, modules: &[ModuleId]) -> Self {
+        let joints = 0..config.joints.len();
+        let mut steps = Vec::new();
+        if modules.iter().any(|m| m.get() == 1) {
+            steps.push(Step::Identify);
+        }
+        steps.extend(joints.clone().map(Step::Firmware));
+        steps.extend(joints.clone().map(Step::Reset));
+        steps.extend(joints.clone().map(Step::CheckState));
+        for (j, cfg) in config.joints.iter().enumerate() {
+            let (lo, hi) = cfg.module_limits();
+            steps.push(Step::Set(j, ParamValue::MinPosition(lo as f32)));
+            steps.push(Step::Set(j, ParamValue::MaxPosition(hi as f32)));
+            steps.push(Step::Set(
+                j,
+                ParamValue::MaxVelocity(cfg.max_velocity as f32),
+            ));
+            if let Some(a) = cfg.max_acceleration {
+                steps.push(Step::Set(j, ParamValue::MaxAcceleration(a as f32)));
+            }
+        }
+        let actuated = || {
+            config
+                .joints
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| c.actuated)
+                .map(|(j, _)| j)
+        };
+        if config.scheme == CommandScheme::Velocity {
+            for j in actuated() {
+                steps.extend([Step::ReadConfig(j), Step::WriteConfig(j)]);
+            }
+        }
+        steps.extend(joints.clone().map(Step::ReadPosition));
+        steps.extend(
+            config
+                .joints
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| !c.actuated)
+                .map(|(j, _)| Step::Halt(j)),
+        );
+        steps.extend(actuated().map(Step::Hold));
+        Self {
+            steps,
+            next: 0,
+            in_flight: None,
+            config_words: vec![None; config.joints.len()],
+        }
+    }
+
+    pub(super) fn deadline(&self, timeout: Duration) -> Option<Duration> {
+        self.in_flight.map(|f| f.sent + timeout)
+    }
+}
+
+enum Action {
+    Wait,
+    Send(Request),
+    Fault(FaultKind),
+    Done,
+}
+
+impl<B: CanBus> ArmDriver<B> {
+    fn startup_request(&self, step: Step, startup: &Startup) -> Request {
+        let m = |j: usize| self.modules[j];
+        match step {
+            Step::Identify => {
+                Request::GetParam(ModuleId::new(1).unwrap_or(self.modules[0]), ParamId::Serial)
+            }
+            Step::Firmware(j) => Request::GetParam(m(j), ParamId::Firmware),
+            Step::Reset(j) => Request::Reset(m(j)),
+            Step::CheckState(j) => Request::GetParam(m(j), ParamId::State),
+            Step::Set(j, value) => Request::SetParam(m(j), value),
+            Step::ReadConfig(j) => Request::GetParam(m(j), ParamId::Config),
+            Step::WriteConfig(j) => {
+                let word = startup.config_words[j].unwrap_or(ConfigWord::empty())
+                    | ConfigWord::WATCHDOG_ENABLE;
+                Request::SetParam(m(j), ParamValue::Config(word))
+            }
+            Step::ReadPosition(j) => Request::GetParam(m(j), ParamId::ActualPosition),
+            Step::Halt(j) => Request::Halt(m(j)),
+            Step::Hold(j) => {
+                let p = self.joints[j].module_position as f32;
+                let motion = match self.config.scheme {
+                    CommandScheme::Step => Motion::Step {
+                        position: p,
+                        time_ms: self.step_time_ms,
+                    },
+                    CommandScheme::Velocity => Motion::Velocity { velocity: 0.0 },
+                };
+                Request::Motion(m(j), motion)
+            }
+        }
+    }
+
+    /// Sends the next request, retries one that timed out, or finishes.
+    pub(super) fn advance_startup(&mut self, now: Duration) {
+        let (timeout, attempts) = (
+            self.config.startup_reply_timeout,
+            self.config.startup_attempts,
+        );
+        let action = {
+            let Phase::Starting(s) = &self.phase else {
+                return;
+            };
+            match s.in_flight {
+                Some(f) if now < f.sent + timeout => Action::Wait,
+                Some(f) if f.attempts >= attempts => {
+                    let module = f.request.module().unwrap_or(self.modules[0]);
+                    Action::Fault(FaultKind::NoReply {
+                        module,
+                        request: f.request,
+                    })
+                }
+                Some(f) => Action::Send(f.request),
+                None if s.next == s.steps.len() => Action::Done,
+                None => Action::Send(self.startup_request(s.steps[s.next], s)),
+            }
+        };
+        match action {
+            Action::Wait => {}
+            Action::Fault(kind) => self.enter_fault(now, kind),
+            Action::Done => self.phase = Phase::Running,
+            Action::Send(request) => {
+                if let Phase::Starting(s) = &mut self.phase {
+                    match &mut s.in_flight {
+                        Some(f) => {
+                            f.attempts += 1;
+                            f.sent = now;
+                            self.stats.startup_retries += 1;
+                        }
+                        None => {
+                            s.in_flight = Some(InFlight {
+                                step: s.steps[s.next],
+                                request,
+                                sent: now,
+                                attempts: 1,
+                            })
+                        }
+                    }
+                }
+                self.send(now, &request);
+            }
+        }
+    }
+
+    /// A reply during start-up: completes the step in flight if it answers it; anything else is ignored
+    /// (a late duplicate after a retry, say).
+    pub(super) fn startup_reply(&mut self, now: Duration, j: usize, reply: &Reply) {
+        let Phase::Starting(s) = &self.phase else {
+            return;
+        };
+        let Some(f) = s.in_flight else {
+            self.stats.unexpected_replies += 1;
+            return;
+        };
+        if Some(reply.module()) != f.request.module() {
+            self.stats.unexpected_replies += 1;
+            return;
+        }
+        let module = reply.module();
+        let mut config_word = None;
+        let verdict: Option<Result<(), FaultKind>> = match (f.step, *reply) {
+            (
+                Step::Identify,
+                Reply::Param {
+                    value: ParamValue::Serial(found),
+                    ..
+                },
+            ) => {
+                self.info.serial = Some(found);
+                Some(match self.config.expected_serial {
+                    Some(expected) if expected != found => {
+                        Err(FaultKind::WrongArm { expected, found })
+                    }
+                    _ => Ok(()),
+                })
+            }
+            (
+                Step::Firmware(_),
+                Reply::Param {
+                    value: ParamValue::Firmware(v),
+                    ..
+                },
+            ) => {
+                self.info.firmware[j] = Some(v);
+                Some(Ok(()))
+            }
+            (
+                Step::Reset(_),
+                Reply::Ack {
+                    command: AckedCommand::Reset,
+                    ..
+                },
+            )
+            | (
+                Step::Halt(_),
+                Reply::Ack {
+                    command: AckedCommand::Halt,
+                    ..
+                },
+            )
+            | (
+                Step::WriteConfig(_),
+                Reply::SetAck {
+                    param: ParamId::Config,
+                    ..
+                },
+            ) => Some(Ok(())),
+            (
+                Step::CheckState(_),
+                Reply::Param {
+                    value: ParamValue::State(state),
+                    ..
+                },
+            ) => {
+                self.info.state[j] = Some(state);
+                Some(if state.contains(StateWord::ERROR) {
+                    Err(FaultKind::ModuleStateError { module, state })
+                } else if !state.contains(StateWord::HOMED) {
+                    Err(FaultKind::NotHomed { module })
+                } else {
+                    Ok(())
+                })
+            }
+            (Step::Set(_, value), Reply::SetAck { param, .. }) if param == value.id() => {
+                Some(Ok(()))
+            }
+            (
+                Step::ReadConfig(_),
+                Reply::Param {
+                    value: ParamValue::Config(word),
+                    ..
+                },
+            ) => {
+                config_word = Some(word);
+                Some(Ok(()))
+            }
+            (
+                Step::ReadPosition(_),
+                Reply::Param {
+                    value: ParamValue::ActualPosition(p),
+                    ..
+                },
+            ) => {
+                // take_position faults on a non-number itself.
+                if !self.take_position(now, j, p, None) {
+                    return;
+                }
+                Some(Ok(()))
+            }
+            (
+                Step::Hold(_),
+                Reply::Motion {
+                    mode,
+                    position,
+                    state,
+                    ..
+                },
+            ) if matches!(f.request, Request::Motion(_, m) if m.mode() == mode) => {
+                if !self.take_position(now, j, position, Some(state)) {
+                    return;
+                }
+                Some(if state.contains(crate::protocol::ShortState::ERROR) {
+                    Err(FaultKind::ModuleError { module, state })
+                } else {
+                    Ok(())
+                })
+            }
+            _ => None,
+        };
+        match verdict {
+            None => self.stats.unexpected_replies += 1,
+            Some(Err(kind)) => self.enter_fault(now, kind),
+            Some(Ok(())) => {
+                if let Phase::Starting(s) = &mut self.phase {
+                    if let Some(word) = config_word {
+                        s.config_words[j] = Some(word);
+                    }
+                    s.in_flight = None;
+                    s.next += 1;
+                }
+            }
+        }
+    }
+}
