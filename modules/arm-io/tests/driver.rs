@@ -1,0 +1,920 @@
+//! The driver core against the simulated PowerCube chain on the in-memory bus, in simulated time.
+
+use std::time::Duration;
+
+use dualarm_arm_io::candump::Record;
+use dualarm_arm_io::driver::{ArmConfig, CommandScheme, DriverState, FaultKind, JointConfig};
+use dualarm_arm_io::protocol::{
+    IdRole, ModuleId, Motion, ParamId, ParamValue, Request, ShortState, StateWord,
+};
+use dualarm_arm_io::sim::{ModuleSpec, SimRig};
+use dualarm_arm_io::{CanBus, CanFrame, Error};
+
+const LEFT_SERIAL: u32 = 41261;
+const DEG: f64 = std::f64::consts::PI / 180.0;
+
+fn m(id: u8) -> ModuleId {
+    ModuleId::new(id).unwrap()
+}
+
+/// The thesis robot's left arm: modules 1..7, every sign negated except module 2's, ±120°, 20°/s;
+/// `actuated` lists the actuated joints (1-based), the others are braked.
+fn thesis_arm(actuated: &[usize]) -> ArmConfig {
+    let joints = (1..=7u8)
+        .map(|i| JointConfig {
+            module: i,
+            sign: if i == 2 { 1.0 } else { -1.0 },
+            offset: 0.0,
+            actuated: actuated.contains(&usize::from(i)),
+            min_position: -120.0 * DEG,
+            max_position: 120.0 * DEG,
+            max_velocity: 20.0 * DEG,
+            max_acceleration: None,
+        })
+        .collect();
+    let mut c = ArmConfig::new("left_arm", joints);
+    c.expected_serial = Some(LEFT_SERIAL);
+    c
+}
+
+fn rig(config: ArmConfig) -> SimRig {
+    SimRig::new(config, ModuleSpec::chain(7, LEFT_SERIAL).unwrap()).unwrap()
+}
+
+fn started(config: ArmConfig) -> SimRig {
+    let mut r = rig(config);
+    r.start().unwrap();
+    r
+}
+
+fn is_master(frame: &CanFrame) -> bool {
+    matches!(
+        frame.standard_data_id().and_then(IdRole::of),
+        Some(IdRole::Command(_) | IdRole::Get(_) | IdRole::Broadcast)
+    )
+}
+
+fn master_text(trace: &[Record]) -> Vec<String> {
+    trace
+        .iter()
+        .filter(|r| is_master(&r.frame))
+        .map(|r| r.frame.to_string())
+        .collect()
+}
+
+fn requests(trace: &[Record]) -> Vec<Request> {
+    trace
+        .iter()
+        .filter(|r| is_master(&r.frame))
+        .map(|r| Request::from_frame(&r.frame).unwrap())
+        .collect()
+}
+
+fn motions(trace: &[Record]) -> Vec<(ModuleId, Motion)> {
+    requests(trace)
+        .into_iter()
+        .filter_map(|r| match r {
+            Request::Motion(m, motion) => Some((m, motion)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn halts_text() -> Vec<String> {
+    let mut v = vec!["100#02".to_owned()];
+    v.extend((1..=7).map(|i| format!("0E{i}#02")));
+    v
+}
+
+fn step_target(motion: Motion) -> f64 {
+    match motion {
+        Motion::Step { position, time_ms } => {
+            assert_eq!(time_ms, 110, "T = min(10 ms, 50 ms) + 0.1 s");
+            f64::from(position)
+        }
+        other => panic!("not FSTEP: {other:?}"),
+    }
+}
+
+// --- start-up ---
+
+#[test]
+fn startup_sends_the_sequence_in_order_and_each_request_is_answered() {
+    let r = started(thesis_arm(&[2, 4]));
+    assert_eq!(r.driver.state(), DriverState::Running);
+    let trace = r.hub.take_trace();
+
+    let get = |p: ParamId| -> Vec<String> {
+        (1..=7)
+            .map(|i| Request::GetParam(m(i), p).to_frame().to_string())
+            .collect()
+    };
+    let mut expected = vec!["0C1#0A1A".to_owned()];
+    expected.extend(get(ParamId::Firmware));
+    expected.extend((1..=7).map(|i| format!("0E{i}#00")));
+    expected.extend(get(ParamId::State));
+    let max_vel = Request::SetParam(m(1), ParamValue::MaxVelocity((20.0 * DEG) as f32))
+        .to_frame()
+        .to_string();
+    for i in 1..=7 {
+        // ±120° is symmetric, so the sign does not change the module limits: the spec's own bytes.
+        expected.push(format!("0E{i}#0845920A06C0"));
+        expected.push(format!("0E{i}#0846920A0640"));
+        expected.push(max_vel.replace("0E1#", &format!("0E{i}#")));
+    }
+    expected.extend(get(ParamId::ActualPosition));
+    expected.extend(["0E1#02", "0E3#02", "0E5#02", "0E6#02", "0E7#02"].map(String::from));
+    // Hold: FSTEP_ACK to the current position (0.0) in 110 ms (0x006E).
+    expected.extend(["0E2#0B10000000006E00", "0E4#0B10000000006E00"].map(String::from));
+    assert_eq!(master_text(&trace), expected);
+
+    // One request, then its reply from the same module, strictly alternating.
+    assert_eq!(trace.len(), 2 * expected.len());
+    for pair in trace.chunks(2) {
+        let (req, rep) = (&pair[0].frame, &pair[1].frame);
+        let req_module = Request::from_frame(req).unwrap().module().unwrap();
+        let rep = dualarm_arm_io::Reply::from_frame(rep).unwrap();
+        assert_eq!(rep.module(), req_module, "{req} answered by {rep:?}");
+    }
+    // The spec's example pair for the serial number of the left arm.
+    assert_eq!(trace[1].frame.to_string(), "0A1#0A1A2DA10000");
+
+    let info = r.driver.info();
+    assert_eq!(info.serial, Some(LEFT_SERIAL));
+    assert!(info.firmware.iter().all(|f| *f == Some(0x3518)));
+    assert!(
+        info.state
+            .iter()
+            .all(|s| s.is_some_and(|s| s.contains(StateWord::HOMED)))
+    );
+
+    // The modules: braked ones halted with the brake on, actuated ones holding with it released.
+    for i in 1..=7u8 {
+        let module = r.chain.module(i).unwrap();
+        let (min, max, vmax, _) = module.limits();
+        assert!((min + 120.0 * DEG).abs() < 1e-6 && (max - 120.0 * DEG).abs() < 1e-6);
+        assert!((vmax - 20.0 * DEG).abs() < 1e-6);
+        let braked = !(i == 2 || i == 4);
+        assert_eq!(
+            module.state().contains(StateWord::HALTED),
+            braked,
+            "module {i}"
+        );
+        assert_eq!(
+            module.state().contains(StateWord::BRAKE_ACTIVE),
+            braked,
+            "module {i}"
+        );
+        assert_eq!(module.motions_accepted(), u64::from(!braked));
+    }
+}
+
+#[test]
+fn startup_reads_the_actual_positions_through_the_mapping() {
+    let mut r = rig(thesis_arm(&[2, 4]));
+    r.chain.module_mut(2).unwrap().set_position(0.3);
+    r.chain.module_mut(4).unwrap().set_position(-0.5);
+    r.start().unwrap();
+    let j = r.driver.joints();
+    assert!((j[1].position - 0.3).abs() < 1e-6, "module 2 has sign +1");
+    assert!((j[3].position - 0.5).abs() < 1e-6, "module 4 has sign -1");
+    assert!((j[3].module_position + 0.5).abs() < 1e-6);
+    // The hold command goes to where the module is, not to zero.
+    let last = motions(&r.hub.take_trace());
+    assert!((step_target(last[1].1) + 0.5).abs() < 1e-6);
+    assert!((r.chain.module(4).unwrap().position() + 0.5).abs() < 1e-6);
+}
+
+#[test]
+fn wrong_arm_is_refused_and_halted() {
+    let mut config = thesis_arm(&[2, 4]);
+    config.expected_serial = Some(41253);
+    let mut r = rig(config);
+    let err = r.start().unwrap_err();
+    let Error::Faulted(fault) = err else {
+        panic!("{err:?}")
+    };
+    assert_eq!(
+        fault.kind,
+        FaultKind::WrongArm {
+            expected: 41253,
+            found: LEFT_SERIAL
+        }
+    );
+    let trace = master_text(&r.hub.take_trace());
+    assert_eq!(trace[0], "0C1#0A1A");
+    assert_eq!(
+        trace[1..],
+        halts_text()[..],
+        "nothing but the halts after the serial"
+    );
+}
+
+#[test]
+fn a_module_that_is_not_homed_fails_startup() {
+    let mut r = rig(thesis_arm(&[2, 4]));
+    r.chain.module_mut(3).unwrap().set_homed(false);
+    let Err(Error::Faulted(fault)) = r.start() else {
+        panic!("started")
+    };
+    assert_eq!(fault.kind, FaultKind::NotHomed { module: m(3) });
+    assert!(motions(&r.hub.take_trace()).is_empty());
+}
+
+#[test]
+fn a_persistent_module_error_fails_startup() {
+    let mut r = rig(thesis_arm(&[2, 4]));
+    r.chain
+        .module_mut(6)
+        .unwrap()
+        .inject_error(StateWord::POWER_FAULT);
+    let Err(Error::Faulted(fault)) = r.start() else {
+        panic!("started")
+    };
+    let FaultKind::ModuleStateError { module, state } = fault.kind else {
+        panic!("{fault}")
+    };
+    assert_eq!(module, m(6));
+    assert!(state.contains(StateWord::ERROR | StateWord::POWER_FAULT));
+}
+
+#[test]
+fn startup_retries_a_lost_reply_then_gives_up() {
+    // Lost twice, then answered: start-up completes.
+    let mut r = rig(thesis_arm(&[2, 4]));
+    r.chain.module_mut(5).unwrap().set_mute(true);
+    r.driver.start(r.now).unwrap();
+    r.settle_ms(30).unwrap();
+    r.chain.module_mut(5).unwrap().set_mute(false);
+    r.run_startup(Duration::from_secs(1)).unwrap();
+    assert_eq!(r.driver.stats().startup_retries, 2);
+
+    // Never answered: a fault after the configured attempts.
+    let mut r = rig(thesis_arm(&[2, 4]));
+    r.chain.module_mut(5).unwrap().set_mute(true);
+    let Err(Error::Faulted(fault)) = r.start() else {
+        panic!("started")
+    };
+    assert_eq!(
+        fault.kind,
+        FaultKind::NoReply {
+            module: m(5),
+            request: Request::GetParam(m(5), ParamId::Firmware)
+        }
+    );
+    let sent = master_text(&r.hub.take_trace());
+    assert_eq!(sent.iter().filter(|f| *f == "0C5#0A1D").count(), 3);
+}
+
+// --- the cycle ---
+
+#[test]
+fn steady_cycle_at_100_hz_with_7_modules() {
+    let mut r = started(thesis_arm(&[1, 2, 3, 4, 5, 6, 7]));
+    r.hub.take_trace();
+    let v: Vec<f64> = (1..=7).map(|i| 0.04 * f64::from(i)).collect();
+    for _ in 0..101 {
+        let report = r.cycle(Some(&v)).unwrap();
+        assert_eq!(report.state, DriverState::Running);
+        assert_eq!(report.frames_sent, 7);
+        assert!(!report.stale_command && !report.overrun && !report.clamped);
+    }
+    let trace = r.hub.take_trace();
+    // Exactly one motion command per module per cycle, in module order.
+    let sent = motions(&trace);
+    assert_eq!(sent.len(), 7 * 101);
+    for (k, (module, motion)) in sent.iter().enumerate() {
+        assert_eq!(module.get() as usize, k % 7 + 1);
+        assert!(matches!(motion, Motion::Step { time_ms: 110, .. }));
+    }
+    assert_eq!(
+        master_text(&trace).len(),
+        sent.len(),
+        "nothing else on the bus"
+    );
+
+    // Positions follow: after 1 s a joint has gone T/(T+P) = 0.917 of v·1 s, less the start transient.
+    for (j, js) in r.driver.joints().iter().enumerate() {
+        let expected = v[j] * 1.0;
+        assert!(
+            js.position > 0.88 * expected && js.position < 0.93 * expected,
+            "joint {}: {}",
+            j + 1,
+            js.position
+        );
+        let ratio = js.velocity / v[j];
+        assert!(
+            (ratio - 0.11 / 0.12).abs() < 0.01,
+            "joint {}: velocity ratio {ratio}",
+            j + 1
+        );
+        assert_eq!(js.commanded_velocity, v[j]);
+        // The reported position is the module's (sign −1 except module 2).
+        let module = r.chain.module(js.module.get()).unwrap();
+        let sign = if j == 1 { 1.0 } else { -1.0 };
+        assert!((js.module_position - sign * js.position).abs() < 1e-12);
+        assert!(
+            (module.position() - js.module_position).abs() < v[j] * 0.0105,
+            "within one period of motion"
+        );
+    }
+
+    let stats = r.driver.stats();
+    assert_eq!(stats.overruns, 0);
+    assert_eq!(stats.tx_retries, 0);
+    assert_eq!(stats.unexpected_replies, 0);
+    // 7 × (135 + 135) bits per 10 ms of 500 kbit/s, as the spec estimates ("about a third").
+    assert!(
+        (stats.bus_load - 0.378).abs() < 0.004,
+        "bus load {}",
+        stats.bus_load
+    );
+    assert!((r.driver.config().estimated_bus_load().unwrap() - 0.378).abs() < 1e-9);
+}
+
+#[test]
+fn braked_joints_are_only_polled() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    r.hub.take_trace();
+    for _ in 0..20 {
+        assert_eq!(r.cycle(Some(&[0.1, -0.1])).unwrap().frames_sent, 7);
+    }
+    let reqs = requests(&r.hub.take_trace());
+    for req in &reqs {
+        match req {
+            Request::Motion(module, _) => {
+                assert!(module.get() == 2 || module.get() == 4, "{req:?}")
+            }
+            Request::GetParam(module, ParamId::ActualPosition) => {
+                assert!(![2, 4].contains(&module.get()))
+            }
+            other => panic!("unexpected {other:?}"),
+        }
+    }
+    for i in [1, 3, 5, 6, 7] {
+        let module = r.chain.module(i).unwrap();
+        assert!(
+            module
+                .state()
+                .contains(StateWord::BRAKE_ACTIVE | StateWord::HALTED)
+        );
+        assert_eq!(module.motions_accepted(), 0);
+    }
+    // Joint 4 has sign −1: a positive module motion for a negative joint command.
+    assert!(r.chain.module(4).unwrap().position() > 0.0);
+    assert!(r.driver.joints()[3].position < 0.0);
+    assert!(r.driver.joints()[1].position > 0.0);
+}
+
+#[test]
+fn braked_joints_polled_with_0x62_tolerate_their_halted_state() {
+    let mut config = thesis_arm(&[2, 4]);
+    config.braked_poll = ParamId::PositionStateDio;
+    let mut r = started(config);
+    r.chain.module_mut(6).unwrap().set_position(-5.0 * DEG);
+    for _ in 0..5 {
+        r.cycle(Some(&[0.0, 0.0])).unwrap();
+    }
+    assert_eq!(r.driver.state(), DriverState::Running);
+    let j6 = r.driver.joints()[5];
+    assert!((j6.position - 5.0 * DEG).abs() < 1e-6);
+    assert!(
+        j6.short_state.unwrap().contains(ShortState::ERROR),
+        "halted reads as not OK"
+    );
+}
+
+#[test]
+fn sign_and_offset_map_commands_positions_and_limits() {
+    let joint = |module: u8, sign: f64, offset: f64| JointConfig {
+        module,
+        sign,
+        offset,
+        actuated: true,
+        min_position: -1.0,
+        max_position: 1.0,
+        max_velocity: 0.3,
+        max_acceleration: Some(0.8),
+    };
+    let config = ArmConfig::new("test", vec![joint(1, 1.0, -0.25), joint(2, -1.0, 0.5)]);
+    let mut r = SimRig::new(config, ModuleSpec::chain(2, 1).unwrap()).unwrap();
+    r.chain.module_mut(1).unwrap().set_position(0.1);
+    r.chain.module_mut(2).unwrap().set_position(0.2);
+    r.start().unwrap();
+    let startup = master_text(&r.hub.take_trace());
+    let set = |module: u8, v: ParamValue| Request::SetParam(m(module), v).to_frame().to_string();
+    // Joint [−1, 1]: module 1 (q = p − 0.25) gets [−0.75, 1.25]; module 2 (q = −p + 0.5) [−0.5, 1.5].
+    for expected in [
+        set(1, ParamValue::MinPosition(-0.75)),
+        set(1, ParamValue::MaxPosition(1.25)),
+        set(2, ParamValue::MinPosition(-0.5)),
+        set(2, ParamValue::MaxPosition(1.5)),
+        set(2, ParamValue::MaxAcceleration(0.8)),
+    ] {
+        assert!(startup.contains(&expected), "{expected} not in {startup:?}");
+    }
+    let j = r.driver.joints();
+    assert!((j[0].position - (0.1 - 0.25)).abs() < 1e-6);
+    assert!((j[1].position - (-0.2 + 0.5)).abs() < 1e-6);
+
+    r.cycle(Some(&[0.2, 0.1])).unwrap();
+    let sent = motions(&r.hub.take_trace());
+    // Module 1 moves with the joint, module 2 against it: p ± v·T, T = 0.11 s.
+    assert!((step_target(sent[0].1) - (0.1 + 0.2 * 0.11)).abs() < 1e-6);
+    assert!((step_target(sent[1].1) - (0.2 - 0.1 * 0.11)).abs() < 1e-6);
+    for _ in 0..50 {
+        r.cycle(Some(&[0.2, 0.1])).unwrap();
+    }
+    let j = r.driver.joints();
+    assert!(j[0].velocity > 0.17 && j[1].velocity > 0.08, "{j:?}");
+    assert!(r.chain.module(2).unwrap().position() < 0.2);
+}
+
+#[test]
+fn commands_are_clamped_to_the_velocity_limit_and_never_push_past_a_position_limit() {
+    let mut r = rig(thesis_arm(&[2, 4]));
+    // Module 2 (sign +1) at joint 2's max; module 4 (sign −1) at joint 4's min, i.e. its module max.
+    r.chain.module_mut(2).unwrap().set_position(120.0 * DEG);
+    r.chain.module_mut(4).unwrap().set_position(120.0 * DEG);
+    r.start().unwrap();
+    r.hub.take_trace();
+    // Outward on both: they hold.
+    let report = r.cycle(Some(&[1.0, -0.1])).unwrap();
+    assert!(report.clamped);
+    assert_eq!(r.driver.joints()[1].commanded_velocity, 20.0 * DEG);
+    let sent = motions(&r.hub.take_trace());
+    assert!((step_target(sent[0].1) - 120.0 * DEG).abs() < 1e-6);
+    assert!((step_target(sent[1].1) - 120.0 * DEG).abs() < 1e-6);
+    // Inward: both move, joint 2 at most at the velocity limit.
+    r.cycle(Some(&[-1.0, 0.1])).unwrap();
+    let sent = motions(&r.hub.take_trace());
+    assert!((step_target(sent[0].1) - (120.0 - 20.0 * 0.11) * DEG).abs() < 1e-6);
+    assert!((step_target(sent[1].1) - (120.0 * DEG - 0.1 * 0.11)).abs() < 1e-6);
+    assert_eq!(r.driver.stats().clamped_cycles, 2);
+}
+
+#[test]
+fn bad_commands_are_refused_and_the_previous_one_ages() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    assert!(matches!(
+        r.driver.set_command(r.now, &[0.1]),
+        Err(Error::CommandLength {
+            expected: 2,
+            got: 1
+        })
+    ));
+    assert!(matches!(
+        r.driver.set_command(r.now, &[0.1, f64::NAN]),
+        Err(Error::CommandNotFinite(_))
+    ));
+    assert!(
+        r.cycle(None).unwrap().stale_command,
+        "nothing valid was ever set"
+    );
+}
+
+#[test]
+fn a_stale_command_stops_the_joints() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    r.cycle(Some(&[0.2, 0.2])).unwrap();
+    let mut reports = Vec::new();
+    for _ in 0..40 {
+        reports.push(r.cycle(None).unwrap());
+    }
+    // The command is 100 ms old after 10 more cycles; from then on joints hold.
+    let stale: Vec<bool> = reports.iter().map(|c| c.stale_command).collect();
+    assert!(
+        stale[..10].iter().all(|s| !s) && stale[10..].iter().all(|s| *s),
+        "{stale:?}"
+    );
+    assert_eq!(r.driver.stats().stale_cycles, 30);
+    let trace = r.hub.take_trace();
+    let sent = motions(&trace);
+    let last_module_2 = sent.iter().rev().find(|(m, _)| m.get() == 2).unwrap().1;
+    let p2 = r.driver.joints()[1].module_position;
+    assert!(
+        (step_target(last_module_2) - p2).abs() < 1e-6,
+        "hold = FSTEP to the current position"
+    );
+    let before = r.chain.module(2).unwrap().position();
+    for _ in 0..10 {
+        r.cycle(None).unwrap();
+    }
+    assert!((r.chain.module(2).unwrap().position() - before).abs() < 1e-9);
+    assert_eq!(r.driver.joints()[1].commanded_velocity, 0.0);
+    assert_eq!(r.driver.state(), DriverState::Running);
+}
+
+#[test]
+fn fstep_is_a_dead_man_when_the_driver_stops() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    for _ in 0..30 {
+        r.cycle(Some(&[0.3, 0.3])).unwrap();
+    }
+    let at_last_command = r.chain.module(2).unwrap().position();
+    // The process dies: no more commands, the modules run on alone.
+    r.chain.advance_to(r.now + Duration::from_secs(2));
+    let travelled = r.chain.module(2).unwrap().position() - at_last_command;
+    assert!(
+        travelled > 0.0 && travelled <= 0.3 * 0.11 + 1e-9,
+        "travelled {travelled} rad"
+    );
+    assert_eq!(r.chain.module(2).unwrap().velocity(), 0.0);
+}
+
+#[test]
+fn fvel_scheme_refreshes_the_module_watchdog_every_cycle() {
+    let mut config = thesis_arm(&[2, 4]);
+    config.scheme = CommandScheme::Velocity;
+    let mut r = started(config);
+    let startup = master_text(&r.hub.take_trace());
+    assert!(
+        startup.contains(&"0C2#0A39".to_owned())
+            && startup.contains(&"0E2#083900000001".to_owned())
+    );
+    assert!(startup.ends_with(&["0E2#0B1100000000".to_owned(), "0E4#0B1100000000".to_owned()]));
+    assert!(
+        r.chain
+            .module(2)
+            .unwrap()
+            .config()
+            .contains(dualarm_arm_io::protocol::ConfigWord::WATCHDOG_ENABLE)
+    );
+    for _ in 0..100 {
+        assert_eq!(r.cycle(Some(&[0.2, 0.1])).unwrap().frames_sent, 8);
+    }
+    let sent = master_text(&r.hub.take_trace());
+    assert_eq!(sent.iter().filter(|f| *f == "100#07").count(), 100);
+    assert!(
+        sent.chunks(8).all(|c| c[0] == "100#07"),
+        "refresh first in each cycle"
+    );
+    // FVEL tracks exactly: 0.2 rad/s for 1 s.
+    let p = r.chain.module(2).unwrap().position();
+    assert!((p - 0.2).abs() < 0.003, "{p}");
+    // The driver stops: the modules' watchdogs halt them within 50 ms, then the next reply faults.
+    r.chain.advance_to(r.now + Duration::from_millis(200));
+    let module = r.chain.module(2).unwrap();
+    assert_eq!(module.velocity(), 0.0);
+    assert!(module.state().contains(StateWord::COMMUNICATION_ERROR));
+    assert!((module.position() - p).abs() < 0.2 * 0.06);
+    r.now += Duration::from_millis(200);
+    r.cycle(Some(&[0.2, 0.1])).unwrap();
+    let fault = r.driver.fault().unwrap();
+    assert!(
+        matches!(fault.kind, FaultKind::ModuleError { module, .. } if module == m(2)),
+        "{fault}"
+    );
+}
+
+#[test]
+fn a_missing_reply_is_a_fault_at_the_reply_deadline_not_only_at_the_next_tick() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    r.cycle(Some(&[0.1, 0.1])).unwrap();
+    assert_eq!(r.driver.next_deadline(), None, "everything answered");
+    r.chain.module_mut(2).unwrap().set_mute(true);
+    let t = r.now;
+    r.driver.tick(t);
+    r.chain.step(t).unwrap();
+    r.driver.poll(t);
+    assert_eq!(r.driver.next_deadline(), Some(t + Duration::from_millis(8)));
+    r.driver.poll(t + Duration::from_millis(7));
+    assert_eq!(r.driver.state(), DriverState::Running);
+    r.driver.poll(t + Duration::from_millis(8));
+    let fault = r.driver.fault().unwrap();
+    assert!(
+        matches!(fault.kind, FaultKind::NoReply { module, .. } if module == m(2)),
+        "{fault}"
+    );
+    assert_eq!(fault.time, t + Duration::from_millis(8));
+}
+
+#[test]
+fn late_ticks_are_reported_as_overruns() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    r.cycle(None).unwrap();
+    assert!(!r.cycle(None).unwrap().overrun);
+    r.now += Duration::from_millis(20);
+    assert!(r.cycle(None).unwrap().overrun);
+    assert_eq!(r.driver.stats().overruns, 1);
+}
+
+#[test]
+fn frames_for_others_are_ignored() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    let mut gripper = r.hub.endpoint("gripper");
+    // The PG70 gripper (id 8) answering someone, another master's GET, an extended frame.
+    for text in ["0A8#0A3C00000000", "0C8#0A3C", "12345678#00"] {
+        gripper
+            .try_send(&dualarm_arm_io::candump::parse_frame(text).unwrap())
+            .unwrap();
+    }
+    for _ in 0..3 {
+        r.cycle(Some(&[0.1, 0.1])).unwrap();
+    }
+    assert_eq!(r.driver.state(), DriverState::Running);
+    assert_eq!(r.driver.stats().foreign_frames, 3);
+}
+
+// --- faults ---
+
+enum Injected {
+    ModuleError,
+    Mute,
+    Garbled,
+    BusOff,
+}
+
+fn inject(r: &mut SimRig, what: &Injected) {
+    match what {
+        Injected::ModuleError => r
+            .chain
+            .module_mut(4)
+            .unwrap()
+            .inject_error(StateWord::FOLLOWING_ERROR),
+        Injected::Mute => r.chain.module_mut(4).unwrap().set_mute(true),
+        Injected::Garbled => r.chain.module_mut(4).unwrap().set_garbled(true),
+        Injected::BusOff => r.chain.inject_bus_off(),
+    }
+}
+
+fn clear(r: &mut SimRig, what: &Injected) {
+    match what {
+        Injected::ModuleError => {}
+        Injected::Mute => r.chain.module_mut(4).unwrap().set_mute(false),
+        Injected::Garbled => r.chain.module_mut(4).unwrap().set_garbled(false),
+        Injected::BusOff => r.chain.restart_bus(),
+    }
+}
+
+fn fault_halts_the_chain_until_reset(what: Injected) {
+    let mut r = started(thesis_arm(&[2, 4]));
+    for _ in 0..10 {
+        r.cycle(Some(&[0.2, 0.2])).unwrap();
+    }
+    r.hub.take_trace();
+    inject(&mut r, &what);
+    let mut cycles = 0;
+    while r.driver.state() == DriverState::Running {
+        r.cycle(Some(&[0.2, 0.2])).unwrap();
+        cycles += 1;
+        assert!(cycles <= 2, "fault not detected within two cycles");
+    }
+    assert_eq!(r.driver.state(), DriverState::Faulted);
+    let fault = r.driver.fault().unwrap().clone();
+    match (&what, &fault.kind) {
+        (Injected::ModuleError, FaultKind::ModuleError { module, state }) => {
+            assert_eq!(*module, m(4));
+            assert!(state.contains(ShortState::ERROR));
+        }
+        (
+            Injected::Mute,
+            FaultKind::NoReply {
+                module,
+                request: Request::Motion(..),
+            },
+        ) => assert_eq!(*module, m(4)),
+        (Injected::Garbled, FaultKind::BadReply { module, detail }) => {
+            assert_eq!(*module, m(4));
+            assert!(detail.contains("DLC"), "{detail}");
+        }
+        (Injected::BusOff, FaultKind::BusOff) => {
+            assert_eq!(
+                r.driver.pending_halts(),
+                8,
+                "bus-off: halts wait for the bus"
+            );
+            assert!(matches!(r.driver.reset(r.now), Err(Error::HaltPending)));
+            r.chain.restart_bus();
+            r.cycle(Some(&[0.2, 0.2])).unwrap();
+        }
+        (_, other) => panic!("wrong fault {other:?}"),
+    }
+    assert_eq!(r.driver.pending_halts(), 0);
+
+    // The whole chain was halted, broadcast first, then each module; nothing moves any more.
+    let positions: Vec<f64> = r.chain.modules().iter().map(|m| m.position()).collect();
+    let accepted: Vec<u64> = r
+        .chain
+        .modules()
+        .iter()
+        .map(|m| m.motions_accepted())
+        .collect();
+    for _ in 0..20 {
+        r.cycle(Some(&[0.2, 0.2])).unwrap();
+        assert_eq!(r.driver.state(), DriverState::Faulted);
+    }
+    let trace = r.hub.take_trace();
+    let sent = master_text(&trace);
+    let first_halt = sent
+        .iter()
+        .position(|f| f == "100#02")
+        .expect("halt-all sent");
+    assert_eq!(sent[first_halt..first_halt + 8], halts_text()[..]);
+    assert_eq!(
+        sent.iter().filter(|f| f.as_str() == "100#02").count(),
+        1,
+        "halts sent once"
+    );
+    let after: Vec<_> = requests(&trace[..])
+        .into_iter()
+        .skip(first_halt + 8)
+        .collect();
+    assert!(
+        !after.is_empty(),
+        "positions are still polled while faulted"
+    );
+    assert!(
+        after
+            .iter()
+            .all(|r| matches!(r, Request::GetParam(_, ParamId::ActualPosition))),
+        "{after:?}"
+    );
+    for (i, module) in r.chain.modules().iter().enumerate() {
+        assert!(
+            module.state().contains(StateWord::HALTED),
+            "module {}",
+            i + 1
+        );
+        assert_eq!(module.position(), positions[i]);
+        assert_eq!(module.motions_accepted(), accepted[i]);
+    }
+
+    // Reset: start-up again; joints hold until a new command arrives.
+    clear(&mut r, &what);
+    r.settle_ms(2).unwrap();
+    r.driver.reset(r.now).unwrap();
+    r.run_startup(Duration::from_secs(1)).unwrap();
+    let startup = master_text(&r.hub.take_trace());
+    assert_eq!(startup[0], "0C1#0A1A");
+    let report = r.cycle(None).unwrap();
+    assert!(
+        report.stale_command,
+        "the pre-fault command is not replayed"
+    );
+    let p4 = r.chain.module(4).unwrap().position();
+    r.cycle(None).unwrap();
+    assert!(
+        (r.chain.module(4).unwrap().position() - p4).abs() < 1e-6,
+        "holds"
+    );
+    for _ in 0..10 {
+        r.cycle(Some(&[0.2, 0.2])).unwrap();
+    }
+    assert_eq!(r.driver.state(), DriverState::Running);
+    assert!(
+        r.chain.module(4).unwrap().position() < p4 - 0.01,
+        "moves again (sign −1)"
+    );
+    assert_eq!(r.driver.stats().faults, 1);
+}
+
+#[test]
+fn module_error_halts_the_chain_until_reset() {
+    fault_halts_the_chain_until_reset(Injected::ModuleError);
+}
+
+#[test]
+fn missing_reply_halts_the_chain_until_reset() {
+    fault_halts_the_chain_until_reset(Injected::Mute);
+}
+
+#[test]
+fn garbled_reply_halts_the_chain_until_reset() {
+    fault_halts_the_chain_until_reset(Injected::Garbled);
+}
+
+#[test]
+fn bus_off_halts_the_chain_until_reset() {
+    fault_halts_the_chain_until_reset(Injected::BusOff);
+}
+
+#[test]
+fn reset_and_start_are_refused_in_the_wrong_state() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    assert!(matches!(
+        r.driver.reset(r.now),
+        Err(Error::InvalidState {
+            operation: "reset",
+            state: "running"
+        })
+    ));
+    assert!(matches!(
+        r.driver.start(r.now),
+        Err(Error::InvalidState {
+            operation: "start",
+            ..
+        })
+    ));
+}
+
+#[test]
+fn a_requested_halt_behaves_like_a_fault() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    r.cycle(Some(&[0.1, 0.1])).unwrap();
+    r.hub.take_trace();
+    r.driver.halt(r.now);
+    assert_eq!(r.driver.fault().unwrap().kind, FaultKind::Requested);
+    assert_eq!(master_text(&r.hub.take_trace()), halts_text());
+    // Asking again sends the halts again.
+    r.driver.halt(r.now);
+    assert_eq!(master_text(&r.hub.take_trace()), halts_text());
+}
+
+// --- ENOBUFS ---
+
+#[test]
+fn a_full_transmit_queue_is_backed_off_without_losing_frames() {
+    let mut r = started(thesis_arm(&[1, 2, 3, 4, 5, 6, 7]));
+    r.cycle(Some(&[0.1; 7])).unwrap();
+    r.hub.take_trace();
+    r.driver.bus().inject_tx_full(3);
+    let report = r.cycle(Some(&[0.1; 7])).unwrap();
+    assert_eq!(report.state, DriverState::Running);
+    assert_eq!((report.frames_sent, report.tx_retries), (7, 3));
+    let sent = motions(&r.hub.take_trace());
+    let order: Vec<u8> = sent.iter().map(|(m, _)| m.get()).collect();
+    assert_eq!(order, [1, 2, 3, 4, 5, 6, 7]);
+    assert_eq!(r.driver.stats().tx_retries, 3);
+    assert_eq!(r.driver.bus().stats().backoff, Duration::from_micros(700));
+}
+
+#[test]
+fn halts_are_never_dropped_when_the_queue_stays_full() {
+    let mut r = started(thesis_arm(&[2, 4]));
+    r.cycle(Some(&[0.1, 0.1])).unwrap();
+    r.hub.take_trace();
+    r.driver.bus().hold_tx_full(true);
+    let report = r.cycle(Some(&[0.1, 0.1])).unwrap();
+    assert_eq!(report.state, DriverState::Faulted);
+    assert!(
+        matches!(&r.driver.fault().unwrap().kind, FaultKind::Transmit { detail } if detail.contains("still full"))
+    );
+    // The halts outlive their back-off budget and every later poll.
+    for _ in 0..10 {
+        r.cycle(Some(&[0.1, 0.1])).unwrap();
+        assert_eq!(r.driver.pending_halts(), 8);
+    }
+    assert!(master_text(&r.hub.take_trace()).is_empty());
+    assert!(matches!(r.driver.reset(r.now), Err(Error::HaltPending)));
+    r.driver.bus().hold_tx_full(false);
+    r.driver.poll(r.now);
+    assert_eq!(r.driver.pending_halts(), 0);
+    assert_eq!(
+        master_text(&r.hub.take_trace()),
+        halts_text(),
+        "all of them, in order, once"
+    );
+}
+
+// --- real time ---
+
+#[test]
+fn works_in_real_time_against_a_chain_on_another_thread() {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Instant;
+
+    use dualarm_arm_io::ArmDriver;
+    use dualarm_arm_io::bus::memory::MemoryHub;
+    use dualarm_arm_io::sim::SimChain;
+
+    let hub = MemoryHub::new("can0");
+    let mut chain = SimChain::new(
+        hub.endpoint("modules"),
+        ModuleSpec::chain(7, LEFT_SERIAL).unwrap(),
+    )
+    .unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let stop2 = Arc::clone(&stop);
+    let sim = std::thread::spawn(move || {
+        chain.run_realtime(&stop2).unwrap();
+        chain
+    });
+    // A 20 ms period leaves room for a loaded machine: replies only have to be in by the next tick.
+    let mut config = thesis_arm(&[2, 4]);
+    config.period = Duration::from_millis(20);
+    config.reply_timeout = Duration::from_millis(20);
+    let mut driver = ArmDriver::new(hub.endpoint("arm-io"), config).unwrap();
+    let t0 = Instant::now();
+    let clock = move || t0.elapsed();
+    driver.start(clock()).unwrap();
+    driver
+        .wait_until_running(&clock, Duration::from_secs(5))
+        .unwrap();
+    for k in 0..15u32 {
+        let tick = Duration::from_millis(20) * k + Duration::from_millis(200);
+        std::thread::sleep(tick.saturating_sub(clock()));
+        driver.set_command(clock(), &[0.3, 0.0]).unwrap();
+        driver.tick(clock());
+        std::thread::sleep(Duration::from_millis(2));
+        driver.poll(clock());
+    }
+    stop.store(true, Ordering::Relaxed);
+    let chain = sim.join().unwrap();
+    assert_eq!(driver.state(), DriverState::Running, "{:?}", driver.fault());
+    let p = chain.module(2).unwrap().position();
+    // 15 periods of 0.3 rad/s at T/(T + P) = 0.12/0.14.
+    assert!(p > 0.06 && p < 0.12, "{p}");
+    assert!(driver.joints()[1].position > 0.05);
+}
