@@ -17,6 +17,63 @@
 //!   halted (`100#02`, then every module's own halt), queued frames are dropped, and nothing moves until
 //!   [`ArmDriver::reset`] re-runs start-up and a new command arrives. Halt frames are never dropped: those
 //!   the bus does not take stay queued and are retried on every poll.
+//!
+//! The driver keeps no transmit queue besides those halts: a frame the bus does not take within its
+//! back-off budget is a fault, never sent later, so nothing stale is replayed after a fault.
+//!
+//! # Use
+//!
+//! A module's loop, with [`crate::bus::socketcan::SocketCanBus`] on the robot (the in-memory bus here):
+//!
+//! ```no_run
+//! # use std::time::{Duration, Instant};
+//! # use dualarm_arm_io::{ArmConfig, ArmDriver, CanBus, bus::memory::MemoryHub};
+//! # fn run(config: ArmConfig, velocities: &[f64]) -> dualarm_arm_io::Result<()> {
+//! let t0 = Instant::now();
+//! let clock = || t0.elapsed();
+//! let mut driver = ArmDriver::new(MemoryHub::new("can0").endpoint("arm-io"), config)?;
+//! driver.start(clock())?;
+//! driver.wait_until_running(&clock, Duration::from_secs(2))?;
+//! let _fd = driver.bus().raw_fd(); // poll() it together with the LCM fd and the timer fd
+//! // on <ARM>_COMMAND:
+//! driver.set_command(clock(), velocities)?;
+//! // on the control timer; then publish driver.joints(), report.stale_command, driver.stats():
+//! let report = driver.tick(clock());
+//! // when the bus fd is readable, and at driver.next_deadline():
+//! driver.poll(clock());
+//! // STACK_CONTROL stop / reset:
+//! driver.halt(clock());
+//! driver.reset(clock())?;
+//! # let _ = report; Ok(()) }
+//! ```
+//!
+//! The same driver in simulated time, against the simulated chain:
+//!
+//! ```
+//! use dualarm_arm_io::driver::{ArmConfig, JointConfig};
+//! use dualarm_arm_io::sim::{ModuleSpec, SimRig};
+//!
+//! let joints = (1..=2)
+//!     .map(|module| JointConfig {
+//!         module,
+//!         sign: 1.0,
+//!         offset: 0.0,
+//!         actuated: true,
+//!         min_position: -2.0,
+//!         max_position: 2.0,
+//!         max_velocity: 0.3,
+//!         max_acceleration: None,
+//!     })
+//!     .collect();
+//! let mut rig = SimRig::new(ArmConfig::new("left_arm", joints), ModuleSpec::chain(2, 41261)?)?;
+//! rig.start()?;
+//! for _ in 0..100 {
+//!     rig.cycle(Some(&[0.1, -0.1]))?;
+//! }
+//! let q = rig.driver.joints()[0].position;
+//! assert!(q > 0.08 && q < 0.1, "{q}");
+//! # Ok::<(), dualarm_arm_io::Error>(())
+//! ```
 
 mod config;
 mod startup;
@@ -393,6 +450,9 @@ impl<B: CanBus> ArmDriver<B> {
         // Replies and anything else queued during the fault are discarded, never acted on.
         while let Ok(Some(frame)) = self.bus.recv(Duration::ZERO) {
             self.count_rx(&frame);
+            if let Some(event) = BusErrorEvent::from_frame(&frame) {
+                self.on_bus_event(now, event);
+            }
         }
         self.begin_startup(now);
         Ok(())
@@ -538,6 +598,7 @@ impl<B: CanBus> ArmDriver<B> {
     fn begin_startup(&mut self, now: Duration) {
         self.command_time = None;
         self.cycle_sent = None;
+        self.load_window_start = None;
         self.pending.fill(None);
         self.last_tick = None;
         self.phase = Phase::Starting(Startup::new(&self.config, &self.modules));
