@@ -907,8 +907,11 @@ fn works_in_real_time_against_a_chain_on_another_thread() {
         std::thread::sleep(tick.saturating_sub(clock()));
         driver.set_command(clock(), &[0.3, 0.0]).unwrap();
         driver.tick(clock());
-        std::thread::sleep(Duration::from_millis(2));
-        driver.poll(clock());
+        // As the module's loop would: poll until the cycle's replies are in (or the deadline faults).
+        while driver.next_deadline().is_some() {
+            std::thread::sleep(Duration::from_micros(500));
+            driver.poll(clock());
+        }
     }
     stop.store(true, Ordering::Relaxed);
     let chain = sim.join().unwrap();

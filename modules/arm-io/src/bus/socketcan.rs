@@ -6,6 +6,10 @@
 //! (bus-off, restarts, error-warning/passive, TX timeouts, missing ACKs); they arrive as error frames and
 //! update [`CanBus::state`]. The bitrate and `restart-ms` are the interface's settings, never the driver's
 //! (`ip link set can0 type can bitrate 500000 restart-ms 100`).
+//!
+//! A limit no user-space driver can lift: frames the kernel accepted before a bus-off stay in the
+//! interface's queue and go out after the restart, ahead of the halts queued later. The FSTEP scheme
+//! bounds what such a frame can do (v·T); taking the interface down and up empties the queue.
 
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};
