@@ -14,6 +14,10 @@ pub struct Entry {
     pub min_body_size: usize,
     /// Decode a whole message; on success, its re-encoding and its `Debug` text.
     pub roundtrip: fn(&[u8]) -> Result<Decoded, DecodeError>,
+    /// Decode only: whether it succeeded.
+    pub decode: fn(&[u8]) -> bool,
+    /// Decode only: the error, if any.
+    pub decode_error: fn(&[u8]) -> Option<DecodeError>,
     /// `Default::default()` encoded.
     pub default_encoded: fn() -> Vec<u8>,
     /// `Default::default()`'s `encoded_body_size()`.
@@ -38,6 +42,8 @@ fn entry<T: Message + Debug + Default>() -> Entry {
         fingerprint: T::FINGERPRINT,
         min_body_size: T::MIN_BODY_SIZE,
         roundtrip: roundtrip::<T>,
+        decode: |b| T::decode(b).is_ok(),
+        decode_error: |b| T::decode(b).err(),
         default_encoded: || T::default().encode().expect("defaults are consistent"),
         default_body_size: || T::default().encoded_body_size(),
     }
