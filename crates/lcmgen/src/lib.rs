@@ -99,10 +99,14 @@ pub fn lcm_files_in(dir: &Path) -> Result<Vec<PathBuf>, Error> {
     Ok(files)
 }
 
-/// Parses `files` and writes the generated Rust to `out` (for build scripts).
+/// Parses `files` and writes the generated Rust to `out` (for build scripts). An unchanged
+/// file is not rewritten, so that a rerun of the build script does not recompile dependents.
 pub fn generate_rust(files: &[PathBuf], out: &Path, emitter: &RustEmitter) -> Result<(), Error> {
     let schema = Schema::from_files(files)?;
     let code = emitter.emit(&schema)?;
+    if std::fs::read_to_string(out).is_ok_and(|old| old == code) {
+        return Ok(());
+    }
     std::fs::write(out, code).map_err(|source| Error::Io {
         path: out.to_path_buf(),
         source,
