@@ -1,1 +1,6 @@
-//! The dualarm command: launch, stop, status, plot, replay, spy, export, bench
+//! The `dualarm` command.
+//!
+//! Layout: one module per subcommand; `main.rs` only parses the command line.
+//! [`demo`] checks an installation: every message type over LCM and back.
+
+pub mod demo;

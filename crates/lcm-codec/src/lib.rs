@@ -296,7 +296,8 @@ impl<'a> Reader<'a> {
         out.copy_from_slice(self.take(out.len())?);
         Ok(())
     }
-    /// An LCM string. The length must include a terminating NUL; the bytes must be UTF-8.
+    /// An LCM string. The length must include a terminating NUL, the bytes must be UTF-8 and
+    /// hold no other NUL.
     pub fn read_string(&mut self, field: &'static str) -> Result<String, DecodeError> {
         let len = self.read_i32()?;
         if len <= 0 {

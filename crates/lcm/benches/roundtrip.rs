@@ -20,11 +20,18 @@ fn ee_state() -> EeState {
         jacobian: std::array::from_fn(|_| vec![0.2; 7]),
         ..Default::default()
     };
-    EeState { num_arms: 2, arms: vec![arm("left_arm"), arm("right_arm")], ..Default::default() }
+    EeState {
+        num_arms: 2,
+        arms: vec![arm("left_arm"), arm("right_arm")],
+        ..Default::default()
+    }
 }
 
 fn url(port_offset: u16) -> String {
-    format!("udpm://239.255.76.67:{}?ttl=0", 27000 + (std::process::id() % 1000) as u16 * 4 + port_offset)
+    format!(
+        "udpm://239.255.76.67:{}?ttl=0",
+        27000 + (std::process::id() % 1000) as u16 * 4 + port_offset
+    )
 }
 
 /// Round trips of `iters` raw publishes through the binding, self-delivered.
@@ -34,7 +41,10 @@ fn rust_raw(lcm: &Lcm, got: &Cell<u64>, bytes: &[u8], iters: u64) -> Duration {
         let want = got.get() + 1;
         lcm.publish_raw("RT", bytes).unwrap();
         while got.get() < want {
-            assert!(lcm.handle_timeout(Duration::from_secs(1)).unwrap(), "lost a message");
+            assert!(
+                lcm.handle_timeout(Duration::from_secs(1)).unwrap(),
+                "lost a message"
+            );
         }
     }
     t0.elapsed()
@@ -47,13 +57,19 @@ fn bench(c: &mut Criterion) {
     let lcm = Lcm::new(Some(&url(0))).expect("udpm (loopback multicast enabled?)");
     let got = Rc::new(Cell::new(0u64));
     let g = got.clone();
-    let _raw = lcm.subscribe_raw("RT", move |_| g.set(g.get() + 1)).unwrap();
-    c.bench_function("roundtrip/rust_raw_udpm", |b| b.iter_custom(|iters| rust_raw(&lcm, &got, &bytes, iters)));
+    let _raw = lcm
+        .subscribe_raw("RT", move |_| g.set(g.get() + 1))
+        .unwrap();
+    c.bench_function("roundtrip/rust_raw_udpm", |b| {
+        b.iter_custom(|iters| rust_raw(&lcm, &got, &bytes, iters))
+    });
 
     let typed = Lcm::new(Some(&url(1))).unwrap();
     let tgot = Rc::new(Cell::new(0u64));
     let tg = tgot.clone();
-    let _typed = typed.subscribe("RT", move |_: &str, _: EeState| tg.set(tg.get() + 1)).unwrap();
+    let _typed = typed
+        .subscribe("RT", move |_: &str, _: EeState| tg.set(tg.get() + 1))
+        .unwrap();
     c.bench_function("roundtrip/rust_typed_udpm", |b| {
         b.iter_custom(|iters| {
             let t0 = Instant::now();
@@ -77,7 +93,10 @@ fn c_reference(size: usize, iters: u32) -> Option<f64> {
     std::fs::create_dir_all(&dir).ok()?;
     let exe = dir.join("roundtrip_c");
     if !exe.exists() {
-        let flags = Command::new("pkg-config").args(["--cflags", "--libs", "lcm"]).output().ok()?;
+        let flags = Command::new("pkg-config")
+            .args(["--cflags", "--libs", "lcm"])
+            .output()
+            .ok()?;
         let flags = String::from_utf8(flags.stdout).ok()?;
         let src = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/roundtrip.c");
         let ok = Command::new("gcc")
@@ -91,7 +110,10 @@ fn c_reference(size: usize, iters: u32) -> Option<f64> {
             return None;
         }
     }
-    let out = Command::new(&exe).args([&url(2), &size.to_string(), &iters.to_string()]).output().ok()?;
+    let out = Command::new(&exe)
+        .args([&url(2), &size.to_string(), &iters.to_string()])
+        .output()
+        .ok()?;
     String::from_utf8(out.stdout).ok()?.trim().parse().ok()
 }
 
@@ -102,7 +124,9 @@ fn main() {
     let lcm = Lcm::new(Some(&url(3))).unwrap();
     let got = Rc::new(Cell::new(0u64));
     let g = got.clone();
-    let _s = lcm.subscribe_raw("RT", move |_| g.set(g.get() + 1)).unwrap();
+    let _s = lcm
+        .subscribe_raw("RT", move |_| g.set(g.get() + 1))
+        .unwrap();
     let bytes = vec![0u8; size];
     let (mut rust, mut c) = (Vec::new(), Vec::new());
     for _ in 0..5 {
