@@ -105,7 +105,8 @@ pub fn generated() -> &'static Generated {
             .and_then(|s| s.to_str())
             .unwrap_or("tests")
             .to_owned();
-        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lcm-gen-{name}"));
+        // One folder per process: nextest runs every test in its own process, in parallel.
+        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lcm-gen-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         for d in ["c", "java", "py"] {
             std::fs::create_dir_all(root.join(d)).expect("create output folders");
