@@ -78,3 +78,72 @@ fn thesis_sim_task_space() {
     assert_eq!(summary.min_clearance[2], ao);
     assert!(!summary.negligible_start_speed);
 }
+
+/// nfppc.md "Stiffness": with the thesis gains a 10 ms step is unstable. The run stops at the
+/// first RK4 stage that meets a guard and says which, when, and where — no clipping.
+#[test]
+fn thesis_sim_at_100_hz_stops_on_a_guard() {
+    let mut planner = Planner::new(thesis_problem(), thesis_params()).unwrap();
+    let cfg = SimConfig::new(0.01, 10.0);
+    let mut last = None;
+    let summary = simulate(&mut planner, &THESIS_START, &cfg, |r| {
+        last = Some((r.step, r.t));
+    })
+    .unwrap();
+    let stop = summary
+        .stopped
+        .clone()
+        .expect("the stiff run meets a guard");
+    println!(
+        "thesis-sim at dt = 10 ms: stopped at step {} stage {} t = {} s, flags {}, trip {:?}, p = {:?}",
+        stop.step, stop.stage, stop.t, stop.flags, stop.trip, stop.p
+    );
+    assert!(stop.flags & flags::GUARDS != 0);
+    assert!((1..=4).contains(&stop.stage));
+    assert!(stop.t < 10.0 && stop.t >= stop.step as f64 * cfg.dt);
+    assert_eq!(stop.p.len(), 4);
+    assert!(stop.p.iter().all(|x| x.is_finite()));
+    if stop.flags & flags::BOUND_LEFT != 0 {
+        assert!(!summary.inside_bounds && stop.trip.component.is_some());
+    }
+    if stop.flags & flags::COLLISION != 0 {
+        assert!(stop.trip.edge.is_some());
+    }
+    if stop.flags & flags::OUTSIDE_WORKSPACE != 0 {
+        assert!(stop.trip.agent.is_some());
+    }
+    // The states before the stop were all delivered; the summary ends at the last accepted one.
+    let (step, t) = last.unwrap();
+    assert_eq!(step, summary.steps.max(stop.step));
+    assert_eq!(t, summary.t_end);
+    assert!(summary.steps < 1000);
+}
+
+/// `stop_at_goal` ends the run at the first state with both agents within 1 cm, the time the
+/// full run reports.
+#[test]
+fn stop_at_goal_and_records() {
+    let mut planner = Planner::new(thesis_problem(), thesis_params()).unwrap();
+    let mut cfg = SimConfig::new(2.5e-4, 12.0);
+    cfg.stop_at_goal = true;
+    let mut n = 0usize;
+    let summary = simulate(&mut planner, &THESIS_START, &cfg, |r| {
+        assert_eq!(r.eval.t, r.t);
+        assert_eq!(r.t, r.step as f64 * 2.5e-4);
+        assert_eq!(r.p.len(), 4);
+        n += 1;
+    })
+    .unwrap();
+    let goal_t = summary.time_to_goals.unwrap();
+    assert_eq!(summary.t_end, goal_t);
+    assert_eq!(n, summary.steps + 1);
+    assert!(summary.inside_bounds && summary.stopped.is_none());
+    let final_dist = summary
+        .final_p
+        .chunks(2)
+        .zip(THESIS_GOALS.iter())
+        .map(|(p, g)| dist(p, g))
+        .fold(0.0f64, f64::max);
+    assert!(final_dist <= 0.01);
+    println!("dt = 0.25 ms: goals within 1 cm at {goal_t} s");
+}

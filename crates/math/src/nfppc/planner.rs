@@ -722,3 +722,23 @@ impl Planner {
         out.max_speed = 0.0;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_add_exp_is_stable() {
+        assert_eq!(log_add_exp(f64::NEG_INFINITY, 3.0), 3.0);
+        assert_eq!(log_add_exp(3.0, f64::NEG_INFINITY), 3.0);
+        assert!((log_add_exp(0.0, 0.0) - 2f64.ln()).abs() < 1e-15);
+        assert!((log_add_exp(1000.0, 1000.0) - (1000.0 + 2f64.ln())).abs() < 1e-12);
+        assert!((log_add_exp(-5.0, 2.0) - (2.0 + (-7f64).exp().ln_1p())).abs() < 1e-15);
+    }
+
+    #[test]
+    fn not_positive_catches_nan() {
+        assert!(not_positive(0.0) && not_positive(-1.0) && not_positive(f64::NAN));
+        assert!(!not_positive(1e-300));
+    }
+}

@@ -189,3 +189,84 @@ impl Relations {
         ln_g_sum
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sum_ln_normal_matches_sum_of_logs() {
+        let values: Vec<f64> = (0..1500)
+            .map(|k| {
+                let x = k as f64;
+                (x * 0.37).sin().abs() * 10f64.powi((k % 40) - 20) + 1e-30
+            })
+            .collect();
+        for len in [0, 1, 3, 4, 5, 511, 512, 513, 1500] {
+            let naive: f64 = values[..len].iter().map(|v| v.ln()).sum();
+            let fast = sum_ln_normal(&values[..len]);
+            assert!(
+                (fast - naive).abs() <= 1e-12 * naive.abs().max(1.0),
+                "len {len}: {fast} vs {naive}"
+            );
+        }
+    }
+
+    /// η_e and Σ ln g against a per-relation evaluation of the same formulas (with the
+    /// complement sums recomputed per relation, O(R²)).
+    #[test]
+    fn fold_and_complements_match_quadratic_evaluation() {
+        let beta = [0.3, 1.7, 0.05, 0.9, 2.2];
+        let (lambda, h) = (3.0, 2.0);
+        let mut rel = Relations::new(beta.len());
+        let ln_g = rel.eval(&beta, lambda, h);
+        let masks: Vec<usize> = (1..1usize << beta.len()).collect();
+        let b = |m: usize| -> f64 {
+            (0..beta.len())
+                .filter(|e| m >> e & 1 == 1)
+                .map(|e| beta[e])
+                .sum()
+        };
+        let level = |m: usize| m.count_ones();
+        let mut want_ln_g = 0.0;
+        let mut want_eta = vec![0.0; beta.len()];
+        for &r in &masks {
+            let ln_big_b: f64 = masks
+                .iter()
+                .filter(|&&o| o != r && level(o) == level(r))
+                .map(|&o| b(o).ln())
+                .sum();
+            let s = (ln_big_b / h).exp();
+            let br = b(r);
+            let g = br + lambda * br / (br + s);
+            want_ln_g += g.ln();
+            // ∇ln g = [∇b (1 + λS/(b+S)²) − λ b ∇S/(b+S)²]/g, ∇S = (S/h) Σ_{R′} ∇b_R′/b_R′.
+            let den = (br + s) * (br + s);
+            let c_b = (1.0 + lambda * s / den) / g;
+            for e in (0..beta.len()).filter(|e| r >> e & 1 == 1) {
+                want_eta[e] += c_b;
+            }
+            let c_s = lambda * br / den / g * s / h;
+            for &o in masks.iter().filter(|&&o| o != r && level(o) == level(r)) {
+                for e in (0..beta.len()).filter(|e| o >> e & 1 == 1) {
+                    want_eta[e] -= c_s / b(o);
+                }
+            }
+        }
+        assert!((ln_g - want_ln_g).abs() <= 1e-13 * want_ln_g.abs());
+        for (e, (&got, &want)) in rel.eta().iter().zip(&want_eta).enumerate() {
+            assert!(
+                (got - want).abs() <= 1e-12 * want.abs(),
+                "eta[{e}] = {got}, want {want}"
+            );
+        }
+    }
+
+    #[test]
+    fn no_edges() {
+        let mut rel = Relations::new(0);
+        assert_eq!(rel.count(), 0);
+        assert_eq!(rel.eval(&[], 1.0, 1.0), 0.0);
+        assert!(rel.eta().is_empty());
+    }
+}
