@@ -1,6 +1,6 @@
 //! The NF-PPC planner: one evaluation of φ, ∇φ and u = −K∇φ − α ⊙ e at (t, p).
 
-use super::params::{Params, Problem, WorkspaceTerm, transform_tb};
+use super::params::{Agent, Obstacle, Params, Problem, Workspace, WorkspaceTerm, transform_tb};
 use super::relations::{MAX_EDGES, Relations};
 use super::{Error, flags};
 
@@ -163,6 +163,25 @@ pub struct Planner {
 
 fn dist2(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// ‖p_a − p_b‖² of an edge's two spheres.
+fn edge_dist2(edge: Edge, p: &[f64], d: usize, obstacles: &[Obstacle]) -> f64 {
+    match edge {
+        Edge::AgentAgent { i, j } => dist2(&p[i * d..(i + 1) * d], &p[j * d..(j + 1) * d]),
+        Edge::AgentObstacle { agent, obstacle } => {
+            dist2(&p[agent * d..(agent + 1) * d], &obstacles[obstacle].centre)
+        }
+    }
+}
+
+/// w_i of the workspace term (3.9) for agent position `pi`.
+fn workspace_w(term: WorkspaceTerm, ws: &Workspace, agent: &Agent, pi: &[f64]) -> f64 {
+    let room = (ws.radius - agent.radius).powi(2);
+    match term {
+        WorkspaceTerm::Centre => room - dist2(pi, &ws.centre),
+        WorkspaceTerm::ThesisPrinted => room - dist2(pi, &agent.goal).sqrt(),
+    }
 }
 
 /// x ≤ 0 or NaN: a guard must also trip on a NaN.
@@ -362,25 +381,17 @@ impl Planner {
 
     fn workspace_w(&self, i: usize, p: &[f64]) -> f64 {
         let d = self.d;
-        let a = &self.problem.agents[i];
-        let room = (self.problem.workspace.radius - a.radius).powi(2);
-        let pi = &p[i * d..(i + 1) * d];
-        match self.params.options.workspace_term {
-            WorkspaceTerm::Centre => room - dist2(pi, &self.problem.workspace.centre),
-            WorkspaceTerm::ThesisPrinted => room - dist2(pi, &a.goal).sqrt(),
-        }
+        workspace_w(
+            self.params.options.workspace_term,
+            &self.problem.workspace,
+            &self.problem.agents[i],
+            &p[i * d..(i + 1) * d],
+        )
     }
 
     fn beta(&self, k: usize, p: &[f64]) -> f64 {
-        let d = self.d;
-        let d2 = match self.edges[k] {
-            Edge::AgentAgent { i, j } => dist2(&p[i * d..(i + 1) * d], &p[j * d..(j + 1) * d]),
-            Edge::AgentObstacle { agent, obstacle } => dist2(
-                &p[agent * d..(agent + 1) * d],
-                &self.problem.obstacles[obstacle].centre,
-            ),
-        };
-        d2 - self.edge_radius[k] * self.edge_radius[k]
+        let r = self.edge_radius[k];
+        edge_dist2(self.edges[k], p, self.d, &self.problem.obstacles) - r * r
     }
 
     /// Checks that p is strictly inside the free workspace (w_i > 0 and β_e > 0); `only` limits
@@ -481,8 +492,10 @@ impl Planner {
     }
 
     /// Evaluates φ, ∇φ and u at time t (s since the run's start) and positions p (flat,
-    /// agent-major, m). Errors are bad input only (no run, wrong length, non-finite, t < 0);
-    /// broken guarantees are flags in the returned evaluation. Allocates nothing.
+    /// agent-major, m). Errors are bad input only (no run, wrong length, non-finite, t < 0), and
+    /// leave the last evaluation as it was; broken guarantees are flags in the returned
+    /// evaluation, with u = 0. Each call stands alone: latching a fault until a reset is the
+    /// caller's job (the planner module's). Allocates nothing.
     pub fn evaluate(&mut self, t: f64, p: &[f64]) -> Result<&Evaluation, Error> {
         if !self.run.started {
             return Err(Error::NotStarted);
@@ -562,19 +575,9 @@ impl Planner {
         // Proximities (3.4) and clearances.
         for k in 0..self.edges.len() {
             let rs = self.edge_radius[k];
-            let b = {
-                let d2 = match self.edges[k] {
-                    Edge::AgentAgent { i, j } => {
-                        dist2(&p[i * d..(i + 1) * d], &p[j * d..(j + 1) * d])
-                    }
-                    Edge::AgentObstacle { agent, obstacle } => dist2(
-                        &p[agent * d..(agent + 1) * d],
-                        &self.problem.obstacles[obstacle].centre,
-                    ),
-                };
-                out.clearance[k] = d2.sqrt() - rs;
-                d2 - rs * rs
-            };
+            let d2 = edge_dist2(self.edges[k], p, d, &self.problem.obstacles);
+            let b = d2 - rs * rs;
+            out.clearance[k] = d2.sqrt() - rs;
             out.beta[k] = b;
             if not_positive(b) {
                 out.flags |= flags::COLLISION;
@@ -584,13 +587,12 @@ impl Planner {
 
         // Workspace term (3.9, fix A1): every w_i, not only the product.
         for i in 0..n {
-            let a = &self.problem.agents[i];
-            let room = (self.problem.workspace.radius - a.radius).powi(2);
-            let pi = &p[i * d..(i + 1) * d];
-            let w = match opts.workspace_term {
-                WorkspaceTerm::Centre => room - dist2(pi, &self.problem.workspace.centre),
-                WorkspaceTerm::ThesisPrinted => room - out.goal_distance[i],
-            };
+            let w = workspace_w(
+                opts.workspace_term,
+                &self.problem.workspace,
+                &self.problem.agents[i],
+                &p[i * d..(i + 1) * d],
+            );
             out.w[i] = w;
             if not_positive(w) {
                 out.flags |= flags::OUTSIDE_WORKSPACE;
