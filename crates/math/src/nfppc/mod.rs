@@ -48,6 +48,16 @@
 //! let ev = planner.evaluate(0.0, &p0)?;
 //! assert_eq!(ev.flags & flags::GUARDS, 0);
 //! assert!(ev.u.iter().all(|u| u.is_finite()));
+//!
+//! // The task-space simulator: RK4 at 0.2 ms, one callback per accepted state (a CLI writes
+//! // its CSV rows there), a summary at the end.
+//! let mut rows = 0;
+//! let summary = simulate(&mut planner, &p0, &SimConfig::new(2e-4, 0.01), |r| {
+//!     rows += 1;
+//!     let _ = (r.t, r.p, &r.eval.e, &r.eval.rho, &r.eval.margin);
+//! })?;
+//! assert_eq!((rows, summary.steps), (51, 50));
+//! assert!(summary.inside_bounds && summary.stopped.is_none());
 //! # Ok::<(), dualarm_math::nfppc::Error>(())
 //! ```
 
