@@ -12,7 +12,7 @@ use lcmtypes::dualarm::StackControl;
 
 use crate::clock::Clock;
 use crate::timing::{Ticker, TickerId};
-use crate::{Error, Meta};
+use crate::{Error, Meta, RunMode};
 
 /// Default queue capacity of each subscription (liblcm's own default of 30 overflows
 /// during the scheduler stalls of small machines).
@@ -39,6 +39,7 @@ pub struct Counters {
 /// The runtime as a module sees it.
 pub struct Context<Msg> {
     pub(crate) name: String,
+    pub(crate) mode: RunMode,
     pub(crate) lcm: Rc<Lcm>,
     pub(crate) clock: Rc<dyn Clock>,
     pub(crate) inbox: Inbox<Msg>,
@@ -58,9 +59,10 @@ pub struct Context<Msg> {
 }
 
 impl<Msg: 'static> Context<Msg> {
-    pub(crate) fn new(name: String, lcm: Rc<Lcm>, clock: Rc<dyn Clock>) -> Self {
+    pub(crate) fn new(name: String, mode: RunMode, lcm: Rc<Lcm>, clock: Rc<dyn Clock>) -> Self {
         Context {
             name,
+            mode,
             lcm,
             clock,
             inbox: Rc::new(RefCell::new(VecDeque::new())),
@@ -83,6 +85,11 @@ impl<Msg: 'static> Context<Msg> {
     /// Instance name (MODULE_STATUS name, STACK_CONTROL target).
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// Lockstep or real time (`--mode`, `DUALARM_MODE`).
+    pub fn mode(&self) -> RunMode {
+        self.mode
     }
 
     /// Monotonic now (manual in tests).
@@ -195,7 +202,7 @@ impl<Msg: 'static> Context<Msg> {
             .is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1));
         if due {
             let suppressed = std::mem::take(&mut self.suppressed_bad_inputs);
-            tracing::warn!(module = %self.name, suppressed, "{}", self.last_error);
+            tracing::warn!(suppressed, "{}", self.last_error);
             self.last_bad_input_log = Some(now);
         } else {
             self.suppressed_bad_inputs += 1;
@@ -205,7 +212,7 @@ impl<Msg: 'static> Context<Msg> {
     /// Counts a safety watchdog trip.
     pub fn watchdog_trip(&mut self, what: impl Display) {
         self.counters.watchdog_trips += 1;
-        tracing::warn!(module = %self.name, "watchdog: {what}");
+        tracing::warn!("watchdog: {what}");
     }
 
     /// Sets a module-specific counter shown in MODULE_STATUS.
@@ -246,7 +253,7 @@ impl<Msg: 'static> Context<Msg> {
     pub fn latch_fault(&mut self, reason: impl Display) {
         let reason = reason.to_string();
         if self.latched_fault.as_deref() != Some(reason.as_str()) {
-            tracing::error!(module = %self.name, "fault: {reason}");
+            tracing::error!("fault: {reason}");
             self.last_error = reason.clone();
             self.latched_fault = Some(reason);
             self.status_dirty = true;

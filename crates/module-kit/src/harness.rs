@@ -10,7 +10,7 @@ use lcmtypes::dualarm::{ModuleStatus, StackControl};
 
 use crate::clock::{Clock, ManualClock};
 use crate::runtime::{Exit, Outcome, Runtime};
-use crate::{Context, Module, channels, load_setup};
+use crate::{Context, Module, RunMode, channels, load_setup};
 
 /// Messages of one channel collected by a test.
 pub struct Collected<T> {
@@ -68,6 +68,11 @@ impl<M: Module> Harness<M> {
     }
 
     pub fn with_name(setup: M::Setup, name: &str) -> anyhow::Result<Self> {
+        Self::with_mode(setup, name, RunMode::Lockstep)
+    }
+
+    /// A named instance in the given run mode.
+    pub fn with_mode(setup: M::Setup, name: &str, mode: RunMode) -> anyhow::Result<Self> {
         let lcm = Rc::new(Lcm::new(Some("memq://"))?);
         let clock = ManualClock::new();
         // Subscribed before the module exists, so the Starting status is seen too.
@@ -75,6 +80,7 @@ impl<M: Module> Harness<M> {
         let mut rt = match Runtime::<M>::create(
             setup,
             name.to_string(),
+            mode,
             lcm.clone(),
             Rc::new(clock.clone()),
         ) {

@@ -24,9 +24,35 @@ pub struct CommonArgs {
     /// Load and validate the config only: errors on stderr, exit 0 if valid, 2 if not.
     #[arg(long)]
     pub check_config: bool,
+    /// With --check-config: print every file the config read (itself, the scenario, the
+    /// robot description, ...), one path per line on stdout.
+    #[arg(long, requires = "check_config")]
+    pub print_files: bool,
     /// Instance name for MODULE_STATUS and STACK_CONTROL targets [default: the module kind].
     #[arg(long, value_name = "NAME")]
     pub name: Option<String>,
+    /// How time runs: lockstep (simulated time, driven by sim-arm's ticks) or realtime.
+    #[arg(long, value_enum, env = "DUALARM_MODE", default_value = "lockstep")]
+    pub mode: RunMode,
+}
+
+/// How time runs in the stack (architecture.md "Time and clocks").
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum RunMode {
+    /// Simulated time: status k, then the commands of seq k, then status k + 1.
+    #[default]
+    Lockstep,
+    /// A fixed-rate timer on the monotonic clock; latest command wins.
+    Realtime,
+}
+
+impl RunMode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RunMode::Lockstep => "lockstep",
+            RunMode::Realtime => "realtime",
+        }
+    }
 }
 
 #[derive(Parser)]
@@ -105,7 +131,14 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
         return 2;
     };
     let setup = match load_setup::<M>(&config, &args) {
-        Ok((setup, _files)) => setup,
+        Ok((setup, files)) => {
+            if common.print_files {
+                for f in files.files() {
+                    println!("{}", f.path.display());
+                }
+            }
+            setup
+        }
         Err(e) => {
             eprintln!("error: {e}");
             return 2;
@@ -132,13 +165,18 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
             return 1;
         }
     };
-    let mut rt =
-        match Runtime::<M>::create(setup, name.clone(), lcm.clone(), Rc::new(MonotonicClock)) {
-            Ok(rt) => rt,
-            Err(Outcome::Fault(e)) => return fault_before_start(&lcm, &name, &e).code,
-            Err(Outcome::Stop(_)) => return 0,
-        };
-    tracing::info!(lcm_url = lcm.url(), "started");
+    let mut rt = match Runtime::<M>::create(
+        setup,
+        name.clone(),
+        common.mode,
+        lcm.clone(),
+        Rc::new(MonotonicClock),
+    ) {
+        Ok(rt) => rt,
+        Err(Outcome::Fault(e)) => return fault_before_start(&lcm, &name, &e).code,
+        Err(Outcome::Stop(_)) => return 0,
+    };
+    tracing::info!(lcm_url = lcm.url(), mode = common.mode.as_str(), "started");
     if let Err(outcome) = rt.start() {
         return rt.shutdown(outcome).code;
     }

@@ -9,7 +9,7 @@ use lcmtypes::dualarm::{ModuleStatus, StackControl};
 use crate::clock::Clock;
 use crate::context::{Context, Incoming};
 use crate::timing::{Tick, TickerId};
-use crate::{Error, Module, channels};
+use crate::{Error, Module, RunMode, channels};
 
 /// Module state as published in MODULE_STATUS.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -109,11 +109,12 @@ impl<M: Module> Runtime<M> {
     pub(crate) fn create(
         setup: M::Setup,
         name: String,
+        mode: RunMode,
         lcm: Rc<Lcm>,
         clock: Rc<dyn Clock>,
     ) -> Result<Self, Outcome> {
         publish_starting(&lcm, &name).map_err(|e| Outcome::Fault(e.into()))?;
-        let mut ctx = Context::new(name, lcm, clock);
+        let mut ctx = Context::new(name, mode, lcm, clock);
         let inbox = ctx.inbox.clone();
         let sub = ctx
             .lcm
@@ -217,7 +218,7 @@ impl<M: Module> Runtime<M> {
             StackControl::COMMAND_STOP => return Ok(Some(format!("STACK_CONTROL stop{why}"))),
             StackControl::COMMAND_HOLD => {
                 if !self.ctx.held {
-                    tracing::info!(module = %self.ctx.name, "hold{why}");
+                    tracing::info!("hold{why}");
                     self.ctx.held = true;
                     self.ctx.status_dirty = true;
                     self.module.on_hold(&mut self.ctx)?;
@@ -225,14 +226,14 @@ impl<M: Module> Runtime<M> {
             }
             StackControl::COMMAND_RESUME => {
                 if self.ctx.held {
-                    tracing::info!(module = %self.ctx.name, "resume{why}");
+                    tracing::info!("resume{why}");
                     self.ctx.held = false;
                     self.ctx.status_dirty = true;
                     self.module.on_resume(&mut self.ctx)?;
                 }
             }
             StackControl::COMMAND_RESET => {
-                tracing::info!(module = %self.ctx.name, "reset{why}");
+                tracing::info!("reset{why}");
                 self.ctx.status_dirty = true;
                 self.module.on_reset(&mut self.ctx, &c.reason)?;
             }
@@ -308,13 +309,13 @@ impl<M: Module> Runtime<M> {
         self.stopped = true;
         let (code, reason) = match outcome {
             Outcome::Stop(reason) => {
-                tracing::info!(module = %self.ctx.name, "stopping: {reason}");
+                tracing::info!("stopping: {reason}");
                 self.state = State::Stopping;
                 (0, reason)
             }
             Outcome::Fault(e) => {
                 let text = format!("{e:#}");
-                tracing::error!(module = %self.ctx.name, "fault: {text}");
+                tracing::error!("fault: {text}");
                 self.state = State::Faulted;
                 self.ctx.last_error = text.clone();
                 (1, text)
@@ -323,7 +324,7 @@ impl<M: Module> Runtime<M> {
         let _ = self.publish_status();
         let mut code = code;
         if let Err(e) = self.module.stop(&mut self.ctx) {
-            tracing::error!(module = %self.ctx.name, "stop failed: {e:#}");
+            tracing::error!("stop failed: {e:#}");
             self.ctx.last_error = format!("stop failed: {e:#}");
             self.state = State::Faulted;
             code = 1;
@@ -339,7 +340,7 @@ impl<M: Module> Runtime<M> {
 /// Shutdown for a module that failed before it existed (config or `new` error).
 pub(crate) fn fault_before_start(lcm: &Lcm, name: &str, error: &anyhow::Error) -> Exit {
     let text = format!("{error:#}");
-    tracing::error!(module = %name, "fault: {text}");
+    tracing::error!("fault: {text}");
     let msg = ModuleStatus {
         utime: wall_utime(),
         name: name.to_string(),

@@ -99,3 +99,35 @@ fn help_lists_the_contract_flags() {
         assert!(text.contains(flag), "{flag} missing from --help:\n{text}");
     }
 }
+
+#[test]
+fn print_files_lists_every_file_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = write(&dir, "ok.ron", GOOD);
+    let out = relay()
+        .arg("--config")
+        .arg(&p)
+        .args(["--check-config", "--print-files"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout).trim(),
+        p.display().to_string()
+    );
+}
+
+#[test]
+fn mode_comes_from_the_flag_or_the_environment() {
+    let out = relay()
+        .args(["--mode", "sideways", "--help"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "unknown mode is a usage error");
+    let out = relay()
+        .arg("--help")
+        .env("DUALARM_MODE", "realtime")
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stdout).contains("realtime"));
+}

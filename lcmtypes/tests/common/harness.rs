@@ -106,7 +106,8 @@ pub fn generated() -> &'static Generated {
             .unwrap_or("tests")
             .to_owned();
         // One folder per process: nextest runs every test in its own process, in parallel.
-        let root = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("lcm-gen-{name}-{}", std::process::id()));
+        let root = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("lcm-gen-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
         for d in ["c", "java", "py"] {
             std::fs::create_dir_all(root.join(d)).expect("create output folders");
