@@ -1,0 +1,378 @@
+//! What the launcher learns from the bus during a run: module statuses, operator commands,
+//! planner and arm statistics, loop rate. Plain data updated from raw messages, so the
+//! summary ([`crate::summary`]) is a pure function of it and tests feed it encoded messages.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use lcm::Message;
+use lcmtypes::dualarm::{ArmStatus, ModuleStatus, PlannerStatus, StackControl};
+use module_kit::channels;
+
+use crate::gaps::{GapTracker, peek_seq};
+
+/// The channels the launcher listens to (one subscription; arm statuses by fingerprint).
+pub const MONITOR_CHANNELS: &str =
+    "(MODULE_STATUS|PLANNER_STATUS|EE_STATE|STACK_CONTROL|.*_STATUS)";
+
+/// The latest status of one module.
+#[derive(Debug, Clone)]
+pub struct ModuleSeen {
+    pub status: ModuleStatus,
+    pub received: Instant,
+    /// decode_errors of earlier instances (another pid under the same name).
+    pub earlier_decode_errors: i64,
+    /// When this instance's first Running status arrived (the drain may hold several
+    /// statuses of one module: the launcher must not miss a short Running).
+    pub running_since: Option<Instant>,
+    /// This instance's first Faulted status: when, and its last_error.
+    pub faulted: Option<(Instant, String)>,
+}
+
+impl ModuleSeen {
+    pub fn decode_errors(&self) -> i64 {
+        self.earlier_decode_errors + self.status.decode_errors
+    }
+}
+
+/// Planner statistics over the run.
+#[derive(Debug, Clone, Default)]
+pub struct PlannerStats {
+    pub messages: u64,
+    pub latest: Option<PlannerStatus>,
+    /// Planner time `t` of the first status with `goal_reached`.
+    pub goal_reached_t: Option<f64>,
+    pub goal_reached_at: Option<Instant>,
+    pub min_margin: Option<f64>,
+    pub min_margin_m: Option<f64>,
+    pub min_agent_clearance: Option<f64>,
+    pub min_obstacle_clearance: Option<f64>,
+    /// The first fault reported (state Faulted).
+    pub fault: Option<String>,
+}
+
+fn min_opt(acc: &mut Option<f64>, v: f64) {
+    if v.is_finite() {
+        *acc = Some(acc.map_or(v, |a| a.min(v)));
+    }
+}
+
+impl PlannerStats {
+    pub fn observe(&mut self, s: PlannerStatus, now: Instant) {
+        self.messages += 1;
+        if s.goal_reached && self.goal_reached_t.is_none() {
+            self.goal_reached_t = Some(s.t);
+            self.goal_reached_at = Some(now);
+        }
+        if s.num_components > 0 {
+            min_opt(&mut self.min_margin, s.min_margin);
+            min_opt(&mut self.min_margin_m, s.min_margin_m);
+        }
+        // Agent–agent edges first: n(n−1)/2 of them for n agents, then agent–obstacle.
+        let n = s.num_agents.max(0) as usize;
+        let pairs = (n * n.saturating_sub(1) / 2).min(s.clearance.len());
+        for &c in &s.clearance[..pairs] {
+            min_opt(&mut self.min_agent_clearance, c);
+        }
+        for &c in &s.clearance[pairs..] {
+            min_opt(&mut self.min_obstacle_clearance, c);
+        }
+        if s.state == PlannerStatus::STATE_FAULTED && self.fault.is_none() {
+            self.fault = Some(if s.fault.is_empty() {
+                "PLANNER_STATUS state Faulted".to_string()
+            } else {
+                s.fault.clone()
+            });
+        }
+        self.latest = Some(s);
+    }
+
+    /// Largest distance to goal in the latest status.
+    pub fn goal_distance(&self) -> Option<f64> {
+        let s = self.latest.as_ref()?;
+        s.goal_distance.iter().copied().reduce(f64::max)
+    }
+
+    /// Largest |e| in the latest status.
+    pub fn max_abs_error(&self) -> Option<f64> {
+        let s = self.latest.as_ref()?;
+        s.e.iter().map(|e| e.abs()).reduce(f64::max)
+    }
+}
+
+/// One arm's statistics over the run.
+#[derive(Debug, Clone, Default)]
+pub struct ArmStats {
+    pub arm_name: String,
+    pub messages: u64,
+    /// Largest |velocity| per joint, rad/s.
+    pub max_speed: Vec<f64>,
+    /// Statuses flagged as lockstep retries.
+    pub retries: u64,
+}
+
+impl ArmStats {
+    pub fn observe(&mut self, s: &ArmStatus) {
+        self.messages += 1;
+        if self.arm_name.is_empty() {
+            self.arm_name = s.arm_name.clone();
+        }
+        if s.flags & ArmStatus::FLAG_RETRY != 0 {
+            self.retries += 1;
+        }
+        if self.max_speed.len() < s.velocity.len() {
+            self.max_speed.resize(s.velocity.len(), 0.0);
+        }
+        for (m, v) in self.max_speed.iter_mut().zip(&s.velocity) {
+            if v.is_finite() {
+                *m = m.max(v.abs());
+            }
+        }
+    }
+}
+
+/// Everything the launcher collected from the bus.
+#[derive(Debug, Default)]
+pub struct BusStats {
+    pub modules: BTreeMap<String, ModuleSeen>,
+    /// STACK_CONTROL messages not yet handled by the supervisor.
+    pub controls: Vec<StackControl>,
+    pub planner: PlannerStats,
+    /// By channel.
+    pub arms: BTreeMap<String, ArmStats>,
+    pub ee_state_messages: u64,
+    /// Seqs on the channels the launcher listens to (the recorder sees every channel).
+    pub gaps: GapTracker,
+    /// Messages on these channels that failed to decode.
+    pub decode_errors: u64,
+}
+
+impl BusStats {
+    /// Observes one raw message from [`MONITOR_CHANNELS`].
+    pub fn observe(&mut self, channel: &str, data: &[u8], now: Instant) {
+        let fingerprint = data
+            .get(..8)
+            .and_then(|b| b.try_into().ok())
+            .map(u64::from_be_bytes);
+        if let Some(seq) = peek_seq(data) {
+            self.gaps.observe(channel, seq);
+        }
+        match channel {
+            channels::MODULE_STATUS => match ModuleStatus::decode(data) {
+                Ok(s) => self.on_module_status(s, now),
+                Err(_) => self.decode_errors += 1,
+            },
+            channels::STACK_CONTROL => match StackControl::decode(data) {
+                Ok(c) => self.controls.push(c),
+                Err(_) => self.decode_errors += 1,
+            },
+            channels::PLANNER_STATUS => match PlannerStatus::decode(data) {
+                Ok(s) => self.planner.observe(s, now),
+                Err(_) => self.decode_errors += 1,
+            },
+            channels::EE_STATE => self.ee_state_messages += 1,
+            _ if fingerprint == Some(ArmStatus::FINGERPRINT) => match ArmStatus::decode(data) {
+                Ok(s) => match self.arms.get_mut(channel) {
+                    Some(a) => a.observe(&s),
+                    None => {
+                        let mut a = ArmStats::default();
+                        a.observe(&s);
+                        self.arms.insert(channel.to_string(), a);
+                    }
+                },
+                Err(_) => self.decode_errors += 1,
+            },
+            // LAUNCH_STATUS, RESOLUTION_STATUS, ...: not the launcher's business here.
+            _ => {}
+        }
+    }
+
+    fn on_module_status(&mut self, s: ModuleStatus, now: Instant) {
+        let seen = match self.modules.get_mut(&s.name) {
+            Some(seen) => {
+                if seen.status.pid != s.pid {
+                    seen.earlier_decode_errors += seen.status.decode_errors;
+                    seen.running_since = None;
+                    seen.faulted = None;
+                }
+                seen
+            }
+            None => self.modules.entry(s.name.clone()).or_insert(ModuleSeen {
+                status: ModuleStatus::default(),
+                received: now,
+                earlier_decode_errors: 0,
+                running_since: None,
+                faulted: None,
+            }),
+        };
+        if s.state == ModuleStatus::STATE_RUNNING && seen.running_since.is_none() {
+            seen.running_since = Some(now);
+        }
+        if s.state == ModuleStatus::STATE_FAULTED && seen.faulted.is_none() {
+            seen.faulted = Some((now, s.last_error.clone()));
+        }
+        seen.status = s;
+        seen.received = now;
+    }
+
+    /// Sum of every module's decode_errors (all instances).
+    pub fn module_decode_errors(&self) -> i64 {
+        self.modules.values().map(ModuleSeen::decode_errors).sum()
+    }
+
+    /// Arm-status retries (FLAG_RETRY) over every arm.
+    pub fn arm_retries(&self) -> u64 {
+        self.arms.values().map(|a| a.retries).sum()
+    }
+
+    /// Messages per wall second for the progress line: EE_STATE if any, else PLANNER_STATUS.
+    pub fn loop_messages(&self) -> u64 {
+        if self.ee_state_messages > 0 {
+            self.ee_state_messages
+        } else {
+            self.planner.messages
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planner(t: f64, goal: bool, clearance: Vec<f64>) -> Vec<u8> {
+        PlannerStatus {
+            t,
+            num_agents: 2,
+            dim: 2,
+            goal_distance: vec![0.3, 0.5],
+            goal_reached: goal,
+            num_components: 2,
+            e: vec![0.01, -0.02],
+            rho: vec![1.0; 2],
+            eps: vec![0.0; 2],
+            margin: vec![0.4, 0.3],
+            margin_m: vec![0.04, 0.03],
+            min_margin: 0.3,
+            min_margin_m: 0.03,
+            num_edges: clearance.len() as i32,
+            clearance,
+            ..Default::default()
+        }
+        .encode()
+        .unwrap()
+    }
+
+    #[test]
+    fn planner_statistics_split_clearances_and_keep_the_first_goal_time() {
+        let mut b = BusStats::default();
+        let now = Instant::now();
+        // 2 agents: 1 agent–agent edge, then 2 agent–obstacle edges.
+        b.observe(
+            "PLANNER_STATUS",
+            &planner(0.1, false, vec![0.5, 0.2, 0.3]),
+            now,
+        );
+        b.observe(
+            "PLANNER_STATUS",
+            &planner(0.2, true, vec![0.4, 0.25, 0.01]),
+            now,
+        );
+        b.observe(
+            "PLANNER_STATUS",
+            &planner(0.3, true, vec![0.6, 0.2, 0.3]),
+            now,
+        );
+        let p = &b.planner;
+        assert_eq!(p.messages, 3);
+        assert_eq!(p.goal_reached_t, Some(0.2));
+        assert_eq!(p.min_agent_clearance, Some(0.4));
+        assert_eq!(p.min_obstacle_clearance, Some(0.01));
+        assert_eq!(p.goal_distance(), Some(0.5));
+        assert_eq!(p.max_abs_error(), Some(0.02));
+        assert_eq!(p.min_margin, Some(0.3));
+        assert!(p.fault.is_none());
+    }
+
+    #[test]
+    fn arm_statuses_are_found_by_fingerprint() {
+        let mut b = BusStats::default();
+        let now = Instant::now();
+        for (seq, v, flags) in [(0, [0.1, -0.5], 0), (0, [0.2, 0.1], ArmStatus::FLAG_RETRY)] {
+            let s = ArmStatus {
+                seq,
+                arm_name: "left_arm".into(),
+                num_joints: 2,
+                position: vec![0.0; 2],
+                velocity: v.to_vec(),
+                commanded_velocity: vec![0.0; 2],
+                flags,
+                ..Default::default()
+            };
+            b.observe("LEFT_ARM_STATUS", &s.encode().unwrap(), now);
+        }
+        let a = &b.arms["LEFT_ARM_STATUS"];
+        assert_eq!(a.max_speed, vec![0.2, 0.5]);
+        assert_eq!(a.retries, 1);
+        assert_eq!(b.gaps.channels["LEFT_ARM_STATUS"].repeats, 1);
+        // A LAUNCH_STATUS also ends in _STATUS but is no arm.
+        b.observe(
+            "LAUNCH_STATUS",
+            &lcmtypes::dualarm::LaunchStatus::default().encode().unwrap(),
+            now,
+        );
+        assert_eq!(b.arms.len(), 1);
+        assert_eq!(b.decode_errors, 0);
+    }
+
+    #[test]
+    fn module_decode_errors_survive_a_restart() {
+        let mut b = BusStats::default();
+        let now = Instant::now();
+        for (pid, errors) in [(10, 2), (10, 3), (11, 1)] {
+            let s = ModuleStatus {
+                name: "k".into(),
+                pid,
+                decode_errors: errors,
+                ..Default::default()
+            };
+            b.observe("MODULE_STATUS", &s.encode().unwrap(), now);
+        }
+        assert_eq!(b.module_decode_errors(), 4);
+        b.observe("MODULE_STATUS", b"garbage", now);
+        assert_eq!(b.decode_errors, 1);
+    }
+
+    #[test]
+    fn a_short_running_state_is_remembered_and_faults_kept() {
+        let mut b = BusStats::default();
+        let now = Instant::now();
+        for (state, err) in [
+            (ModuleStatus::STATE_STARTING, ""),
+            (ModuleStatus::STATE_RUNNING, ""),
+            (ModuleStatus::STATE_FAULTED, "sensor lost"),
+            (ModuleStatus::STATE_STOPPED, ""),
+        ] {
+            let s = ModuleStatus {
+                name: "k".into(),
+                pid: 5,
+                state,
+                last_error: err.into(),
+                ..Default::default()
+            };
+            b.observe("MODULE_STATUS", &s.encode().unwrap(), now);
+        }
+        let k = &b.modules["k"];
+        assert_eq!(k.running_since, Some(now));
+        assert_eq!(k.faulted.as_ref().unwrap().1, "sensor lost");
+        // A new instance starts over.
+        let s = ModuleStatus {
+            name: "k".into(),
+            pid: 6,
+            state: ModuleStatus::STATE_STARTING,
+            ..Default::default()
+        };
+        b.observe("MODULE_STATUS", &s.encode().unwrap(), now);
+        assert!(b.modules["k"].running_since.is_none());
+        assert!(b.modules["k"].faulted.is_none());
+    }
+}

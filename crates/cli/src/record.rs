@@ -1,0 +1,321 @@
+//! `--record FILE.lcmlog`: every channel into an LCM event log, from a dedicated thread with
+//! its own `Lcm` instance (its own socket and kernel receive buffer), started before the
+//! modules. Each message is written as it arrives (liblcm's buffered eventlog writer), and
+//! checked on the way: messages of a stack type that fail to decode are counted, and
+//! seq-carrying channels go through [`GapTracker`].
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context as _, anyhow};
+use crossbeam_channel::{Receiver, Sender};
+use lcm::{EventLog, Lcm, Message};
+use lcmtypes::dualarm::*;
+use module_kit::channels;
+
+use crate::gaps::{GapTracker, peek_seq};
+
+/// The receive buffer the recorder asks for (bytes).
+pub const RECEIVE_BUFFER: u64 = 8 * 1024 * 1024;
+
+/// Per-channel counts of a recording.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ChannelCount {
+    pub messages: u64,
+    pub bytes: u64,
+    pub decode_errors: u64,
+    pub last_decode_error: Option<String>,
+}
+
+/// What the recorder saw.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecordReport {
+    pub path: PathBuf,
+    /// The URL the recorder listened on (with its receive buffer option).
+    pub url: String,
+    pub events: u64,
+    pub bytes: u64,
+    pub channels: BTreeMap<String, ChannelCount>,
+    pub gaps: GapTracker,
+    /// Messages of a stack type (by fingerprint or by channel) that failed to decode.
+    pub decode_errors: u64,
+    /// Messages of no stack type on no stack channel (other tools' traffic): kept, not checked.
+    pub foreign: u64,
+    pub write_errors: u64,
+    pub first_write_error: Option<String>,
+    /// Set when the kernel caps the receive buffer below [`RECEIVE_BUFFER`].
+    pub receive_buffer_note: Option<String>,
+    pub duration: Duration,
+}
+
+impl RecordReport {
+    /// Observes one message (what the recorder does besides writing it).
+    pub fn observe(&mut self, channel: &str, data: &[u8]) {
+        self.events += 1;
+        self.bytes += data.len() as u64;
+        let entry = match self.channels.get_mut(channel) {
+            Some(e) => e,
+            None => self.channels.entry(channel.to_string()).or_default(),
+        };
+        entry.messages += 1;
+        entry.bytes += data.len() as u64;
+        match check_message(channel, data) {
+            Check::Ok => {
+                if let Some(seq) = peek_seq(data) {
+                    self.gaps.observe(channel, seq);
+                }
+            }
+            Check::Foreign => self.foreign += 1,
+            Check::Failed(why) => {
+                entry.decode_errors += 1;
+                entry.last_decode_error = Some(why);
+                self.decode_errors += 1;
+            }
+        }
+    }
+}
+
+enum Check {
+    Ok,
+    Foreign,
+    Failed(String),
+}
+
+fn decodes<T: Message>(data: &[u8]) -> Result<(), String> {
+    T::decode(data)
+        .map(|_| ())
+        .map_err(|e| format!("{}: {e}", T::TYPE_NAME))
+}
+
+/// The stack type a fixed channel carries.
+fn expected_type(channel: &str) -> Option<u64> {
+    Some(match channel {
+        channels::MODULE_STATUS => ModuleStatus::FINGERPRINT,
+        channels::STACK_CONTROL => StackControl::FINGERPRINT,
+        channels::LAUNCH_STATUS => LaunchStatus::FINGERPRINT,
+        channels::LAUNCH_CONFIG => LaunchConfig::FINGERPRINT,
+        channels::EE_STATE => EeState::FINGERPRINT,
+        channels::EE_VELOCITY_COMMAND => EeVelocityCommand::FINGERPRINT,
+        channels::PLANNER_STATUS => PlannerStatus::FINGERPRINT,
+        channels::RESOLUTION_STATUS => ResolutionStatus::FINGERPRINT,
+        _ => return None,
+    })
+}
+
+fn check_message(channel: &str, data: &[u8]) -> Check {
+    let fingerprint = data
+        .get(..8)
+        .and_then(|b| b.try_into().ok())
+        .map(u64::from_be_bytes);
+    let result = match fingerprint {
+        Some(ArmStatus::FINGERPRINT) => decodes::<ArmStatus>(data),
+        Some(ArmCommand::FINGERPRINT) => decodes::<ArmCommand>(data),
+        Some(EeState::FINGERPRINT) => decodes::<EeState>(data),
+        Some(EeVelocityCommand::FINGERPRINT) => decodes::<EeVelocityCommand>(data),
+        Some(PlannerStatus::FINGERPRINT) => decodes::<PlannerStatus>(data),
+        Some(ResolutionStatus::FINGERPRINT) => decodes::<ResolutionStatus>(data),
+        Some(ModuleStatus::FINGERPRINT) => decodes::<ModuleStatus>(data),
+        Some(LaunchStatus::FINGERPRINT) => decodes::<LaunchStatus>(data),
+        Some(LaunchConfig::FINGERPRINT) => decodes::<LaunchConfig>(data),
+        Some(StackControl::FINGERPRINT) => decodes::<StackControl>(data),
+        _ => match expected_type(channel) {
+            Some(_) => Err(format!(
+                "not the channel's type (fingerprint {})",
+                fingerprint.map_or_else(|| "missing".into(), |f| format!("{f:#018x}"))
+            )),
+            None => return Check::Foreign,
+        },
+    };
+    match result {
+        Ok(()) => match (expected_type(channel), fingerprint) {
+            (Some(want), Some(got)) if want != got => {
+                Check::Failed(format!("not the channel's type (fingerprint {got:#018x})"))
+            }
+            _ => Check::Ok,
+        },
+        Err(e) => Check::Failed(e),
+    }
+}
+
+/// `url` with `recv_buf_size=` added for udpm (other providers have no such option).
+pub fn with_receive_buffer(url: &str) -> String {
+    if !url.starts_with("udpm://") || url.contains("recv_buf_size=") {
+        return url.to_string();
+    }
+    let sep = if url.contains('?') { '&' } else { '?' };
+    format!("{url}{sep}recv_buf_size={RECEIVE_BUFFER}")
+}
+
+/// A note when `net.core.rmem_max` caps the receive buffer below what the recorder asks.
+pub fn receive_buffer_note() -> Option<String> {
+    let text = std::fs::read_to_string("/proc/sys/net/core/rmem_max").ok()?;
+    let max: u64 = text.trim().parse().ok()?;
+    (max < RECEIVE_BUFFER).then(|| {
+        format!(
+            "the kernel caps socket receive buffers at {max} bytes (net.core.rmem_max), below the \
+             {RECEIVE_BUFFER} asked for; raise it with `sysctl -w net.core.rmem_max={RECEIVE_BUFFER}`"
+        )
+    })
+}
+
+/// A running recorder thread.
+pub struct Recorder {
+    stop: Sender<()>,
+    join: JoinHandle<anyhow::Result<RecordReport>>,
+}
+
+/// Longest the final drain may take when traffic does not pause.
+const MAX_DRAIN: Duration = Duration::from_secs(2);
+/// The final drain ends after this long without a message.
+const QUIET: Duration = Duration::from_millis(30);
+
+impl Recorder {
+    /// Opens `path`, subscribes to every channel on `url` (with a large receive buffer) and
+    /// returns once the subscription is in place.
+    pub fn start(url: &str, path: &Path) -> anyhow::Result<Recorder> {
+        let url = with_receive_buffer(url);
+        let path = path.to_path_buf();
+        let (ready_tx, ready_rx) = crossbeam_channel::bounded::<anyhow::Result<()>>(1);
+        let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
+        let join = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || record(&url, &path, &ready_tx, &stop_rx))
+            .context("starting the recorder thread")?;
+        match ready_rx.recv_timeout(Duration::from_secs(10)) {
+            Ok(Ok(())) => Ok(Recorder {
+                stop: stop_tx,
+                join,
+            }),
+            Ok(Err(e)) => {
+                let _ = join.join();
+                Err(e)
+            }
+            Err(_) => Err(anyhow!("the recorder did not start within 10 s")),
+        }
+    }
+
+    /// Drains what is queued, closes the log and returns the report.
+    pub fn finish(self) -> anyhow::Result<RecordReport> {
+        let _ = self.stop.send(());
+        self.join
+            .join()
+            .map_err(|_| anyhow!("the recorder thread panicked"))?
+    }
+}
+
+fn record(
+    url: &str,
+    path: &Path,
+    ready: &Sender<anyhow::Result<()>>,
+    stop: &Receiver<()>,
+) -> anyhow::Result<RecordReport> {
+    let setup = || -> anyhow::Result<_> {
+        let log = EventLog::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let lcm = Lcm::new(Some(url)).with_context(|| format!("recorder LCM on {url}"))?;
+        let report = Rc::new(RefCell::new(RecordReport {
+            path: path.to_path_buf(),
+            url: url.to_string(),
+            receive_buffer_note: url
+                .starts_with("udpm://")
+                .then(receive_buffer_note)
+                .flatten(),
+            ..Default::default()
+        }));
+        let log = Rc::new(RefCell::new(log));
+        let (r, l) = (report.clone(), log.clone());
+        let sub = lcm.subscribe_raw(".*", move |m| {
+            let mut report = r.borrow_mut();
+            if let Err(e) = l.borrow_mut().write(m.recv_utime, m.channel, m.data) {
+                report.write_errors += 1;
+                if report.first_write_error.is_none() {
+                    report.first_write_error = Some(e.to_string());
+                }
+            }
+            report.observe(m.channel, m.data);
+        })?;
+        // Unlimited: a slow disk must delay the log, not drop messages.
+        sub.set_queue_capacity(0)?;
+        Ok((lcm, sub, report, log))
+    };
+    let (lcm, sub, report, log) = match setup() {
+        Ok(s) => {
+            let _ = ready.send(Ok(()));
+            s
+        }
+        Err(e) => {
+            let _ = ready.send(Err(anyhow!("{e:#}")));
+            return Err(e);
+        }
+    };
+    let started = Instant::now();
+    while stop.try_recv().is_err() {
+        lcm.handle_timeout(Duration::from_millis(50))?;
+    }
+    let drain_end = Instant::now() + MAX_DRAIN;
+    while Instant::now() < drain_end && lcm.handle_timeout(QUIET)? {}
+    drop(sub);
+    log.borrow_mut().flush()?;
+    let mut out = report.borrow().clone();
+    out.duration = started.elapsed();
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn receive_buffer_is_added_to_udpm_urls_only() {
+        assert_eq!(
+            with_receive_buffer("udpm://239.255.76.67:7667?ttl=0"),
+            "udpm://239.255.76.67:7667?ttl=0&recv_buf_size=8388608"
+        );
+        assert_eq!(
+            with_receive_buffer("udpm://239.255.76.67:7667"),
+            "udpm://239.255.76.67:7667?recv_buf_size=8388608"
+        );
+        assert_eq!(
+            with_receive_buffer("udpm://x:1?recv_buf_size=100"),
+            "udpm://x:1?recv_buf_size=100"
+        );
+        assert_eq!(with_receive_buffer("memq://"), "memq://");
+    }
+
+    #[test]
+    fn report_counts_gaps_retries_and_decode_errors() {
+        let mut r = RecordReport::default();
+        for seq in [0, 1, 1, 3] {
+            let m = ArmStatus {
+                seq,
+                ..Default::default()
+            };
+            r.observe("LEFT_ARM_STATUS", &m.encode().unwrap());
+        }
+        let good = PlannerStatus::default().encode().unwrap();
+        r.observe("PLANNER_STATUS", &good);
+        // Truncated: the right fingerprint, too few bytes.
+        r.observe("PLANNER_STATUS", &good[..20]);
+        // The wrong type on a stack channel.
+        r.observe("EE_STATE", &ModuleStatus::default().encode().unwrap());
+        // Somebody else's traffic.
+        r.observe("PING", b"hello");
+        assert_eq!(r.events, 8);
+        let arm = &r.gaps.channels["LEFT_ARM_STATUS"];
+        assert_eq!((arm.missing, arm.repeats), (1, 1));
+        assert_eq!(r.decode_errors, 2);
+        assert_eq!(r.channels["PLANNER_STATUS"].decode_errors, 1);
+        assert!(
+            r.channels["EE_STATE"]
+                .last_decode_error
+                .as_deref()
+                .unwrap()
+                .contains("not the channel's type")
+        );
+        assert_eq!(r.foreign, 1);
+        assert_eq!(r.gaps.channels["PLANNER_STATUS"].messages, 1);
+    }
+}
