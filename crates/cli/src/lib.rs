@@ -11,11 +11,15 @@
 //! `dualarm status`; [`demo`] checks an installation (every message type over LCM and back);
 //! [`paths`] has the lexical path helpers.
 
+pub mod console;
+pub mod control;
 pub mod demo;
 pub mod gaps;
+pub mod launch;
 pub mod monitor;
 pub mod paths;
 pub mod record;
+pub mod status;
 pub mod summary;
 
 /// The exit codes of `dualarm launch` (stable: scripts and CI depend on them).

@@ -1,0 +1,676 @@
+//! The launch file (RON) as written, and its validation into a [`Launch`]: resolved paths,
+//! effective per-process settings, start order.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use dualarm_config::load::locate_key;
+use dualarm_config::{ConfigError, LoadedFile, Validator};
+use module_kit::RunMode;
+use serde::Deserialize;
+
+use crate::paths::{absolute, normalize};
+
+/// A launch file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    pub name: String,
+    /// `--lcm-url` overrides it; children get it as `--lcm-url` and `LCM_DEFAULT_URL`.
+    #[serde(default)]
+    pub lcm_url: Option<String>,
+    /// `--mode` overrides it; children get `--mode` and `DUALARM_MODE`.
+    #[serde(default)]
+    pub mode: Option<Mode>,
+    #[serde(default)]
+    pub defaults: Defaults,
+    pub processes: Vec<ProcessEntry>,
+    #[serde(default)]
+    pub exit_when: Vec<ExitCondition>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum Mode {
+    Lockstep,
+    Realtime,
+}
+
+impl From<Mode> for RunMode {
+    fn from(m: Mode) -> RunMode {
+        match m {
+            Mode::Lockstep => RunMode::Lockstep,
+            Mode::Realtime => RunMode::Realtime,
+        }
+    }
+}
+
+/// Settings every process inherits unless it sets its own.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Defaults {
+    #[serde(default)]
+    pub ready_timeout: Option<f64>,
+    #[serde(default)]
+    pub stop_signal: Option<StopSignal>,
+    #[serde(default)]
+    pub stop_timeout: Option<f64>,
+    #[serde(default)]
+    pub restart: Option<Restart>,
+    #[serde(default)]
+    pub required: Option<bool>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum StopSignal {
+    #[serde(rename = "SIGTERM")]
+    Term,
+    #[serde(rename = "SIGINT")]
+    Int,
+}
+
+impl StopSignal {
+    pub fn number(self) -> i32 {
+        match self {
+            StopSignal::Term => libc::SIGTERM,
+            StopSignal::Int => libc::SIGINT,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+pub enum Restart {
+    Never,
+    /// Restart after a non-zero exit, at most `max` times over the run.
+    OnFailure {
+        max: u32,
+    },
+}
+
+/// When a run ends by itself (any listed condition ends it).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub enum ExitCondition {
+    /// PLANNER_STATUS `goal_reached`: success.
+    GoalReached,
+    /// Wall seconds since every process was Running. With `GoalReached` also listed, the
+    /// goal not reached by then is a failure (exit 3); otherwise success.
+    Duration(f64),
+    /// A module Faulted (MODULE_STATUS) or PLANNER_STATUS state Faulted: failure.
+    Fault,
+    /// Planner time `t` (PLANNER_STATUS) reached: like `Duration`, in simulated seconds.
+    SimTime(f64),
+}
+
+/// One process entry as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProcessEntry {
+    pub name: String,
+    pub binary: String,
+    /// Relative to the launch file's folder; passed as `--config`.
+    #[serde(default)]
+    pub config: Option<String>,
+    #[serde(default)]
+    pub args: Vec<String>,
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    #[serde(default)]
+    pub after: Vec<String>,
+    #[serde(default)]
+    pub hardware: bool,
+    /// `false`: a plain program (a logger, a script) that does not follow the module
+    /// contract: no contract flags, no `--check-config`, ready once spawned.
+    #[serde(default = "yes")]
+    pub module: bool,
+    #[serde(default)]
+    pub ready_timeout: Option<f64>,
+    #[serde(default)]
+    pub stop_signal: Option<StopSignal>,
+    #[serde(default)]
+    pub stop_timeout: Option<f64>,
+    #[serde(default)]
+    pub restart: Option<Restart>,
+    #[serde(default)]
+    pub required: Option<bool>,
+}
+
+fn yes() -> bool {
+    true
+}
+
+pub const DEFAULT_READY_TIMEOUT: f64 = 10.0;
+pub const DEFAULT_STOP_TIMEOUT: f64 = 5.0;
+
+/// A process with every setting resolved.
+#[derive(Debug, Clone)]
+pub struct Process {
+    pub name: String,
+    /// As written in the launch file (shown in LAUNCH_STATUS).
+    pub binary_name: String,
+    pub binary: PathBuf,
+    /// Absolute, lexically normalised.
+    pub config: Option<PathBuf>,
+    pub args: Vec<String>,
+    pub env: BTreeMap<String, String>,
+    /// Indices into [`Launch::processes`].
+    pub after: Vec<usize>,
+    pub hardware: bool,
+    pub module: bool,
+    pub ready_timeout: Duration,
+    pub stop_signal: StopSignal,
+    pub stop_timeout: Duration,
+    pub restart: Restart,
+    pub required: bool,
+}
+
+/// A validated launch file.
+#[derive(Debug, Clone)]
+pub struct Launch {
+    /// The path as given on the command line.
+    pub path: PathBuf,
+    /// Absolute folder of the launch file: config paths and LAUNCH_CONFIG keys are relative to it.
+    pub dir: PathBuf,
+    pub text: String,
+    pub name: String,
+    /// From the file, if it sets one (the command line and the environment come after).
+    pub lcm_url: Option<String>,
+    pub mode: Option<RunMode>,
+    pub processes: Vec<Process>,
+    /// Topological order, stable with respect to the file order.
+    pub start_order: Vec<usize>,
+    pub exit_when: Vec<ExitCondition>,
+}
+
+impl Launch {
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.processes.iter().position(|p| p.name == name)
+    }
+
+    pub fn has_condition(&self, pred: impl Fn(&ExitCondition) -> bool) -> bool {
+        self.exit_when.iter().any(pred)
+    }
+}
+
+/// Where to look for binaries without a `/`: beside the running executable, then `PATH`.
+#[derive(Debug, Clone)]
+pub struct BinarySearch {
+    pub beside: Option<PathBuf>,
+    pub path: Vec<PathBuf>,
+}
+
+impl BinarySearch {
+    /// From the running executable and `$PATH`.
+    pub fn from_env() -> Self {
+        BinarySearch {
+            beside: std::env::current_exe()
+                .ok()
+                .and_then(|e| e.parent().map(Path::to_path_buf)),
+            path: std::env::var_os("PATH")
+                .map(|p| std::env::split_paths(&p).collect())
+                .unwrap_or_default(),
+        }
+    }
+
+    /// A name with a `/` is a path relative to `dir`; otherwise the first executable of
+    /// that name beside the launcher, then on `PATH`.
+    pub fn resolve(&self, dir: &Path, binary: &str) -> Option<PathBuf> {
+        if binary.contains('/') {
+            let p = normalize(&dir.join(binary));
+            return is_executable(&p).then_some(p);
+        }
+        self.beside
+            .iter()
+            .chain(self.path.iter())
+            .map(|d| d.join(binary))
+            .find(|p| is_executable(p))
+    }
+}
+
+fn is_executable(p: &Path) -> bool {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::metadata(p).is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+}
+
+fn valid_name(name: &str) -> bool {
+    !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// Reads, parses and validates a launch file. Every error names the file, line and key.
+pub fn load(path: &Path, search: &BinarySearch) -> Result<Launch, Vec<ConfigError>> {
+    let (file, loaded): (LaunchFile, LoadedFile) =
+        dualarm_config::load(path).map_err(|e| vec![e])?;
+    validate(file, &loaded, path, search)
+}
+
+/// An error at `key`, an element of a list of strings: `dualarm_config`'s key locator does
+/// not find string elements, so the position falls back to the list (`list_key`).
+fn error_in_list(
+    v: &mut Validator<'_>,
+    loaded: &LoadedFile,
+    key: String,
+    list_key: &str,
+    message: String,
+) {
+    let pos = locate_key(&loaded.text, &key).or_else(|| locate_key(&loaded.text, list_key));
+    v.extend([ConfigError {
+        file: loaded.path.clone(),
+        line: pos.map(|p| p.0),
+        column: pos.map(|p| p.1),
+        key,
+        message,
+    }]);
+}
+
+fn positive_seconds(v: &mut Validator<'_>, key: &str, value: Option<f64>, default: f64) -> f64 {
+    match value {
+        Some(s) => {
+            v.positive(key, s);
+            s
+        }
+        None => default,
+    }
+}
+
+fn validate(
+    file: LaunchFile,
+    loaded: &LoadedFile,
+    path: &Path,
+    search: &BinarySearch,
+) -> Result<Launch, Vec<ConfigError>> {
+    let mut v = loaded.validator();
+    let dir = normalize(&absolute(path))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("/"));
+
+    v.check(valid_name(&file.name), "name", || {
+        format!("`{}` must be non-empty [A-Za-z0-9_-]+", file.name)
+    });
+    if let Some(url) = &file.lcm_url {
+        v.check(!url.trim().is_empty(), "lcm_url", || {
+            "must not be empty".into()
+        });
+    }
+    let d = &file.defaults;
+    let default_ready = positive_seconds(
+        &mut v,
+        "defaults.ready_timeout",
+        d.ready_timeout,
+        DEFAULT_READY_TIMEOUT,
+    );
+    let default_stop = positive_seconds(
+        &mut v,
+        "defaults.stop_timeout",
+        d.stop_timeout,
+        DEFAULT_STOP_TIMEOUT,
+    );
+    v.check(!file.processes.is_empty(), "processes", || {
+        "a launch needs at least one process".into()
+    });
+
+    let mut processes = Vec::with_capacity(file.processes.len());
+    for (i, p) in file.processes.iter().enumerate() {
+        let key = format!("processes[{i}]");
+        if !valid_name(&p.name) {
+            v.error(
+                format!("{key}.name"),
+                format!("`{}` must be non-empty [A-Za-z0-9_-]+", p.name),
+            );
+        }
+        if let Some(j) = file.processes[..i].iter().position(|o| o.name == p.name) {
+            v.error(
+                format!("{key}.name"),
+                format!("`{}` repeats processes[{j}]: names must be unique", p.name),
+            );
+        }
+        let binary = if p.binary.trim().is_empty() {
+            v.error(format!("{key}.binary"), "must not be empty");
+            PathBuf::new()
+        } else {
+            match search.resolve(&dir, &p.binary) {
+                Some(b) => b,
+                None => {
+                    let where_ = if p.binary.contains('/') {
+                        format!("no executable file {}", dir.join(&p.binary).display())
+                    } else {
+                        let beside = search
+                            .beside
+                            .as_ref()
+                            .map_or_else(String::new, |b| format!("{} nor ", b.display()));
+                        format!("not found in {beside}PATH")
+                    };
+                    v.error(format!("{key}.binary"), format!("`{}`: {where_}", p.binary));
+                    PathBuf::new()
+                }
+            }
+        };
+        let config = match &p.config {
+            Some(c) => {
+                let resolved = normalize(&dir.join(c));
+                if !resolved.is_file() {
+                    v.error(
+                        format!("{key}.config"),
+                        format!("`{c}`: no such file ({})", resolved.display()),
+                    );
+                }
+                Some(resolved)
+            }
+            None => {
+                if p.module {
+                    v.error(
+                        key.clone(),
+                        format!(
+                            "process `{}` needs `config` (a module takes --config; set \
+                             `module: false` for a plain program)",
+                            p.name
+                        ),
+                    );
+                }
+                None
+            }
+        };
+        for k in p.env.keys() {
+            v.check(
+                !k.is_empty() && !k.contains('='),
+                format!("{key}.env"),
+                || format!("`{k}` is not a valid environment variable name"),
+            );
+        }
+        let ready = positive_seconds(
+            &mut v,
+            &format!("{key}.ready_timeout"),
+            p.ready_timeout,
+            default_ready,
+        );
+        let stop = positive_seconds(
+            &mut v,
+            &format!("{key}.stop_timeout"),
+            p.stop_timeout,
+            default_stop,
+        );
+        let restart = p.restart.or(d.restart).unwrap_or(Restart::Never);
+        if p.hardware && restart != Restart::Never {
+            // A driver must never be restarted into motion without an operator.
+            let (k, why) = if p.restart.is_some() {
+                (format!("{key}.restart"), "")
+            } else {
+                (
+                    format!("{key}.hardware"),
+                    " (inherited from defaults.restart)",
+                )
+            };
+            v.error(
+                k,
+                format!(
+                    "process `{}` is hardware: restart must be Never, not {restart:?}{why}",
+                    p.name
+                ),
+            );
+        }
+        processes.push(Process {
+            name: p.name.clone(),
+            binary_name: p.binary.clone(),
+            binary,
+            config,
+            args: p.args.clone(),
+            env: p.env.clone(),
+            after: Vec::new(),
+            hardware: p.hardware,
+            module: p.module,
+            ready_timeout: Duration::from_secs_f64(if ready > 0.0 && ready.is_finite() {
+                ready
+            } else {
+                DEFAULT_READY_TIMEOUT
+            }),
+            stop_signal: p.stop_signal.or(d.stop_signal).unwrap_or(StopSignal::Term),
+            stop_timeout: Duration::from_secs_f64(if stop > 0.0 && stop.is_finite() {
+                stop
+            } else {
+                DEFAULT_STOP_TIMEOUT
+            }),
+            restart,
+            required: p.required.or(d.required).unwrap_or(true),
+        });
+    }
+
+    // `after` references, then cycles (only when every reference resolved).
+    let mut references_ok = true;
+    for (i, p) in file.processes.iter().enumerate() {
+        for (k, dep) in p.after.iter().enumerate() {
+            match file.processes.iter().position(|o| &o.name == dep) {
+                Some(j) => {
+                    if !processes[i].after.contains(&j) {
+                        processes[i].after.push(j);
+                    }
+                }
+                None => {
+                    references_ok = false;
+                    error_in_list(
+                        &mut v,
+                        loaded,
+                        format!("processes[{i}].after[{k}]"),
+                        &format!("processes[{i}].after"),
+                        format!("unknown process `{dep}`"),
+                    );
+                }
+            }
+        }
+    }
+    let mut start_order = Vec::new();
+    if references_ok {
+        match topological_order(&processes) {
+            Ok(order) => start_order = order,
+            Err(cycle) => {
+                let names: Vec<&str> = cycle.iter().map(|&i| processes[i].name.as_str()).collect();
+                v.error(
+                    format!("processes[{}].after", cycle[0]),
+                    format!("dependency cycle: {}", names.join(" → ")),
+                );
+            }
+        }
+    }
+
+    for (i, c) in file.exit_when.iter().enumerate() {
+        if let ExitCondition::Duration(s) | ExitCondition::SimTime(s) = c {
+            v.check(s.is_finite() && *s > 0.0, format!("exit_when[{i}]"), || {
+                format!("{c:?}: the time limit must be > 0 s")
+            });
+        }
+    }
+
+    let errors = v.into_errors();
+    if !errors.is_empty() {
+        return Err(errors);
+    }
+    Ok(Launch {
+        path: path.to_path_buf(),
+        dir,
+        text: loaded.text.clone(),
+        name: file.name,
+        lcm_url: file.lcm_url,
+        mode: file.mode.map(RunMode::from),
+        processes,
+        start_order,
+        exit_when: file.exit_when,
+    })
+}
+
+/// Kahn's algorithm taking the lowest file index among the ready processes each step, so
+/// independent processes keep their file order. `Err` holds one cycle (first node repeated
+/// at the end).
+fn topological_order(processes: &[Process]) -> Result<Vec<usize>, Vec<usize>> {
+    let n = processes.len();
+    let mut placed = vec![false; n];
+    let mut order = Vec::with_capacity(n);
+    while order.len() < n {
+        let next = (0..n).find(|&i| !placed[i] && processes[i].after.iter().all(|&d| placed[d]));
+        match next {
+            Some(i) => {
+                placed[i] = true;
+                order.push(i);
+            }
+            None => return Err(find_cycle(processes, &placed)),
+        }
+    }
+    Ok(order)
+}
+
+/// Follows unplaced dependencies from the first unplaced process until one repeats.
+fn find_cycle(processes: &[Process], placed: &[bool]) -> Vec<usize> {
+    let start = placed.iter().position(|p| !p).unwrap_or(0);
+    let mut path = vec![start];
+    let mut current = start;
+    loop {
+        let Some(&next) = processes[current].after.iter().find(|&&d| !placed[d]) else {
+            return path;
+        };
+        if let Some(pos) = path.iter().position(|&p| p == next) {
+            let mut cycle = path[pos..].to_vec();
+            cycle.push(next);
+            return cycle;
+        }
+        path.push(next);
+        current = next;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn search_in(dir: &Path) -> BinarySearch {
+        BinarySearch {
+            beside: Some(dir.to_path_buf()),
+            path: Vec::new(),
+        }
+    }
+
+    fn setup(text: &str) -> (tempfile::TempDir, PathBuf) {
+        let dir = tempfile::tempdir().unwrap();
+        let bin = dir.path().join("mod");
+        std::fs::write(&bin, "#!/bin/sh\nexit 0\n").unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&bin, std::fs::Permissions::from_mode(0o755)).unwrap();
+        std::fs::write(dir.path().join("c.ron"), "()").unwrap();
+        let launch = dir.path().join("l.ron");
+        std::fs::write(&launch, text).unwrap();
+        (dir, launch)
+    }
+
+    fn entry(name: &str, after: &str) -> String {
+        format!("(name: \"{name}\", binary: \"mod\", config: \"c.ron\", after: [{after}]),\n")
+    }
+
+    #[test]
+    fn order_is_topological_and_stable() {
+        let text = format!(
+            "(name: \"t\", processes: [\n{}{}{}{}])",
+            entry("c", "\"b\""),
+            entry("a", ""),
+            entry("b", "\"a\""),
+            entry("d", "")
+        );
+        let (dir, path) = setup(&text);
+        let l = load(&path, &search_in(dir.path())).unwrap();
+        let names: Vec<&str> = l
+            .start_order
+            .iter()
+            .map(|&i| l.processes[i].name.as_str())
+            .collect();
+        assert_eq!(names, ["a", "b", "c", "d"]);
+        assert_eq!(
+            l.processes[0].config.as_deref(),
+            Some(&*dir.path().join("c.ron"))
+        );
+        assert_eq!(l.processes[0].restart, Restart::Never);
+        assert!(l.processes[0].required);
+        assert_eq!(l.processes[0].ready_timeout, Duration::from_secs(10));
+    }
+
+    #[test]
+    fn a_cycle_is_named_with_its_members() {
+        let text = format!(
+            "(name: \"t\", processes: [\n{}{}{}])",
+            entry("a", "\"c\""),
+            entry("b", "\"a\""),
+            entry("c", "\"b\"")
+        );
+        let (dir, path) = setup(&text);
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        assert_eq!(errs.len(), 1, "{errs:?}");
+        let e = errs[0].to_string();
+        assert!(e.contains("dependency cycle: a → c → b → a"), "{e}");
+        assert_eq!(errs[0].line, Some(2), "{e}");
+    }
+
+    #[test]
+    fn defaults_apply_and_overrides_win() {
+        let text = "(name: \"t\", defaults: (ready_timeout: 2.5, restart: OnFailure(max: 3), \
+                    required: false, stop_signal: SIGINT),\n processes: [\n\
+                    (name: \"a\", binary: \"mod\", config: \"c.ron\"),\n\
+                    (name: \"b\", binary: \"mod\", config: \"c.ron\", restart: Never, required: true, \
+                    stop_timeout: 0.5),\n])";
+        let (dir, path) = setup(text);
+        let l = load(&path, &search_in(dir.path())).unwrap();
+        let (a, b) = (&l.processes[0], &l.processes[1]);
+        assert_eq!(a.ready_timeout, Duration::from_secs_f64(2.5));
+        assert_eq!(a.restart, Restart::OnFailure { max: 3 });
+        assert!(!a.required);
+        assert_eq!(a.stop_signal, StopSignal::Int);
+        assert_eq!(b.restart, Restart::Never);
+        assert!(b.required);
+        assert_eq!(b.stop_timeout, Duration::from_millis(500));
+    }
+
+    #[test]
+    fn hardware_inheriting_a_restart_is_located_at_hardware() {
+        let text = "(name: \"t\", defaults: (restart: OnFailure(max: 1)),\n processes: [\n\
+                    (name: \"arm\", binary: \"mod\", config: \"c.ron\",\n hardware: true),\n])";
+        let (dir, path) = setup(text);
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        assert_eq!(errs[0].key, "processes[0].hardware");
+        assert_eq!(errs[0].line, Some(4));
+        assert!(errs[0].message.contains("inherited"), "{}", errs[0]);
+    }
+
+    #[test]
+    fn several_errors_are_all_reported() {
+        let text = "(name: \"bad name\", processes: [\n\
+                    (name: \"a\", binary: \"nope\", config: \"missing.ron\", ready_timeout: 0),\n\
+                    (name: \"a\", binary: \"mod\", module: false),\n],\n exit_when: [Duration(-1)])";
+        let (dir, path) = setup(text);
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        let keys: Vec<&str> = errs.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "name",
+                "processes[0].binary",
+                "processes[0].config",
+                "processes[0].ready_timeout",
+                "processes[1].name",
+                "exit_when[0]"
+            ],
+            "{errs:#?}"
+        );
+    }
+
+    #[test]
+    fn a_binary_with_a_slash_is_relative_to_the_launch_file() {
+        let text = "(name: \"t\", processes: [(name: \"s\", binary: \"./mod\", module: false)])";
+        let (dir, path) = setup(text);
+        let l = load(
+            &path,
+            &BinarySearch {
+                beside: None,
+                path: Vec::new(),
+            },
+        )
+        .unwrap();
+        assert_eq!(l.processes[0].binary, dir.path().join("mod"));
+        assert!(l.processes[0].config.is_none());
+    }
+}

@@ -1,0 +1,236 @@
+//! `dualarm launch`: validate the launch file, check every module's config, then run the
+//! processes under the [`supervisor`] and print the summary.
+//!
+//! Layout: [`file`] (the RON format and its validation), [`check`] (`--check-config` of
+//! every module, the config files for LAUNCH_CONFIG), [`spawn`] (one child: command line,
+//! process group, parent-death signal, output reader), [`signals`] (the launcher's
+//! signalfd), [`supervisor`] (the run loop).
+
+pub mod check;
+pub mod file;
+pub mod signals;
+pub mod spawn;
+pub mod supervisor;
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context as _;
+use module_kit::RunMode;
+
+use crate::console::Console;
+use crate::exit_codes;
+use crate::launch::check::{CheckFailure, check_modules, config_files};
+use crate::launch::file::{BinarySearch, Launch};
+use crate::launch::signals::SignalFd;
+use crate::launch::spawn::RunEnv;
+use crate::launch::supervisor::{RunSetup, Supervisor};
+use crate::paths::relative_to;
+use crate::summary::render;
+
+/// `dualarm launch` as parsed from the command line.
+#[derive(Debug, Clone)]
+pub struct LaunchOptions {
+    pub file: PathBuf,
+    /// Validate and check the module configs only.
+    pub check: bool,
+    pub lcm_url: Option<String>,
+    pub mode: Option<RunMode>,
+    pub record: Option<PathBuf>,
+    pub quiet: bool,
+    /// Parent of the per-run log folders.
+    pub log_dir: PathBuf,
+}
+
+/// `--lcm-url`, else the file's, else `$LCM_DEFAULT_URL`, else liblcm's default.
+fn lcm_url(opts: &LaunchOptions, launch: &Launch) -> String {
+    opts.lcm_url
+        .clone()
+        .or_else(|| launch.lcm_url.clone())
+        .or_else(|| {
+            std::env::var("LCM_DEFAULT_URL")
+                .ok()
+                .filter(|u| !u.is_empty())
+        })
+        .unwrap_or_else(|| lcm::DEFAULT_URL.to_string())
+}
+
+/// `--mode`, else the file's, else `$DUALARM_MODE`, else lockstep.
+fn mode(opts: &LaunchOptions, launch: &Launch) -> RunMode {
+    opts.mode.or(launch.mode).unwrap_or_else(|| {
+        match std::env::var("DUALARM_MODE").ok().as_deref() {
+            Some("realtime") => RunMode::Realtime,
+            _ => RunMode::Lockstep,
+        }
+    })
+}
+
+fn print_check_failures(failures: &[CheckFailure]) {
+    for f in failures {
+        eprintln!("error: {f}");
+    }
+    eprintln!(
+        "error: {} module config(s) invalid: nothing was started",
+        failures.len()
+    );
+}
+
+/// Runs `dualarm launch` (or `--check`); returns the exit code.
+pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
+    let launch = match file::load(&opts.file, &BinarySearch::from_env()) {
+        Ok(l) => l,
+        Err(errors) => {
+            for e in &errors {
+                eprintln!("error: {e}");
+            }
+            return Ok(exit_codes::INVALID);
+        }
+    };
+    let env = RunEnv {
+        lcm_url: lcm_url(opts, &launch),
+        mode: mode(opts, &launch),
+    };
+    if opts.check {
+        return check_only(&launch, &env);
+    }
+    // Before any thread exists (check threads, liblcm's, readers, the recorder).
+    let signals = SignalFd::install()?;
+    let files = match check_modules(&launch, &env) {
+        Ok(f) => f,
+        Err(failures) => {
+            print_check_failures(&failures);
+            return Ok(exit_codes::INVALID);
+        }
+    };
+    if let Some(sig) = signals.stop_signal() {
+        eprintln!(
+            "interrupted by {} during the config checks: nothing was started",
+            crate::summary::signal_name(sig)
+        );
+        return Ok(128 + sig);
+    }
+    let files = config_files(&launch, &files).context("reading the config files")?;
+    let run_dir = create_run_dir(&opts.log_dir, &launch.name)?;
+    let console = Console::global();
+    let width = launch
+        .processes
+        .iter()
+        .map(|p| p.name.len())
+        .max()
+        .unwrap_or(0);
+    console.configure(opts.quiet, width);
+    console.set_log(File::create(run_dir.join("launcher.log")).ok());
+    console.line(&format!(
+        "[dualarm] {}: {} processes on {} ({}), logs in {}",
+        launch.name,
+        launch.processes.len(),
+        env.lcm_url,
+        env.mode.as_str(),
+        run_dir.display()
+    ));
+    let setup = RunSetup {
+        env,
+        run_dir: run_dir.clone(),
+        record: opts.record.clone(),
+        quiet: opts.quiet,
+        files,
+        // The robot description's limits are not readable by the launcher yet: the
+        // summary reports the largest speed without its limit.
+        speed_limits: None,
+    };
+    let summary = Supervisor::new(&launch, setup, &signals)?.run()?;
+    let text = render(&summary);
+    console.line(text.trim_end());
+    let _ = std::fs::write(run_dir.join("summary.txt"), &text);
+    console.set_log(None);
+    Ok(summary.exit_code)
+}
+
+fn check_only(launch: &Launch, env: &RunEnv) -> anyhow::Result<i32> {
+    let files = match check_modules(launch, env) {
+        Ok(f) => f,
+        Err(failures) => {
+            print_check_failures(&failures);
+            return Ok(exit_codes::INVALID);
+        }
+    };
+    let order: Vec<&str> = launch
+        .start_order
+        .iter()
+        .map(|&i| launch.processes[i].name.as_str())
+        .collect();
+    println!(
+        "{}: valid: {} processes, start order {}; LCM {} ({})",
+        launch.path.display(),
+        launch.processes.len(),
+        order.join(" → "),
+        env.lcm_url,
+        env.mode.as_str()
+    );
+    for (i, p) in launch.processes.iter().enumerate() {
+        let after: Vec<&str> = p
+            .after
+            .iter()
+            .map(|&d| launch.processes[d].name.as_str())
+            .collect();
+        println!(
+            "  {:<16} {}{}{}",
+            p.name,
+            p.binary.display(),
+            if after.is_empty() {
+                String::new()
+            } else {
+                format!(" (after {})", after.join(", "))
+            },
+            if p.module { "" } else { " [plain program]" }
+        );
+        for f in &files[i] {
+            println!("      reads {}", relative_to(f, &launch.dir).display());
+        }
+    }
+    Ok(exit_codes::SUCCESS)
+}
+
+/// `YYYYmmdd-HHMMSS` in local time.
+fn local_stamp() -> String {
+    // SAFETY: time and localtime_r on stack values.
+    unsafe {
+        let t = libc::time(std::ptr::null_mut());
+        let mut tm: libc::tm = std::mem::zeroed();
+        libc::localtime_r(&t, &mut tm);
+        format!(
+            "{:04}{:02}{:02}-{:02}{:02}{:02}",
+            tm.tm_year + 1900,
+            tm.tm_mon + 1,
+            tm.tm_mday,
+            tm.tm_hour,
+            tm.tm_min,
+            tm.tm_sec
+        )
+    }
+}
+
+/// `<log_dir>/<stamp>-<name>`, with `-2`, `-3`, ... when two runs start in one second.
+fn create_run_dir(log_dir: &Path, name: &str) -> anyhow::Result<PathBuf> {
+    std::fs::create_dir_all(log_dir)
+        .with_context(|| format!("creating the log folder {}", log_dir.display()))?;
+    let base = format!("{}-{name}", local_stamp());
+    for n in 1..1000 {
+        let dir = if n == 1 {
+            log_dir.join(&base)
+        } else {
+            log_dir.join(format!("{base}-{n}"))
+        };
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => {
+                return Err(e).with_context(|| format!("creating {}", dir.display()));
+            }
+        }
+    }
+    anyhow::bail!(
+        "{}: 999 run folders named {base}-* already",
+        log_dir.display()
+    )
+}
