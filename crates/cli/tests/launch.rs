@@ -1,0 +1,1206 @@
+//! `dualarm launch` and the operator commands as separate processes over `udpm://`, one
+//! port per test: validation, config checks, start order, readiness, LAUNCH_STATUS and
+//! LAUNCH_CONFIG, recording, exit conditions, restarts, stop order, SIGKILL escalation,
+//! `dualarm stop|hold|resume|status`, Ctrl-C.
+//!
+//! The tests start processes, so they take a file lock and run one at a time (nextest runs
+//! each test in its own process; a Mutex would not serialise them). Every launcher runs in
+//! a guard that kills it and its children on failure.
+
+use std::cell::RefCell;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::os::fd::AsRawFd;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::rc::Rc;
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU16, Ordering};
+use std::time::{Duration, Instant};
+
+use lcm::{EventLog, Lcm, Message};
+use lcmtypes::dualarm::{
+    ArmStatus, LaunchConfig, LaunchStatus, ModuleStatus, PlannerStatus, ProcessStatus,
+};
+
+// ---------------------------------------------------------------------------------------
+// Harness
+
+/// Holds an exclusive lock on a file shared by every test process of this binary.
+struct Serial(#[allow(dead_code)] File);
+
+fn serial() -> Serial {
+    let path = Path::new(env!("CARGO_TARGET_TMPDIR")).join("dualarm-cli-launch-tests.lock");
+    let f = File::create(&path).unwrap();
+    // SAFETY: flock on an open file; blocks until the other test releases it.
+    assert_eq!(unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX) }, 0);
+    Serial(f)
+}
+
+fn unique_url() -> String {
+    static NEXT: AtomicU16 = AtomicU16::new(0);
+    let port =
+        33000 + (std::process::id() % 1500) as u16 * 10 + NEXT.fetch_add(1, Ordering::Relaxed) % 10;
+    format!("udpm://239.255.76.67:{port}?ttl=0")
+}
+
+fn dualarm() -> &'static str {
+    env!("CARGO_BIN_EXE_dualarm")
+}
+
+/// `dualarm-relay` beside `dualarm` (where the launcher looks). A workspace build has it;
+/// `cargo test -p dualarm-cli` alone does not build other packages' binaries, so build it.
+fn ensure_relay() {
+    static BUILT: OnceLock<()> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let relay = Path::new(dualarm()).with_file_name("dualarm-relay");
+        if relay.exists() {
+            return;
+        }
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.args(["build", "-p", "module-kit", "--bin", "dualarm-relay"])
+            .current_dir(env!("CARGO_MANIFEST_DIR"));
+        if relay.parent().is_some_and(|d| d.ends_with("release")) {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().unwrap();
+        assert!(status.success() && relay.exists(), "building dualarm-relay");
+    });
+}
+
+/// A test folder with files and the bus URL of the test.
+struct Fixture {
+    dir: tempfile::TempDir,
+    url: String,
+}
+
+impl Fixture {
+    fn new() -> Fixture {
+        ensure_relay();
+        Fixture {
+            dir: tempfile::tempdir().unwrap(),
+            url: unique_url(),
+        }
+    }
+
+    fn path(&self, name: &str) -> PathBuf {
+        self.dir.path().join(name)
+    }
+
+    fn write(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.path(name);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    fn script(&self, name: &str, body: &str) -> PathBuf {
+        use std::os::unix::fs::PermissionsExt;
+        let p = self.write(name, &format!("#!/bin/sh\n{body}\n"));
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o755)).unwrap();
+        p
+    }
+
+    /// `dualarm <args>` to completion (operator commands, --check).
+    fn dualarm(&self, args: &[&str]) -> Output {
+        Command::new(dualarm())
+            .args(args)
+            .current_dir(self.dir.path())
+            .env_remove("RUST_LOG")
+            .output()
+            .unwrap()
+    }
+
+    fn check(&self, launch: &Path) -> (i32, String, String) {
+        let out = self.dualarm(&["launch", "--check", launch.to_str().unwrap()]);
+        (
+            out.status.code().unwrap(),
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    }
+
+    /// Starts `dualarm launch FILE --log-dir runs <extra>` in the background.
+    fn launch(&self, launch: &Path, extra: &[&str]) -> Launcher {
+        let stdout = self.path("launcher.stdout");
+        let stderr = self.path("launcher.stderr");
+        let child = Command::new(dualarm())
+            .arg("launch")
+            .arg(launch)
+            .args(["--log-dir", "runs"])
+            .args(extra)
+            .current_dir(self.dir.path())
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(File::create(&stdout).unwrap())
+            .stderr(File::create(&stderr).unwrap())
+            .process_group(0)
+            .spawn()
+            .unwrap();
+        Launcher {
+            child,
+            stdout,
+            stderr,
+            code: None,
+        }
+    }
+}
+
+/// A running launcher. Drop kills it and everything it started.
+struct Launcher {
+    child: Child,
+    stdout: PathBuf,
+    stderr: PathBuf,
+    code: Option<i32>,
+}
+
+impl Launcher {
+    fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// Waits for the launcher's exit while handling the bus.
+    fn wait(&mut self, bus: &Bus, within: Duration) -> i32 {
+        let end = Instant::now() + within;
+        while Instant::now() < end {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                bus.pump(Duration::from_millis(100));
+                let code = status.code().expect("the launcher exits, it is not killed");
+                self.code = Some(code);
+                return code;
+            }
+            bus.pump(Duration::from_millis(20));
+        }
+        panic!(
+            "the launcher did not exit within {within:?}\nstdout:\n{}\nstderr:\n{}",
+            self.stdout(),
+            self.stderr()
+        );
+    }
+
+    fn stdout(&self) -> String {
+        std::fs::read_to_string(&self.stdout).unwrap_or_default()
+    }
+
+    fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.stderr).unwrap_or_default()
+    }
+
+    fn output(&self) -> String {
+        format!(
+            "--- stdout\n{}\n--- stderr\n{}",
+            self.stdout(),
+            self.stderr()
+        )
+    }
+
+    fn signal(&self, sig: i32) {
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(self.pid(), sig) };
+    }
+}
+
+/// Processes whose parent is `pid` (from /proc).
+fn children_of(pid: i32) -> Vec<i32> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(child) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid ...: comm may hold spaces, so split after the last ')'.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<i32>().ok());
+        if ppid == Some(pid) {
+            out.push(child);
+        }
+    }
+    out
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if self.code.is_some() {
+            return;
+        }
+        // Children first (each in its own process group), then the launcher.
+        for c in children_of(self.pid()) {
+            // SAFETY: kill(2) on process groups the launcher created.
+            unsafe { libc::kill(-c, libc::SIGKILL) };
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// The test's view of the bus: every MODULE_STATUS, LAUNCH_STATUS and LAUNCH_CONFIG.
+struct Bus {
+    lcm: Lcm,
+    modules: Rc<RefCell<Vec<ModuleStatus>>>,
+    launches: Rc<RefCell<Vec<LaunchStatus>>>,
+    configs: Rc<RefCell<Vec<LaunchConfig>>>,
+    _subs: Vec<lcm::Subscription>,
+}
+
+impl Bus {
+    fn new(url: &str) -> Bus {
+        let lcm = Lcm::new(Some(url)).unwrap();
+        let modules = Rc::new(RefCell::new(Vec::new()));
+        let launches = Rc::new(RefCell::new(Vec::new()));
+        let configs = Rc::new(RefCell::new(Vec::new()));
+        let (m, l, c) = (modules.clone(), launches.clone(), configs.clone());
+        let subs = vec![
+            lcm.subscribe("MODULE_STATUS", move |_: &str, s: ModuleStatus| {
+                m.borrow_mut().push(s)
+            })
+            .unwrap(),
+            lcm.subscribe("LAUNCH_STATUS", move |_: &str, s: LaunchStatus| {
+                l.borrow_mut().push(s)
+            })
+            .unwrap(),
+            lcm.subscribe("LAUNCH_CONFIG", move |_: &str, s: LaunchConfig| {
+                c.borrow_mut().push(s)
+            })
+            .unwrap(),
+        ];
+        for s in &subs {
+            s.set_queue_capacity(0).unwrap();
+        }
+        Bus {
+            lcm,
+            modules,
+            launches,
+            configs,
+            _subs: subs,
+        }
+    }
+
+    fn pump(&self, d: Duration) {
+        let end = Instant::now() + d;
+        while Instant::now() < end {
+            self.lcm.handle_timeout(end - Instant::now()).unwrap();
+        }
+    }
+
+    /// Handles messages until `done` holds (true) or `within` passes (false).
+    fn wait_for(&self, within: Duration, mut done: impl FnMut(&Bus) -> bool) -> bool {
+        let end = Instant::now() + within;
+        loop {
+            if done(self) {
+                return true;
+            }
+            if Instant::now() >= end {
+                return false;
+            }
+            self.lcm.handle_timeout(Duration::from_millis(20)).unwrap();
+        }
+    }
+
+    /// Module names in the order their first status with `state` arrived.
+    fn order_of(&self, state: i8) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for s in self.modules.borrow().iter() {
+            if s.state == state && !out.contains(&s.name) {
+                out.push(s.name.clone());
+            }
+        }
+        out
+    }
+
+    fn latest_launch(&self) -> Option<LaunchStatus> {
+        self.launches.borrow().last().cloned()
+    }
+
+    fn all_running(&self, n: usize) -> bool {
+        self.latest_launch().is_some_and(|l| {
+            l.state == LaunchStatus::STATE_RUNNING
+                && l.processes.len() == n
+                && l.processes
+                    .iter()
+                    .all(|p| p.state == ProcessStatus::STATE_RUNNING)
+        })
+    }
+
+    fn process(&self, name: &str) -> Option<ProcessStatus> {
+        self.latest_launch()?
+            .processes
+            .into_iter()
+            .find(|p| p.name == name)
+    }
+
+    /// The last status of every module (name → state).
+    fn final_states(&self) -> BTreeMap<String, i8> {
+        self.modules
+            .borrow()
+            .iter()
+            .map(|s| (s.name.clone(), s.state))
+            .collect()
+    }
+}
+
+const RELAY: &str = "dualarm-relay";
+const TEST_MODULE: &str = "dualarm-test-module";
+
+fn relay_config(from: &str, to: &str) -> String {
+    format!("(routes: [(from: \"{from}\", to: \"{to}\")])\n")
+}
+
+/// A launch file: `processes` are RON entries, `extra` more top-level fields.
+fn launch_text(name: &str, url: &str, processes: &[String], extra: &str) -> String {
+    format!(
+        "(\n    name: \"{name}\",\n    lcm_url: \"{url}\",\n    defaults: (ready_timeout: 10.0, stop_timeout: 3.0),\n    processes: [\n{}    ],\n{extra})\n",
+        processes
+            .iter()
+            .map(|p| format!("        {p},\n"))
+            .collect::<String>()
+    )
+}
+
+fn entry(name: &str, binary: &str, config: &str, more: &str) -> String {
+    format!("(name: \"{name}\", binary: \"{binary}\", config: \"{config}\"{more})")
+}
+
+/// The three relays a → b → c (PING → A1 → B1 → C1), configs in `config/`, launch in `launch/`.
+fn three_relays(f: &Fixture, extra: &str) -> PathBuf {
+    f.write("config/a.ron", &relay_config("PING", "A1"));
+    f.write("config/b.ron", &relay_config("A1", "B1"));
+    f.write("config/c.ron", &relay_config("B1", "C1"));
+    // File order differs from the dependency order on purpose.
+    let procs = [
+        entry("c", RELAY, "../config/c.ron", ", after: [\"b\"]"),
+        entry("a", RELAY, "../config/a.ron", ""),
+        entry("b", RELAY, "../config/b.ron", ", after: [\"a\"]"),
+    ];
+    f.write(
+        "launch/relays.ron",
+        &launch_text("relays", &f.url, &procs, extra),
+    )
+}
+
+// ---------------------------------------------------------------------------------------
+// --check
+
+#[test]
+fn check_accepts_a_valid_file_and_lists_what_each_module_reads() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    let (code, out, err) = f.check(&launch);
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert!(
+        out.contains("valid: 3 processes, start order a → b → c"),
+        "{out}"
+    );
+    assert!(out.contains("reads ../config/c.ron"), "{out}");
+    assert!(!f.path("runs").exists(), "--check creates no run folder");
+}
+
+#[test]
+fn check_names_file_line_and_key_of_each_launch_file_error() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.write("c.ron", &relay_config("A", "B"));
+    let ok = |name: &str| entry(name, RELAY, "c.ron", "");
+    let cases: Vec<(&str, String, &str, &str)> = vec![
+        (
+            "unknown key",
+            launch_text(
+                "t",
+                &f.url,
+                &[ok("a"), entry("b", RELAY, "c.ron", ", aftr: [\"a\"]")],
+                "",
+            ),
+            ":7:",
+            "aftr",
+        ),
+        (
+            "unknown after",
+            launch_text(
+                "t",
+                &f.url,
+                &[ok("a"), entry("b", RELAY, "c.ron", ", after: [\"x\"]")],
+                "",
+            ),
+            ":7:",
+            "key `processes[1].after[0]`: unknown process `x`",
+        ),
+        (
+            "cycle",
+            launch_text(
+                "t",
+                &f.url,
+                &[
+                    entry("a", RELAY, "c.ron", ", after: [\"b\"]"),
+                    entry("b", RELAY, "c.ron", ", after: [\"a\"]"),
+                ],
+                "",
+            ),
+            ":6:",
+            "dependency cycle: a → b → a",
+        ),
+        (
+            "missing binary",
+            launch_text(
+                "t",
+                &f.url,
+                &[ok("a"), entry("b", "dualarm-no-such-module", "c.ron", "")],
+                "",
+            ),
+            ":7:",
+            "key `processes[1].binary`: `dualarm-no-such-module`: not found",
+        ),
+        (
+            "hardware with restart",
+            launch_text(
+                "t",
+                &f.url,
+                &[
+                    ok("a"),
+                    entry(
+                        "arm",
+                        RELAY,
+                        "c.ron",
+                        ", hardware: true, restart: OnFailure(max: 2)",
+                    ),
+                ],
+                "",
+            ),
+            ":7:",
+            "key `processes[1].restart`: process `arm` is hardware: restart must be Never",
+        ),
+        (
+            "missing config",
+            launch_text("t", &f.url, &[entry("a", RELAY, "nope.ron", "")], ""),
+            ":6:",
+            "key `processes[0].config`: `nope.ron`: no such file",
+        ),
+        (
+            "non-positive timeout",
+            launch_text(
+                "t",
+                &f.url,
+                &[entry("a", RELAY, "c.ron", ", stop_timeout: 0")],
+                "",
+            ),
+            ":6:",
+            "key `processes[0].stop_timeout`: must be > 0",
+        ),
+    ];
+    for (what, text, line, message) in cases {
+        let launch = f.write("bad.ron", &text);
+        let (code, out, err) = f.check(&launch);
+        assert_eq!(code, 2, "{what}: {out}\n{err}");
+        let at = format!("{}{line}", launch.display());
+        assert!(
+            err.contains(&at) && err.contains(message),
+            "{what}: want {at:?} and {message:?} in:\n{err}\n{text}"
+        );
+    }
+}
+
+#[test]
+fn a_bad_module_config_fails_before_anything_starts() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    // b's config has a typo: relay's own --check-config names file, line and key.
+    let bad = f.write(
+        "config/b.ron",
+        "(\n    routes: [(from: \"A1\", to: \"B1\")],\n    queue_capacty: 10,\n)\n",
+    );
+    let (code, _, err) = f.check(&launch);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("process `b`: config check failed (exit 2)"),
+        "{err}"
+    );
+    assert!(
+        err.contains(&format!("{}:3:", bad.display())) && err.contains("queue_capacty"),
+        "{err}"
+    );
+
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    let code = l.wait(&bus, Duration::from_secs(20));
+    assert_eq!(code, 2, "{}", l.output());
+    let stderr = l.stderr();
+    assert!(stderr.contains("queue_capacty"), "{stderr}");
+    assert!(stderr.contains("nothing was started"), "{stderr}");
+    bus.pump(Duration::from_millis(200));
+    assert!(
+        bus.modules.borrow().is_empty(),
+        "no module may start: {:?}",
+        bus.modules.borrow()
+    );
+    assert!(bus.launches.borrow().is_empty());
+    assert!(
+        !f.path("runs").exists(),
+        "no run folder for a launch that never started"
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// A full run of relays
+
+#[test]
+fn relays_start_in_order_publish_status_and_config_record_and_stop_in_reverse() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "    exit_when: [Duration(1.5)],\n");
+    let bus = Bus::new(&f.url);
+    let pongs = Rc::new(RefCell::new(0u32));
+    let p = pongs.clone();
+    let _pong = bus
+        .lcm
+        .subscribe_raw("C1", move |_| *p.borrow_mut() += 1)
+        .unwrap();
+    let t0 = Instant::now();
+    let mut l = f.launch(&launch, &["--record", "run.lcmlog"]);
+
+    assert!(
+        bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)),
+        "never all Running\n{}",
+        l.output()
+    );
+    let ready = t0.elapsed();
+    eprintln!("launch to all Running (3 relays, incl. config checks): {ready:?}");
+
+    // Start order: a, b, c; each dependent starts only after its dependency is Running.
+    assert_eq!(bus.order_of(ModuleStatus::STATE_STARTING), ["a", "b", "c"]);
+    {
+        let statuses = bus.modules.borrow();
+        let index = |name: &str, state: i8| {
+            statuses
+                .iter()
+                .position(|s| s.name == name && s.state == state)
+                .unwrap()
+        };
+        assert!(index("a", ModuleStatus::STATE_RUNNING) < index("b", ModuleStatus::STATE_STARTING));
+        assert!(index("b", ModuleStatus::STATE_RUNNING) < index("c", ModuleStatus::STATE_STARTING));
+    }
+
+    // LAUNCH_STATUS: every process, its binary and pid; the pid is the module's.
+    let status = bus.latest_launch().unwrap();
+    assert_eq!(status.launch_name, "relays");
+    assert_eq!(status.pid, l.pid());
+    assert!(status.run_dir.starts_with("runs/"), "{}", status.run_dir);
+    let names: Vec<&str> = status.processes.iter().map(|p| p.name.as_str()).collect();
+    assert_eq!(names, ["c", "a", "b"], "file order");
+    for p in &status.processes {
+        assert_eq!(p.binary, RELAY);
+        assert!(
+            p.pid > 0 && p.required && p.restarts == 0 && p.exit_code == -1,
+            "{p:?}"
+        );
+        let module_pid = bus
+            .modules
+            .borrow()
+            .iter()
+            .find(|s| s.name == p.name)
+            .unwrap()
+            .pid;
+        assert_eq!(module_pid, p.pid);
+    }
+
+    // The graph works: PING → a → b → c → C1.
+    assert!(bus.wait_for(Duration::from_secs(5), |b| {
+        b.lcm.publish_raw("PING", b"x").unwrap();
+        b.lcm.handle_timeout(Duration::from_millis(50)).unwrap();
+        *pongs.borrow() > 0
+    }));
+
+    // LAUNCH_CONFIG: the launch text and each config, keyed relative to the launch folder.
+    assert!(bus.wait_for(Duration::from_secs(3), |b| !b.configs.borrow().is_empty()));
+    let config = bus.configs.borrow().last().cloned().unwrap();
+    assert_eq!(
+        config.launch_text,
+        std::fs::read_to_string(&launch).unwrap()
+    );
+    assert_eq!(config.lcm_url, f.url);
+    let files: BTreeMap<String, String> = config
+        .files
+        .iter()
+        .map(|c| (c.path.clone(), c.text.clone()))
+        .collect();
+    assert_eq!(files.len(), 3, "{files:?}");
+    for (key, from, to) in [("a", "PING", "A1"), ("b", "A1", "B1"), ("c", "B1", "C1")] {
+        assert_eq!(
+            files[&format!("../config/{key}.ron")],
+            relay_config(from, to)
+        );
+    }
+
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(code, 0, "{}", l.output());
+    assert!(
+        t0.elapsed() >= Duration::from_millis(1500),
+        "Duration(1.5) counts from all Running"
+    );
+
+    // Stop in reverse start order, each exit 0.
+    assert_eq!(bus.order_of(ModuleStatus::STATE_STOPPING), ["c", "b", "a"]);
+    let last = bus.latest_launch().unwrap();
+    assert_eq!(last.state, LaunchStatus::STATE_FINISHED);
+    assert_eq!(last.stop_reason, "time limit of 1.5 s reached");
+    for p in &last.processes {
+        assert_eq!(
+            (p.state, p.exit_code),
+            (ProcessStatus::STATE_EXITED, 0),
+            "{p:?}"
+        );
+    }
+
+    // Summary and logs.
+    let out = l.stdout();
+    assert!(
+        out.contains("== relays: success (exit 0): time limit of 1.5 s reached"),
+        "{out}"
+    );
+    let run_dir = f.path(&last.run_dir);
+    for name in ["a", "b", "c"] {
+        let log = std::fs::read_to_string(run_dir.join(format!("{name}.log"))).unwrap();
+        assert!(log.contains(&format!("module{{name={name}}}")), "{log}");
+        assert!(
+            l.stderr().contains(&format!("[{name}]")),
+            "child lines are prefixed on the terminal"
+        );
+    }
+    assert!(
+        std::fs::read_to_string(run_dir.join("summary.txt"))
+            .unwrap()
+            .contains("== relays")
+    );
+
+    // The recording reads back and has what the bus had.
+    let log_path = f.path("run.lcmlog");
+    let events: Vec<lcm::Event> = EventLog::open(&log_path).unwrap().collect();
+    let count = |channel: &str| events.iter().filter(|e| e.channel == channel).count();
+    assert!(
+        count("MODULE_STATUS") >= 9,
+        "Starting/Running/Stopping/Stopped of 3"
+    );
+    assert!(count("LAUNCH_CONFIG") >= 1 && count("PING") >= 1 && count("C1") >= 1);
+    let finished = events
+        .iter()
+        .filter(|e| e.channel == "LAUNCH_STATUS")
+        .filter_map(|e| LaunchStatus::decode(&e.data).ok())
+        .any(|s| s.state == LaunchStatus::STATE_FINISHED);
+    assert!(finished, "the final LAUNCH_STATUS is in the log");
+    assert!(
+        out.contains(&format!("run.lcmlog: {} events", events.len())),
+        "{out}"
+    );
+
+    // lcm-logplayer accepts it: replayed on another port, LAUNCH_CONFIG arrives.
+    let replay_url = unique_url();
+    let replay = Lcm::new(Some(&replay_url)).unwrap();
+    let got = Rc::new(RefCell::new(0usize));
+    let g = got.clone();
+    let _sub = replay
+        .subscribe("LAUNCH_CONFIG", move |_: &str, c: LaunchConfig| {
+            assert_eq!(c.launch_name, "relays");
+            *g.borrow_mut() += 1
+        })
+        .unwrap();
+    let mut player = Command::new("lcm-logplayer")
+        .args(["-s", "20", "-l", &replay_url])
+        .arg(&log_path)
+        .stdout(Stdio::null())
+        .spawn()
+        .expect("lcm-logplayer (liblcm-bin)");
+    let end = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        replay.handle_timeout(Duration::from_millis(20)).unwrap();
+        if let Some(s) = player.try_wait().unwrap() {
+            break s;
+        }
+        assert!(Instant::now() < end, "lcm-logplayer did not finish");
+    };
+    replay.handle_timeout(Duration::from_millis(100)).unwrap();
+    assert!(status.success(), "lcm-logplayer: {status}");
+    assert!(*got.borrow() >= 1, "LAUNCH_CONFIG replayed");
+}
+
+// ---------------------------------------------------------------------------------------
+// Failures
+
+#[test]
+fn a_required_process_killed_ends_the_run_with_exit_1_naming_it() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    assert!(
+        bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)),
+        "{}",
+        l.output()
+    );
+    let b = bus.process("b").unwrap();
+    // SAFETY: kill(2) on a module the launcher started.
+    unsafe { libc::kill(b.pid, libc::SIGKILL) };
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(code, 1, "{}", l.output());
+    let out = l.stdout();
+    assert!(
+        out.contains("required process b died (killed by SIGKILL)"),
+        "{out}"
+    );
+    // The others were stopped in order and exited 0.
+    assert_eq!(bus.order_of(ModuleStatus::STATE_STOPPING), ["c", "a"]);
+    let last = bus.latest_launch().unwrap();
+    for p in &last.processes {
+        let want = if p.name == "b" { 128 + 9 } else { 0 };
+        assert_eq!(p.exit_code, want, "{p:?}");
+    }
+}
+
+#[test]
+fn on_failure_restarts_are_counted_until_the_limit() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.write("config/a.ron", &relay_config("PING", "A1"));
+    f.write(
+        "config/crash.ron",
+        "(exit_after: (seconds: 0.3, code: 3))\n",
+    );
+    let procs = [
+        entry("a", RELAY, "../config/a.ron", ""),
+        entry(
+            "crash",
+            TEST_MODULE,
+            "../config/crash.ron",
+            ", after: [\"a\"], restart: OnFailure(max: 2)",
+        ),
+    ];
+    let launch = f.write("launch/l.ron", &launch_text("restarts", &f.url, &procs, ""));
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    let code = l.wait(&bus, Duration::from_secs(20));
+    assert_eq!(code, 1, "{}", l.output());
+    let restarts: Vec<i32> = bus
+        .launches
+        .borrow()
+        .iter()
+        .filter_map(|s| {
+            s.processes
+                .iter()
+                .find(|p| p.name == "crash")
+                .map(|p| p.restarts)
+        })
+        .collect();
+    assert!(restarts.contains(&1), "{restarts:?}");
+    assert_eq!(restarts.last(), Some(&2));
+    let running = bus
+        .modules
+        .borrow()
+        .iter()
+        .filter(|s| s.name == "crash" && s.state == ModuleStatus::STATE_RUNNING)
+        .map(|s| s.pid)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    assert_eq!(running, 3, "three instances ran");
+    let out = l.stdout();
+    assert!(
+        out.contains("required process crash died (exit code 3)"),
+        "{out}"
+    );
+    let row = out
+        .lines()
+        .find(|r| r.trim_start().starts_with("crash"))
+        .unwrap();
+    assert!(row.contains("Failed") && row.contains("  3  "), "{row}");
+    assert!(
+        row.split_whitespace().nth(3) == Some("2"),
+        "restarts column: {row}"
+    );
+}
+
+#[test]
+fn a_process_that_does_not_stop_is_killed_after_its_stop_timeout() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.write("hang.ron", "(hang_in_stop: true)\n");
+    f.write("a.ron", &relay_config("PING", "A1"));
+    let procs = [
+        entry("a", RELAY, "a.ron", ""),
+        entry("hang", TEST_MODULE, "hang.ron", ", stop_timeout: 0.5"),
+    ];
+    let launch = f.write(
+        "l.ron",
+        &launch_text("hang", &f.url, &procs, "    exit_when: [Duration(0.3)],\n"),
+    );
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    assert!(bus.wait_for(Duration::from_secs(15), |b| b.all_running(2)));
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(
+        code,
+        1,
+        "a run that could not stop cleanly fails\n{}",
+        l.output()
+    );
+    let (stopping_at, stopped_at) = {
+        // hang published Stopping and never Stopped; a was stopped after it.
+        let statuses = bus.modules.borrow();
+        let hang_stopping = statuses
+            .iter()
+            .position(|s| s.name == "hang" && s.state == ModuleStatus::STATE_STOPPING)
+            .expect("hang got the stop signal");
+        assert!(
+            !statuses
+                .iter()
+                .any(|s| s.name == "hang" && s.state == ModuleStatus::STATE_STOPPED)
+        );
+        let a_stopping = statuses
+            .iter()
+            .position(|s| s.name == "a" && s.state == ModuleStatus::STATE_STOPPING)
+            .unwrap();
+        (hang_stopping, a_stopping)
+    };
+    assert!(stopping_at < stopped_at, "reverse order: hang, then a");
+    let hang = bus.process("hang").unwrap();
+    assert_eq!(hang.exit_code, 128 + libc::SIGKILL);
+    assert!(
+        hang.last_error
+            .contains("killed by SIGKILL: still running 0.5 s after SIGTERM"),
+        "{hang:?}"
+    );
+    assert_eq!(bus.process("a").unwrap().exit_code, 0);
+    let out = l.stdout();
+    assert!(out.contains("did not stop cleanly: hang"), "{out}");
+    let row = out
+        .lines()
+        .find(|r| r.trim_start().starts_with("hang"))
+        .unwrap();
+    assert!(row.contains("Killed") && row.contains("137"), "{row}");
+    assert!(
+        l.stderr()
+            .contains("still running 0.5 s after the stop signal: SIGKILL")
+    );
+}
+
+#[test]
+fn a_plain_program_that_fails_is_reported_and_left_when_not_required() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.script("fail.sh", "echo about to fail; echo oops >&2; exit 3");
+    f.write("a.ron", &relay_config("PING", "A1"));
+    let procs = [
+        entry("a", RELAY, "a.ron", ""),
+        "(name: \"script\", binary: \"./fail.sh\", module: false, required: false, after: [\"a\"])"
+            .to_string(),
+    ];
+    let launch = f.write(
+        "l.ron",
+        &launch_text("plain", &f.url, &procs, "    exit_when: [Duration(1.0)],\n"),
+    );
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(
+        code,
+        0,
+        "a non-required failure does not fail the run\n{}",
+        l.output()
+    );
+    let script = bus.process("script").unwrap();
+    assert_eq!(
+        (script.state, script.exit_code),
+        (ProcessStatus::STATE_FAILED, 3)
+    );
+    assert_eq!(bus.process("a").unwrap().exit_code, 0);
+    let out = l.stdout();
+    assert!(out.contains("[script] about to fail"), "{out}");
+    assert!(l.stderr().contains("[script] oops"));
+    assert!(
+        l.stderr()
+            .contains("script (not required) exited (exit code 3)")
+    );
+}
+
+#[test]
+fn a_module_not_ready_in_time_stops_the_run() {
+    let _s = serial();
+    let f = Fixture::new();
+    // A "module" that passes --check-config but never publishes MODULE_STATUS.
+    f.script(
+        "silent.sh",
+        "case \" $* \" in *\" --check-config \"*) exit 0;; esac\nexec sleep 30",
+    );
+    f.write("a.ron", &relay_config("PING", "A1"));
+    f.write("s.ron", "()");
+    let procs = [
+        entry("a", RELAY, "a.ron", ""),
+        entry("silent", "./silent.sh", "s.ron", ", ready_timeout: 0.5"),
+    ];
+    let launch = f.write("l.ron", &launch_text("notready", &f.url, &procs, ""));
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(code, 1, "{}", l.output());
+    let out = l.stdout();
+    assert!(
+        out.contains("silent was not Running within its ready_timeout of 0.5 s"),
+        "{out}"
+    );
+    // sleep ignores nothing: SIGTERM to its group ends it.
+    let silent = bus.process("silent").unwrap();
+    assert_eq!(silent.exit_code, 128 + libc::SIGTERM, "{silent:?}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Exit conditions with a fake planner
+
+fn fake_run(f: &Fixture, test_config: &str, exit_when: &str) -> (Launcher, Bus, i32) {
+    f.write("fake.ron", test_config);
+    let procs = [entry("fake", TEST_MODULE, "fake.ron", "")];
+    let launch = f.write(
+        "l.ron",
+        &launch_text(
+            "fake",
+            &f.url,
+            &procs,
+            &format!("    exit_when: {exit_when},\n"),
+        ),
+    );
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &["--record", "fake.lcmlog"]);
+    let code = l.wait(&bus, Duration::from_secs(20));
+    (l, bus, code)
+}
+
+#[test]
+fn goal_reached_ends_the_run_with_its_time_and_the_run_statistics() {
+    let _s = serial();
+    let f = Fixture::new();
+    let (l, _bus, code) = fake_run(
+        &f,
+        "(planner: (rate: 200.0, dt: 0.01, goal_at: 0.5),\n \
+         arms: (names: [\"left_arm\", \"right_arm\"], rate: 200.0, speeds: [0.1, 0.7, 0.2], \
+         skip_every: 7, retry_every: 5))\n",
+        "[GoalReached, Duration(20.0), Fault]",
+    );
+    assert_eq!(code, 0, "{}", l.output());
+    let out = l.stdout();
+    for want in [
+        "== fake: success (exit 0): goal reached at t = 0.500 s",
+        "goal             reached at t = 0.500 s (planner time)",
+        "bound margin     smallest 0.3000 (normalised), 3.000e-2 m",
+        "agent–agent 0.2000 m, agent–obstacle 0.0500 m",
+        "largest 0.7000 rad/s (left_arm joint 2)",
+    ] {
+        assert!(out.contains(want), "missing {want:?}:\n{out}");
+    }
+    // Gaps and retries in the summary agree with the log, recounted here independently.
+    let mut missing = BTreeMap::<String, i64>::new();
+    let mut last = BTreeMap::<String, i64>::new();
+    let mut retries = 0;
+    for e in EventLog::open(f.path("fake.lcmlog")).unwrap() {
+        if let Ok(s) = ArmStatus::decode(&e.data) {
+            if s.flags & ArmStatus::FLAG_RETRY != 0 {
+                retries += 1;
+            }
+            if let Some(prev) = last.insert(e.channel.clone(), s.seq)
+                && s.seq > prev + 1
+            {
+                *missing.entry(e.channel.clone()).or_default() += s.seq - prev - 1;
+            }
+        }
+        if e.channel == "PLANNER_STATUS" {
+            assert!(PlannerStatus::decode(&e.data).is_ok());
+        }
+    }
+    let (left, right) = (missing["LEFT_ARM_STATUS"], missing["RIGHT_ARM_STATUS"]);
+    assert!(left > 0 && retries > 0, "the fake arm skips and retries");
+    assert!(
+        out.contains(&format!(
+            "{} missing seqs (recorder, 3 channels with seq): LEFT_ARM_STATUS {left}, RIGHT_ARM_STATUS {right}",
+            left + right
+        )),
+        "{out}"
+    );
+    assert!(
+        out.contains(&format!("lockstep retries {retries}")),
+        "{out}"
+    );
+}
+
+#[test]
+fn a_time_limit_without_the_goal_exits_3_and_faults_exit_1() {
+    let _s = serial();
+    let f = Fixture::new();
+    let (l, _, code) = fake_run(
+        &f,
+        "(planner: (rate: 100.0, dt: 0.01))\n",
+        "[GoalReached, Duration(0.5)]",
+    );
+    assert_eq!(code, 3, "{}", l.output());
+    assert!(
+        l.stdout().contains("goal not reached within 0.5 s"),
+        "{}",
+        l.stdout()
+    );
+    drop(l);
+
+    let f = Fixture::new();
+    let (l, _, code) = fake_run(
+        &f,
+        "(planner: (rate: 100.0, dt: 0.01, fault_at: 0.2))\n",
+        "[GoalReached, Fault]",
+    );
+    assert_eq!(code, 1, "{}", l.output());
+    assert!(
+        l.stdout()
+            .contains("planner (PLANNER_STATUS) faulted: fake fault"),
+        "{}",
+        l.stdout()
+    );
+    drop(l);
+
+    let f = Fixture::new();
+    let (l, bus, code) = fake_run(&f, "(fault_after: 0.2)\n", "[Fault]");
+    assert_eq!(code, 1, "{}", l.output());
+    assert!(
+        l.stdout().contains("fake faulted: scripted fault"),
+        "{}",
+        l.stdout()
+    );
+    // Faulted but alive: the launcher stopped it, and it exited 0.
+    assert_eq!(bus.process("fake").unwrap().exit_code, 0);
+    drop(l);
+
+    let f = Fixture::new();
+    let (l, _, code) = fake_run(&f, "(planner: (rate: 100.0, dt: 0.05))\n", "[SimTime(0.5)]");
+    assert_eq!(code, 0, "{}", l.output());
+    assert!(
+        l.stdout()
+            .contains("time limit of 0.5 s of planner time reached")
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// Operator commands and signals
+
+#[test]
+fn operator_status_hold_resume_and_stop_with_a_reason() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    assert!(
+        bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)),
+        "{}",
+        l.output()
+    );
+    let url = f.url.as_str();
+
+    let out = f.dualarm(&["status", "--lcm-url", url]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("launch relays"), "{text}");
+    for name in ["a", "b", "c"] {
+        let row = text
+            .lines()
+            .find(|r| r.starts_with(&format!("{name} ")))
+            .unwrap_or_else(|| panic!("no row for {name}:\n{text}"));
+        assert_eq!(
+            row.matches("Running").count(),
+            2,
+            "process and module: {row}"
+        );
+    }
+
+    let out = f.dualarm(&["hold", "--lcm-url", url, "--reason", "look"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(text.contains("held: a, b, c"), "{text}");
+    let out = f.dualarm(&["resume", "--lcm-url", url]);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("not held: a, b, c"),
+        "{out:?}"
+    );
+
+    let out = f.dualarm(&["stop", "--lcm-url", url, "--reason", "operator test X"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("finished: stopped by operator: operator test X (dualarm stop (pid"),
+        "{text}"
+    );
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(code, 4, "{}", l.output());
+    assert!(
+        l.stdout()
+            .contains("stop reason      stopped by operator: operator test X"),
+        "{}",
+        l.stdout()
+    );
+    // Every module stopped by itself (STACK_CONTROL) and exited 0.
+    let last = bus.latest_launch().unwrap();
+    for p in &last.processes {
+        assert_eq!(
+            (p.state, p.exit_code),
+            (ProcessStatus::STATE_EXITED, 0),
+            "{p:?}"
+        );
+    }
+    for (name, state) in bus.final_states() {
+        assert_eq!(state, ModuleStatus::STATE_STOPPED, "{name}");
+    }
+    assert!(
+        !l.stderr().contains("SIGTERM"),
+        "no stop signal was needed:\n{}",
+        l.stderr()
+    );
+}
+
+#[test]
+fn a_targeted_stop_ends_that_module_only() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    assert!(bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)));
+    let out = f.dualarm(&["stop", "--lcm-url", &f.url, "--target", "c"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("c: Exited (exit 0); launch relays goes on"),
+        "{text}"
+    );
+    let a = bus.process("a").unwrap();
+    assert_eq!(a.state, ProcessStatus::STATE_RUNNING);
+    l.signal(libc::SIGTERM);
+    assert_eq!(l.wait(&bus, Duration::from_secs(15)), 128 + libc::SIGTERM);
+}
+
+#[test]
+fn ctrl_c_stops_every_process_in_reverse_order() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    assert!(bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)));
+    l.signal(libc::SIGINT);
+    let code = l.wait(&bus, Duration::from_secs(15));
+    assert_eq!(code, 130, "{}", l.output());
+    assert_eq!(bus.order_of(ModuleStatus::STATE_STOPPING), ["c", "b", "a"]);
+    for (name, state) in bus.final_states() {
+        assert_eq!(state, ModuleStatus::STATE_STOPPED, "{name}");
+    }
+    assert!(
+        l.stdout().contains("the launcher got SIGINT"),
+        "{}",
+        l.stdout()
+    );
+}
