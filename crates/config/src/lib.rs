@@ -4,11 +4,14 @@
 //! failure into a [`ConfigError`] that names the file, line, column and key; [`Validator`]
 //! collects semantic errors (ranges, ordering, feasibility) after parsing and locates their
 //! key in the source text; [`units`] holds the explicit-unit angle types used in files
-//! (`Deg(90)`, `Rad(1.5708)`). Everything downstream of loading is SI (radians, metres).
+//! (`Deg(90)`, `Rad(1.5708)`); [`robot`] holds robot descriptions (arms as modified-DH chains
+//! with joint limits, [`load_robot`]). Everything downstream of loading is SI (radians, metres).
 //! Paths inside a config file are relative to that file ([`resolve_path`]).
 
 pub mod load;
+pub mod robot;
 pub mod units;
 
 pub use load::{ConfigError, LoadedFile, Validator, load, load_str, resolve_path};
+pub use robot::{Arm, JointLimits, Robot, RobotDescription, load_robot};
 pub use units::{Angle, Angles};
