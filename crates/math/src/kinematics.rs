@@ -7,9 +7,10 @@
 //! base and a constant tool transform: [`DhChain::fk`] gives the tool pose and
 //! [`DhChain::fk_jacobian`] the pose and the 6 × N world-frame Jacobian in one pass, both with
 //! fixed-size types and no heap allocation. [`DynChain`] wraps the supported joint counts
-//! (1..=[`MAX_JOINTS`]) for callers that learn N at run time (robot files); [`dispatch_chain!`]
-//! hands the statically sized chain inside it to generic code. [`finite_difference_jacobian`] is
-//! the numerical reference the analytic Jacobian is tested against.
+//! (1..=[`MAX_JOINTS`]) for callers that learn N at run time (robot files);
+//! [`dispatch_chain!`](crate::dispatch_chain) hands the statically sized chain inside it to
+//! generic code. [`finite_difference_jacobian`] is the numerical reference the analytic
+//! Jacobian is tested against.
 //!
 //! Convention: each row is `T = Rx(α) · Tx(a) · Rz(θ) · Tz(d)`, rows are chained base rows,
 //! joints 1..N, tool. Everything is SI: radians and metres.
