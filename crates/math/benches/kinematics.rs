@@ -37,6 +37,25 @@ fn bench(c: &mut Criterion) {
     c.bench_function("fk_jacobian 7 joints (dumbo left arm)", |b| {
         b.iter(|| chain.fk_jacobian(black_box(&q)))
     });
+    // A different configuration each call, so nothing depends on one q being predictable.
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let configs: Vec<SVector<f64, 7>> = (0..64)
+        .map(|_| {
+            SVector::from_fn(|_, _| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1);
+                ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 2.0 * PI
+            })
+        })
+        .collect();
+    let mut k = 0;
+    c.bench_function("fk_jacobian 7 joints, varied configurations", |b| {
+        b.iter(|| {
+            k = (k + 1) & 63;
+            chain.fk_jacobian(black_box(&configs[k]))
+        })
+    });
     c.bench_function("fk_jacobian_matrix 7 joints (no quaternion)", |b| {
         b.iter(|| chain.fk_jacobian_matrix(black_box(&q)))
     });

@@ -668,6 +668,27 @@ mod tests {
     }
 
     #[test]
+    fn right_angle_twists_are_exact_and_others_general() {
+        assert_eq!(Twist::new(0.0), Twist::Zero);
+        assert_eq!(Twist::new(90f64.to_radians()), Twist::Quarter);
+        assert_eq!(Twist::new((-90f64).to_radians()), Twist::MinusQuarter);
+        assert_eq!(Twist::new(PI), Twist::Half);
+        assert_eq!(Twist::new(-PI), Twist::Half);
+        assert!(matches!(Twist::new(1.57), Twist::General { .. }));
+        // Each shortcut equals the general formula.
+        let (y, z) = (Vector3::new(0.1, 0.2, 0.3), Vector3::new(-0.4, 0.5, 0.6));
+        for alpha in [0.0, FRAC_PI_2, -FRAC_PI_2, PI] {
+            let (sin, cos) = f64::sin_cos(alpha);
+            let (y1, z1) = Twist::new(alpha).apply(y, z);
+            let (y2, z2) = Twist::General { cos, sin }.apply(y, z);
+            assert!(
+                (y1 - y2).norm() < 1e-15 && (z1 - z2).norm() < 1e-15,
+                "{alpha}"
+            );
+        }
+    }
+
+    #[test]
     fn row_matches_craig_closed_form() {
         let row = DhRow::new(0.7, 0.3, -1.1, 0.25);
         let t = dh_transform(&row).to_homogeneous();
