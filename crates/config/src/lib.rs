@@ -1,6 +1,6 @@
 //! Typed RON configuration of the dualarm stack.
 //!
-//! Layout: [`load`] reads and deserializes a RON file into any serde type and turns every
+//! Layout: [`load()`] reads and deserializes a RON file into any serde type and turns every
 //! failure into a [`ConfigError`] that names the file, line, column and key; [`Validator`]
 //! collects semantic errors (ranges, ordering, feasibility) after parsing and locates their
 //! key in the source text; [`units`] holds the explicit-unit angle types used in files
@@ -10,8 +10,12 @@
 
 pub mod load;
 pub mod robot;
+pub mod scenario;
 pub mod units;
 
-pub use load::{ConfigError, FileSet, LoadedFile, Validator, load, load_str, resolve_path};
+pub use load::{
+    ConfigError, FileSet, LoadedFile, Validator, load, load_str, normalize_path, resolve_path,
+};
 pub use robot::{Arm, JointLimits, Robot, RobotDescription, load_robot};
+pub use scenario::{Scenario, ScenarioFile, TaskAxes};
 pub use units::{Angle, Angles};

@@ -478,16 +478,59 @@ mod tests {
 }
 
 /// Every file a process read for its configuration, each read once: a module config names a
-/// scenario, the scenario names a robot description, and two modules' loaders asking for
-/// the same scenario get the same text. The launcher republishes these texts (LAUNCH_CONFIG).
+/// scenario, the scenario names a robot description, and two loaders asking for the same
+/// file get the same text. Paths are normalised lexically (`a/b/../c.ron` is `a/c.ron`).
+/// The launcher republishes these texts (LAUNCH_CONFIG); [`FileSet::from_texts`] serves them
+/// back from a log instead of the disk, so a replay loads exactly what the run loaded.
 #[derive(Debug, Default, Clone)]
 pub struct FileSet {
     files: Vec<LoadedFile>,
+    recorded: Option<Vec<LoadedFile>>,
+}
+
+/// `a/./b/../c` → `a/c` without touching the file system (`..` at the start is kept).
+pub fn normalize_path(path: impl AsRef<Path>) -> PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component<'_>> = Vec::new();
+    for c in path.as_ref().components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => match out.last() {
+                Some(Component::Normal(_)) => {
+                    out.pop();
+                }
+                Some(Component::RootDir) => {}
+                _ => out.push(c),
+            },
+            _ => out.push(c),
+        }
+    }
+    let p: PathBuf = out.iter().collect();
+    if p.as_os_str().is_empty() {
+        PathBuf::from(".")
+    } else {
+        p
+    }
 }
 
 impl FileSet {
     pub fn new() -> Self {
         FileSet::default()
+    }
+
+    /// A set that reads only from `texts` (path, text), never from the disk.
+    pub fn from_texts(texts: impl IntoIterator<Item = (PathBuf, String)>) -> Self {
+        let recorded = texts
+            .into_iter()
+            .map(|(path, text)| LoadedFile {
+                path: normalize_path(path),
+                text,
+            })
+            .collect();
+        FileSet {
+            files: Vec::new(),
+            recorded: Some(recorded),
+        }
     }
 
     /// Reads `path` (once) and deserializes it.
@@ -502,16 +545,20 @@ impl FileSet {
 
     /// Reads `path` (once) and returns its text.
     pub fn read(&mut self, path: impl AsRef<Path>) -> Result<LoadedFile, ConfigError> {
-        let path = path.as_ref();
-        let key = std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
-        if let Some(f) = self
-            .files
-            .iter()
-            .find(|f| std::fs::canonicalize(&f.path).unwrap_or_else(|_| f.path.clone()) == key)
-        {
+        let path = normalize_path(path);
+        if let Some(f) = self.files.iter().find(|f| f.path == path) {
             return Ok(f.clone());
         }
-        let file = LoadedFile::read(path)?;
+        let file = match &self.recorded {
+            Some(recorded) => recorded
+                .iter()
+                .find(|f| f.path == path)
+                .cloned()
+                .ok_or_else(|| {
+                    ConfigError::file(&path, "not among the recorded configuration files")
+                })?,
+            None => LoadedFile::read(&path)?,
+        };
         self.files.push(file.clone());
         Ok(file)
     }
@@ -534,8 +581,26 @@ mod fileset_tests {
         let mut set = FileSet::new();
         let first = set.read(&p).unwrap();
         std::fs::write(&p, "(x: 2)").unwrap();
-        let again = set.read(dir.path().join(".").join("a.ron")).unwrap();
+        let again = set
+            .read(dir.path().join("sub").join("..").join(".").join("a.ron"))
+            .unwrap();
         assert_eq!(first.text, again.text, "cached text, not re-read");
         assert_eq!(set.files().len(), 1);
+    }
+
+    #[test]
+    fn recorded_texts_are_served_instead_of_the_disk() {
+        let mut set =
+            FileSet::from_texts([(PathBuf::from("config/x/../a.ron"), "(x: 1)".to_string())]);
+        assert_eq!(set.read("config/a.ron").unwrap().text, "(x: 1)");
+        let e = set.read("config/b.ron").unwrap_err();
+        assert!(e.to_string().contains("config/b.ron"), "{e}");
+    }
+
+    #[test]
+    fn normalize_is_lexical() {
+        assert_eq!(normalize_path("a/./b/../c.ron"), PathBuf::from("a/c.ron"));
+        assert_eq!(normalize_path("../a/../../b"), PathBuf::from("../../b"));
+        assert_eq!(normalize_path("/x/../y"), PathBuf::from("/y"));
     }
 }
