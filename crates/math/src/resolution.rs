@@ -27,8 +27,9 @@
 //!    `q̇_S = q̇₀ + J_Sᵀ A⁻¹ (u − J_F q̇_F − J_S q̇₀)` where `q̇₀ = k (q_target − q)` is the posture
 //!    term (zero without posture) and `F` the clamped joints. Without damping this is the
 //!    minimum-norm solution plus the posture term projected into the null space of `J_S`.
-//!    σ_min² is the smallest eigenvalue of `J_S J_Sᵀ` (closed form for m ≤ 3); the damping is
-//!    Nakamura/Chiaverini's `λ² = λ_max² (1 − (σ_min/σ_threshold)²)` below the threshold, 0 above.
+//!    σ_min² is the smallest eigenvalue of `J_S J_Sᵀ` (closed forms for m ≤ 3, Jacobi sweeps for
+//!    6); the damping is Nakamura/Chiaverini's `λ² = λ_max² (1 − (σ_min/σ_threshold)²)` below
+//!    the threshold, 0 above.
 //! 4. If a free joint leaves its box, the most restrictive one (smallest `bound / q̇`) is fixed at
 //!    its bound and the task is re-solved over the others (at most N + 1 solves).
 //! 5. Each arm needs a scale `min(q̇_max,i / |q̇_i|)`; the group applies the smallest one to every
@@ -36,9 +37,7 @@
 //!
 //! Everything is fixed-size on the stack: no heap allocation per call.
 
-use nalgebra::{
-    Cholesky, Matrix2, Matrix3, Matrix6, SMatrix, SVector, SymmetricEigen, Vector3, Vector6,
-};
+use nalgebra::{Cholesky, Matrix2, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
 /// The common scale is below 1 (some joint would have exceeded its velocity limit).
 pub const FLAG_SCALED: u32 = 1;
@@ -643,8 +642,9 @@ pub fn resolve_group<const N: usize>(
     Ok(GroupReport { scale, flags })
 }
 
-/// Smallest eigenvalue of a symmetric positive semi-definite m×m matrix (J Jᵀ), for the task
-/// sizes used: closed forms for m = 2, 3, a bounded QR iteration for m = 6.
+/// Smallest eigenvalue of a symmetric positive semi-definite m×m matrix (J Jᵀ): a closed form for
+/// m = 2, a closed form with a Jacobi fallback for m = 3, Jacobi for m = 6. Absolute accuracy is
+/// a few ulps of ‖J Jᵀ‖ in every case (σ_min of an exactly singular J comes out ≲ 1e-7).
 trait MinEigenvalue {
     fn min_eigenvalue(&self) -> f64;
 }
@@ -676,16 +676,62 @@ impl MinEigenvalue for Matrix3<f64> {
         }
         let p = (p2 / 6.0).sqrt();
         let b = (m - Matrix3::from_diagonal_element(q)) / p;
-        let r = (0.5 * b.determinant()).clamp(-1.0, 1.0);
-        let phi = r.acos() / 3.0;
+        let r = 0.5 * b.determinant();
+        // r → 1 means the two smallest eigenvalues cluster (e.g. a double singularity): there
+        // acos amplifies rounding to √ε, so solve by Jacobi instead.
+        if r > 0.9 {
+            return jacobi_min_eigenvalue(*m);
+        }
+        let phi = r.max(-1.0).acos() / 3.0;
         q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos()
     }
 }
 
 impl MinEigenvalue for Matrix6<f64> {
     fn min_eigenvalue(&self) -> f64 {
-        // Bounded iterations; if they do not converge, report a singularity (full damping): the
-        // safe side.
-        SymmetricEigen::try_new(*self, f64::EPSILON, 1000).map_or(0.0, |e| e.eigenvalues.min())
+        jacobi_min_eigenvalue(*self)
     }
+}
+
+/// Cyclic Jacobi sweeps (eigenvalues only, bounded: 6×6 converges in well under 10 sweeps).
+fn jacobi_min_eigenvalue<const M: usize>(mut a: SMatrix<f64, M, M>) -> f64 {
+    const MAX_SWEEPS: usize = 30;
+    for _ in 0..MAX_SWEEPS {
+        let mut rotated = false;
+        for p in 0..M {
+            for q in p + 1..M {
+                let apq = a[(p, q)];
+                // Negligible against the diagonal: the usual relative-accuracy criterion.
+                if apq == 0.0 || apq.abs() <= f64::EPSILON * (a[(p, p)] * a[(q, q)]).abs().sqrt() {
+                    continue;
+                }
+                rotated = true;
+                let theta = (a[(q, q)] - a[(p, p)]) / (2.0 * apq);
+                let t = if theta.abs() > 1e150 {
+                    0.5 / theta
+                } else {
+                    theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
+                };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                a[(p, p)] -= t * apq;
+                a[(q, q)] += t * apq;
+                a[(p, q)] = 0.0;
+                a[(q, p)] = 0.0;
+                for r in 0..M {
+                    if r != p && r != q {
+                        let (arp, arq) = (a[(r, p)], a[(r, q)]);
+                        a[(r, p)] = c * arp - s * arq;
+                        a[(p, r)] = a[(r, p)];
+                        a[(r, q)] = s * arp + c * arq;
+                        a[(q, r)] = a[(r, q)];
+                    }
+                }
+            }
+        }
+        if !rotated {
+            break;
+        }
+    }
+    a.diagonal().min()
 }
