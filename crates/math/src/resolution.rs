@@ -367,13 +367,9 @@ impl<const N: usize> ArmResolver<N> {
     {
         let p = &self.params;
         // Jᵀ of the task rows (N×M): its column dot products give J Jᵀ cheaply.
-        let mut jt: SMatrix<f64, N, M> = input.jacobian.fixed_rows::<M>(0).transpose();
+        // Braked and clamped joints are not free: their rows of `js` are zeroed below.
+        let jt: SMatrix<f64, N, M> = input.jacobian.fixed_rows::<M>(0).transpose();
         let u: SVector<f64, M> = input.velocity.fixed_rows::<M>(0).into_owned();
-        for j in 0..N {
-            if p.actuated & (1 << j) == 0 {
-                jt.row_mut(j).fill(0.0);
-            }
-        }
         let (lo, hi) = self.position_box(&input.q);
         let q0_all = match &p.posture {
             Some(posture) => (posture.target - input.q) * posture.gain,

@@ -112,18 +112,6 @@ fn free_params(rng: &mut StdRng, task: TaskRows, actuated: u32) -> ArmParams<N> 
     }
 }
 
-fn achieved(input: &ArmInput<N>, qdot: &V, m: usize) -> SVector<f64, 6> {
-    let mut v = input.jacobian * qdot;
-    v.rows_mut(m, 6 - m).fill(0.0);
-    v
-}
-
-fn requested(input: &ArmInput<N>, m: usize) -> SVector<f64, 6> {
-    let mut v = input.velocity;
-    v.rows_mut(m, 6 - m).fill(0.0);
-    v
-}
-
 fn resolve2(
     arms: &[ArmResolver<N>; 2],
     inputs: &[ArmInput<N>; 2],
@@ -155,46 +143,7 @@ proptest! {
         let arms = [a0, a1];
         let inputs = [i0, i1];
         let (report, out) = resolve2(&arms, &inputs);
-        prop_assert!(report.scale > 0.0 && report.scale <= 1.0);
-        prop_assert_eq!(report.flags & FLAG_SCALED != 0, report.scale < 1.0);
-        prop_assert_eq!(report.flags & FLAG_NON_FINITE, 0);
-        prop_assert_eq!(report.flags, out[0].flags | out[1].flags);
-        for ((arm, input), r) in arms.iter().zip(&inputs).zip(&out) {
-            let p = arm.params();
-            let m = p.task.count();
-            prop_assert!(r.qdot.iter().all(|x| x.is_finite()));
-            for j in 0..N {
-                let (q, v) = (input.q[j], r.qdot[j]);
-                if p.actuated & (1 << j) == 0 {
-                    prop_assert_eq!(v.to_bits(), 0.0f64.to_bits(), "braked joint {} moved", j);
-                    continue;
-                }
-                prop_assert!(v.abs() <= p.qd_max[j], "joint {j}: |{v}| > {}", p.qd_max[j]);
-                // Never further past a limit; never across one within a control period.
-                if q >= p.q_max[j] { prop_assert!(v <= 0.0, "joint {j} at/past q_max moves out: {v}"); }
-                if q <= p.q_min[j] { prop_assert!(v >= 0.0, "joint {j} at/past q_min moves out: {v}"); }
-                if q <= p.q_max[j] { prop_assert!(q + v * p.dt <= p.q_max[j] + 1e-12); }
-                if q >= p.q_min[j] { prop_assert!(q + v * p.dt >= p.q_min[j] - 1e-12); }
-                // Inside the margin, the speed toward the limit is proportional to the distance.
-                let (d_hi, d_lo) = (p.q_max[j] - q, q - p.q_min[j]);
-                if p.position_margin > 0.0 && d_hi > 0.0 && d_hi < p.position_margin {
-                    prop_assert!(v <= p.qd_max[j] * d_hi / p.position_margin * (1.0 + 1e-12));
-                }
-                if p.position_margin > 0.0 && d_lo > 0.0 && d_lo < p.position_margin {
-                    prop_assert!(-v <= p.qd_max[j] * d_lo / p.position_margin * (1.0 + 1e-12));
-                }
-                let saturated = v.abs() >= p.qd_max[j] * (1.0 - 1e-9);
-                prop_assert_eq!(r.saturated_joints & (1 << j) != 0, saturated);
-            }
-            prop_assert_eq!(r.position_limited_joints & !p.actuated, 0);
-            prop_assert_eq!(r.flags & FLAG_POSITION_LIMITED != 0, r.position_limited_joints != 0);
-            prop_assert_eq!(r.flags & FLAG_DAMPED != 0, r.damping > 0.0);
-            prop_assert_eq!(r.flags & FLAG_SCALED != 0, report.scale < 1.0);
-            prop_assert!(r.damping >= 0.0 && r.damping <= p.lambda_max);
-            prop_assert!(r.sigma_min >= 0.0);
-            let e = (achieved(input, &r.qdot, m) - requested(input, m)).norm();
-            prop_assert!((e - r.task_error).abs() <= 1e-9 * (1.0 + e), "{e} vs {}", r.task_error);
-        }
+        check_invariants(&arms, &inputs, &report, &out)?;
         // One arm alone is the group of one.
         let alone = arms[0].resolve(&inputs[0]);
         let mut one = [ArmResult::default()];

@@ -2,7 +2,9 @@
 //! LWA3 arms (kinematics.md), random Jacobians of controlled conditioning, SVD reference values.
 #![allow(dead_code)] // each test crate uses a different part
 
+use dualarm_math::resolution::*;
 use nalgebra::{DMatrix, Isometry3, SMatrix, SVector, Translation3, UnitQuaternion, Vector3};
+use proptest::prelude::*;
 use rand::Rng;
 
 pub const DEG: f64 = std::f64::consts::PI / 180.0;
@@ -181,4 +183,93 @@ pub fn random_vector3(rng: &mut impl Rng, magnitude: f64) -> Vector3<f64> {
 pub fn random_request(rng: &mut impl Rng, range: std::ops::Range<f64>) -> Vector3<f64> {
     let magnitude = rng.random_range(range);
     random_vector3(rng, magnitude)
+}
+
+/// J q̇ over the first `m` rows (the others zeroed).
+pub fn achieved<const N: usize>(
+    input: &ArmInput<N>,
+    qdot: &SVector<f64, N>,
+    m: usize,
+) -> SVector<f64, 6> {
+    let mut v = input.jacobian * qdot;
+    v.rows_mut(m, 6 - m).fill(0.0);
+    v
+}
+
+/// The request over the first `m` rows (the others zeroed).
+pub fn requested<const N: usize>(input: &ArmInput<N>, m: usize) -> SVector<f64, 6> {
+    let mut v = input.velocity;
+    v.rows_mut(m, 6 - m).fill(0.0);
+    v
+}
+
+/// What must hold for every resolved group with finite input: velocity limits, position limits
+/// over one control period (rounding: 1e-12 rad), no motion further past a limit, the margin
+/// slope, braked joints exactly 0.0, and a report consistent with the output.
+pub fn check_invariants<const N: usize>(
+    arms: &[ArmResolver<N>],
+    inputs: &[ArmInput<N>],
+    report: &GroupReport,
+    out: &[ArmResult<N>],
+) -> Result<(), TestCaseError> {
+    prop_assert!(report.scale > 0.0 && report.scale <= 1.0);
+    prop_assert_eq!(report.flags & FLAG_SCALED != 0, report.scale < 1.0);
+    prop_assert_eq!(report.flags & FLAG_NON_FINITE, 0);
+    prop_assert_eq!(report.flags, out.iter().fold(0, |f, r| f | r.flags));
+    for ((arm, input), r) in arms.iter().zip(inputs).zip(out) {
+        let p = arm.params();
+        let m = p.task.count();
+        prop_assert!(r.qdot.iter().all(|x| x.is_finite()));
+        for j in 0..N {
+            let (q, v) = (input.q[j], r.qdot[j]);
+            if p.actuated & (1 << j) == 0 {
+                prop_assert_eq!(v.to_bits(), 0.0f64.to_bits(), "braked joint {} moved", j);
+                continue;
+            }
+            prop_assert!(v.abs() <= p.qd_max[j], "joint {j}: |{v}| > {}", p.qd_max[j]);
+            if q >= p.q_max[j] {
+                prop_assert!(v <= 0.0, "joint {j} at/past q_max moves out: {v}");
+            }
+            if q <= p.q_min[j] {
+                prop_assert!(v >= 0.0, "joint {j} at/past q_min moves out: {v}");
+            }
+            if q <= p.q_max[j] {
+                prop_assert!(
+                    q + v * p.dt <= p.q_max[j] + 1e-12,
+                    "joint {j} crosses q_max"
+                );
+            }
+            if q >= p.q_min[j] {
+                prop_assert!(
+                    q + v * p.dt >= p.q_min[j] - 1e-12,
+                    "joint {j} crosses q_min"
+                );
+            }
+            let (d_hi, d_lo) = (p.q_max[j] - q, q - p.q_min[j]);
+            if p.position_margin > 0.0 && d_hi > 0.0 && d_hi < p.position_margin {
+                prop_assert!(v <= p.qd_max[j] * d_hi / p.position_margin * (1.0 + 1e-12));
+            }
+            if p.position_margin > 0.0 && d_lo > 0.0 && d_lo < p.position_margin {
+                prop_assert!(-v <= p.qd_max[j] * d_lo / p.position_margin * (1.0 + 1e-12));
+            }
+            let saturated = v.abs() >= p.qd_max[j] * (1.0 - 1e-9);
+            prop_assert_eq!(r.saturated_joints & (1 << j) != 0, saturated);
+        }
+        prop_assert_eq!(r.position_limited_joints & !p.actuated, 0);
+        prop_assert_eq!(
+            r.flags & FLAG_POSITION_LIMITED != 0,
+            r.position_limited_joints != 0
+        );
+        prop_assert_eq!(r.flags & FLAG_DAMPED != 0, r.damping > 0.0);
+        prop_assert_eq!(r.flags & FLAG_SCALED != 0, report.scale < 1.0);
+        prop_assert!(r.damping >= 0.0 && r.damping <= p.lambda_max);
+        prop_assert!(r.sigma_min >= 0.0);
+        let e = (achieved(input, &r.qdot, m) - requested(input, m)).norm();
+        prop_assert!(
+            (e - r.task_error).abs() <= 1e-9 * (1.0 + e),
+            "{e} vs {}",
+            r.task_error
+        );
+    }
+    Ok(())
 }
