@@ -273,9 +273,15 @@ fn run_closed_loop(
         seen |= report.flags;
         for k in 0..2 {
             q[k] += out[k].qdot * params.dt;
-            for j in 0..7 {
-                assert!(q[k][j] <= params.q_max[j] + 1e-12 && q[k][j] >= params.q_min[j] - 1e-12);
-            }
+            let (lo, hi) = (
+                params.q_min.add_scalar(-1e-12),
+                params.q_max.add_scalar(1e-12),
+            );
+            assert!(
+                q[k].iter()
+                    .zip(lo.iter().zip(&hi))
+                    .all(|(q, (lo, hi))| lo <= q && q <= hi)
+            );
         }
     }
     (q, seen)
