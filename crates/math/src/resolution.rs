@@ -30,14 +30,17 @@
 //!    σ_min² is the smallest eigenvalue of `J_S J_Sᵀ` (closed forms for m ≤ 3, Jacobi sweeps for
 //!    6); the damping is Nakamura/Chiaverini's `λ² = λ_max² (1 − (σ_min/σ_threshold)²)` below
 //!    the threshold, 0 above.
-//! 4. If a free joint leaves its box, the most restrictive one (smallest `bound / q̇`) is fixed at
-//!    its bound and the task is re-solved over the others (at most N + 1 solves).
-//! 5. Each arm needs a scale `min(q̇_max,i / |q̇_i|)`; the group applies the smallest one to every
-//!    arm. A scale ≤ 1 keeps each position box, since every box contains 0.
+//! 4. The arm's speed-limit scale `s_a = min(1, q̇_max,i / |q̇_i|)` is computed; if a free joint's
+//!    scaled velocity `s_a q̇_i` leaves its box, the most restrictive one (smallest
+//!    `bound / (s_a q̇_i)`) is fixed at its bound and the task is re-solved over the others (at
+//!    most N + 1 solves). Checking the scaled velocity means a fast request that the speed limits
+//!    slow anyway does not clamp a joint that is far from its limit.
+//! 5. The group applies the smallest `s_a` of its arms to every arm. A scale ≤ s_a keeps each
+//!    position box, since every box contains 0 (a clamped joint ends at or below its bound).
 //!
 //! Everything is fixed-size on the stack: no heap allocation per call.
 
-use nalgebra::{Cholesky, Matrix2, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
+use nalgebra::{Matrix2, Matrix3, Matrix6, SMatrix, SVector, Vector3, Vector6};
 
 /// The common scale is below 1 (some joint would have exceeded its velocity limit).
 pub const FLAG_SCALED: u32 = 1;
@@ -161,9 +164,9 @@ impl<const N: usize> ArmInput<N> {
     }
 
     fn is_finite(&self) -> bool {
-        self.jacobian.iter().all(|x| x.is_finite())
-            && self.q.iter().all(|x| x.is_finite())
-            && self.velocity.iter().all(|x| x.is_finite())
+        all_finite(self.jacobian.as_slice())
+            && all_finite(self.q.as_slice())
+            && all_finite(self.velocity.as_slice())
     }
 }
 
@@ -384,6 +387,7 @@ impl<const N: usize> ArmResolver<N> {
         let mut sigma_min = 0.0;
         let mut lambda = 0.0;
         let mut qdot = SVector::<f64, N>::zeros();
+        let mut scale = 1.0;
         for _ in 0..=N {
             for j in 0..N {
                 if free & (1 << j) == 0 {
@@ -399,27 +403,38 @@ impl<const N: usize> ArmResolver<N> {
             for i in 0..M {
                 a[(i, i)] += lambda2;
             }
-            let r = u - jt.tr_mul(&fixed) - js.tr_mul(&q0);
-            qdot = match Cholesky::new(a) {
-                Some(chol) => q0 + js * chol.solve(&r) + fixed,
+            let mut r = u;
+            if limited != 0 {
+                r -= jt.tr_mul(&fixed);
+            }
+            if p.posture.is_some() {
+                r -= js.tr_mul(&q0);
+            }
+            qdot = match cholesky_solve(a, r) {
+                Some(y) => q0 + js * y + fixed,
                 // Only reachable through rounding on an ill-scaled J; the caller zeroes the group.
                 None => SVector::repeat(f64::NAN),
             };
 
+            // The boxes apply to the velocity after this arm's speed-limit scale (the group's
+            // is no larger, and a smaller scale stays inside a box containing 0): a fast request
+            // that scaling slows anyway must not clamp a joint far from its limit.
+            scale = self.velocity_scale(&qdot);
             // Most restrictive free joint outside its box: smallest bound / q̇ (in [0, 1)).
             let mut worst: Option<(usize, f64, f64)> = None;
             for j in 0..N {
                 if free & (1 << j) == 0 {
                     continue;
                 }
-                let bound = if qdot[j] > hi[j] {
+                let v = scale * qdot[j];
+                let bound = if v > hi[j] {
                     hi[j]
-                } else if qdot[j] < lo[j] {
+                } else if v < lo[j] {
                     lo[j]
                 } else {
                     continue;
                 };
-                let ratio = bound / qdot[j];
+                let ratio = bound / v;
                 if worst.is_none_or(|(_, r, _)| ratio < r) {
                     worst = Some((j, ratio, bound));
                 }
@@ -433,17 +448,18 @@ impl<const N: usize> ArmResolver<N> {
                 }
             }
         }
-        // The loop ends with every free joint inside its box; this only guards the rounding of
-        // the last solve, and NaN stays NaN for the finiteness check.
+        // The loop ends with every scaled free joint inside its box; this only guards rounding,
+        // and NaN stays NaN for the finiteness check.
         for j in 0..N {
-            if qdot[j] > hi[j] {
-                qdot[j] = hi[j];
-            } else if qdot[j] < lo[j] {
-                qdot[j] = lo[j];
+            if scale * qdot[j] > hi[j] {
+                qdot[j] = hi[j] / scale;
+            } else if scale * qdot[j] < lo[j] {
+                qdot[j] = lo[j] / scale;
             }
         }
         Solved {
             qdot,
+            scale,
             sigma_min,
             lambda,
             limited,
@@ -500,6 +516,8 @@ impl<const N: usize> ArmResolver<N> {
 /// Unscaled result of one arm's solve.
 struct Solved<const N: usize> {
     qdot: SVector<f64, N>,
+    /// This arm's speed-limit scale for `qdot`, in (0, 1].
+    scale: f64,
     sigma_min: f64,
     lambda: f64,
     limited: u32,
@@ -611,7 +629,7 @@ pub fn resolve_group<const N: usize>(
     let mut scale = 1.0f64;
     for ((arm, input), o) in arms.iter().zip(inputs).zip(out.iter_mut()) {
         let s = arm.solve_rows(input);
-        scale = scale.min(arm.velocity_scale(&s.qdot));
+        scale = scale.min(s.scale);
         o.qdot = s.qdot;
         o.sigma_min = s.sigma_min;
         o.damping = s.lambda;
@@ -638,6 +656,53 @@ pub fn resolve_group<const N: usize>(
     Ok(GroupReport { scale, flags })
 }
 
+/// No NaN or infinity (without short-circuit, so that it vectorises).
+fn all_finite(xs: &[f64]) -> bool {
+    xs.iter().fold(true, |all, x| all & x.is_finite())
+}
+
+/// Solves `a x = b` for a symmetric positive definite `a` by Cholesky; `None` if `a` is not
+/// numerically positive definite. Small fixed sizes: fully unrolled, no pivoting needed.
+fn cholesky_solve<const M: usize>(
+    mut a: SMatrix<f64, M, M>,
+    mut b: SVector<f64, M>,
+) -> Option<SVector<f64, M>> {
+    // Lower triangle of `a` becomes L (a = L Lᵀ).
+    for j in 0..M {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if d.is_nan() || d <= 0.0 {
+            return None;
+        }
+        let d = d.sqrt();
+        a[(j, j)] = d;
+        for i in j + 1..M {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / d;
+        }
+    }
+    for i in 0..M {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[(i, k)] * b[k];
+        }
+        b[i] = s / a[(i, i)];
+    }
+    for i in (0..M).rev() {
+        let mut s = b[i];
+        for k in i + 1..M {
+            s -= a[(k, i)] * b[k];
+        }
+        b[i] = s / a[(i, i)];
+    }
+    Some(b)
+}
+
 /// Smallest eigenvalue of a symmetric positive semi-definite m×m matrix (J Jᵀ): a closed form for
 /// m = 2, a closed form with a Jacobi fallback for m = 3, Jacobi for m = 6. Absolute accuracy is
 /// a few ulps of ‖J Jᵀ‖ in every case (σ_min of an exactly singular J comes out ≲ 1e-7).
@@ -661,27 +726,47 @@ impl MinEigenvalue for Matrix2<f64> {
 
 impl MinEigenvalue for Matrix3<f64> {
     fn min_eigenvalue(&self) -> f64 {
-        // Smith's trigonometric solution of the characteristic cubic.
         let m = self;
-        let p1 = m[(0, 1)] * m[(0, 1)] + m[(0, 2)] * m[(0, 2)] + m[(1, 2)] * m[(1, 2)];
-        let q = m.trace() / 3.0;
-        let (d0, d1, d2) = (m[(0, 0)] - q, m[(1, 1)] - q, m[(2, 2)] - q);
-        let p2 = d0 * d0 + d1 * d1 + d2 * d2 + 2.0 * p1;
-        if p2 <= 0.0 {
-            return q; // a multiple of the identity (or zero)
+        let (a, b, c) = (m[(0, 0)], m[(1, 1)], m[(2, 2)]);
+        let (d, e, f) = (m[(0, 1)], m[(0, 2)], m[(1, 2)]);
+        // Characteristic polynomial p(x) = x³ − c2 x² + c1 x − c0 (invariants of the matrix).
+        let c2 = a + b + c;
+        let c1 = a * b - d * d + a * c - e * e + b * c - f * f;
+        let c0 = a * (b * c - f * f) - d * (d * c - f * e) + e * (d * f - b * e);
+        if c2 <= 0.0 {
+            return 0.0;
         }
-        let p = (p2 / 6.0).sqrt();
-        let b = (m - Matrix3::from_diagonal_element(q)) / p;
-        let r = 0.5 * b.determinant();
-        // r → 1 means the two smallest eigenvalues cluster (e.g. a double singularity): there
-        // acos amplifies rounding to √ε, so solve by Jacobi instead.
-        if r > 0.9 {
-            return jacobi_min_eigenvalue(*m);
+        // Newton from 0: on [0, λ_min] p is increasing and concave (λ_min ≤ c2/3), so the
+        // iterates rise monotonically to λ_min without overshooting.
+        let mut x = 0.0f64;
+        for _ in 0..NEWTON_ITERATIONS {
+            let p = ((x - c2) * x + c1) * x - c0;
+            let slope = (3.0 * x - 2.0 * c2) * x + c1;
+            if slope.is_nan() || slope <= 0.0 {
+                break;
+            }
+            let step = -p / slope;
+            if step <= 4.0 * f64::EPSILON * x {
+                // Converged (or p ≥ 0 already: λ_min is 0 within rounding).
+                // The root's error is ≈ ε c2³ / p'(λ_min): accept it unless the two smallest
+                // eigenvalues cluster (small p'), where Jacobi keeps a few ulps of ‖A‖.
+                if slope >= 0.01 * c2 * c2 {
+                    return x;
+                }
+                break;
+            }
+            x += step;
+            // λ_min ≤ c2/3: beyond it rounding has misled the iteration (tiny c1, c0).
+            if x > c2 / 3.0 {
+                break;
+            }
         }
-        let phi = r.max(-1.0).acos() / 3.0;
-        q + 2.0 * p * (phi + 2.0 * std::f64::consts::FRAC_PI_3).cos()
+        jacobi_min_eigenvalue(*m)
     }
 }
+
+/// Newton iterations allowed before falling back to Jacobi (5–7 are typical from 0).
+const NEWTON_ITERATIONS: usize = 40;
 
 impl MinEigenvalue for Matrix6<f64> {
     fn min_eigenvalue(&self) -> f64 {
@@ -730,4 +815,70 @@ fn jacobi_min_eigenvalue<const M: usize>(mut a: SMatrix<f64, M, M>) -> f64 {
         }
     }
     a.diagonal().min()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+    use rand::rngs::StdRng;
+    use rand::{Rng, SeedableRng};
+
+    /// J Jᵀ for a random M×7 J with singular values drawn to cover well conditioned, clustered,
+    /// near-singular and exactly singular cases.
+    fn random_gram<const M: usize>(rng: &mut StdRng) -> SMatrix<f64, M, M> {
+        let q = DMatrix::<f64>::from_fn(M, M, |_, _| rng.random_range(-1.0..1.0))
+            .qr()
+            .q();
+        let w = DMatrix::<f64>::from_fn(7, M, |_, _| rng.random_range(-1.0..1.0))
+            .qr()
+            .q();
+        let base = rng.random_range(0.0..2.0);
+        let s = DMatrix::<f64>::from_fn(M, 1, |_, _| match rng.random_range(0..5) {
+            0 => 0.0,
+            1 => base,
+            2 => base * (1.0 + rng.random_range(-1e-6..1e-6)),
+            3 => rng.random_range(0.0..0.05),
+            _ => rng.random_range(0.0..2.0),
+        });
+        let j = q * DMatrix::from_diagonal(&s.column(0)) * w.transpose();
+        let a = &j * j.transpose();
+        SMatrix::from_fn(|r, c| a[(r, c)])
+    }
+
+    fn check<const M: usize>()
+    where
+        SMatrix<f64, M, M>: MinEigenvalue,
+    {
+        let mut rng = StdRng::seed_from_u64(M as u64);
+        // Fewer 6×6 cases: the debug-build reference eigen-solve is slow.
+        let cases = if M == 6 { 2_000 } else { 20_000 };
+        for case in 0..cases {
+            let a = random_gram::<M>(&mut rng);
+            let want = DMatrix::from_fn(M, M, |r, c| a[(r, c)])
+                .symmetric_eigenvalues()
+                .min();
+            let got = a.min_eigenvalue();
+            let tol = 64.0 * f64::EPSILON * a.norm();
+            assert!(
+                (got - want).abs() <= tol,
+                "case {case}: {got} vs {want} for {a:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn min_eigenvalue_2() {
+        check::<2>();
+    }
+
+    #[test]
+    fn min_eigenvalue_3() {
+        check::<3>();
+    }
+
+    #[test]
+    fn min_eigenvalue_6() {
+        check::<6>();
+    }
 }

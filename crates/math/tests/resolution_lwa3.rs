@@ -187,7 +187,12 @@ fn check_dumbo_group(seed: u64) -> Result<(), TestCaseError> {
     if clear {
         for (input, r) in inputs.iter().zip(&out) {
             let want = requested(input, 2) * report.scale;
-            prop_assert!((achieved(input, &r.qdot, 2) - want).norm() < 1e-12 * (1.0 + want.norm()));
+            let err = (achieved(input, &r.qdot, 2) - want).norm();
+            prop_assert!(
+                err < 1e-12 * (1.0 + want.norm()),
+                "{err} {want} {r:?} {:?}",
+                input.q / DEG
+            );
         }
     }
     Ok(())

@@ -200,10 +200,19 @@ proptest! {
                 .map(|_| rng.random_range(params.sigma_threshold * 1.01..2.0))
                 .collect();
             let jac = jacobian_with_singular_values::<N>(&mut rng, m, actuated, &sigmas);
-            let q = V::from_fn(|_, _| rng.random_range(-3.0..3.0));
+            let q = V::from_fn(|_, _| rng.random_range(-1.0..1.0));
             inputs.push(ArmInput::new(jac, q, random_request(&mut rng, 0.01..3.0)));
             unlimited.push(ArmResolver::new(params.clone()).expect("valid"));
-            let limited = ArmParams { qd_max: V::from_fn(|_, _| rng.random_range(0.05..5.0)), ..params };
+            // Limits ≥ 0.2 rad away: more than margin + q̇_max dt = 0.15, so once scaled no
+            // joint reaches a position box, however fast the unscaled solution is (≫ 20 rad/s).
+            let limited = ArmParams {
+                qd_max: V::from_fn(|_, _| rng.random_range(0.05..5.0)),
+                q_min: V::repeat(-1.2),
+                q_max: V::repeat(1.2),
+                position_margin: 0.1,
+                dt: 0.01,
+                ..params
+            };
             arms.push(ArmResolver::new(limited).expect("valid"));
         }
         let arms: [ArmResolver<N>; 2] = [arms[0].clone(), arms[1].clone()];
