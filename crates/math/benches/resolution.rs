@@ -1,11 +1,16 @@
 //! Cost of one joint-resolution call (goal: ≤ 300 ns for one arm, 7 joints, 3 task rows).
+//!
+//! Every case runs twice: `wall/…` is criterion's usual wall-clock time; `cpu/…` measures the
+//! thread's CPU time instead, which leaves out the time the thread was preempted, so that the
+//! numbers stay meaningful on a shared, busy machine.
 
 #[path = "../tests/resolution_common/mod.rs"]
 mod resolution_common;
 
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
 use dualarm_math::resolution::*;
-use nalgebra::{SVector, Vector3};
+use nalgebra::{Matrix3, SVector, Vector3};
 use resolution_common::*;
 use std::hint::black_box;
 
@@ -41,10 +46,56 @@ fn dumbo_params() -> ArmParams<7> {
     }
 }
 
-fn bench_one(c: &mut Criterion, name: &str, params: ArmParams<7>, input: ArmInput<7>) {
+/// CPU time of the calling thread (CLOCK_THREAD_CPUTIME_ID), in ns.
+struct ThreadCpuTime;
+
+static WALL: WallTime = WallTime;
+
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes only into the timespec it is given.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+    fn end(&self, start: u64) -> u64 {
+        thread_cpu_ns() - start
+    }
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+    fn zero(&self) -> u64 {
+        0
+    }
+    fn to_f64(&self, value: &u64) -> f64 {
+        *value as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        // Values are nanoseconds, as for wall time.
+        WALL.formatter()
+    }
+}
+
+fn bench_one<M: Measurement + 'static>(
+    c: &mut Criterion<M>,
+    prefix: &str,
+    name: &str,
+    params: ArmParams<7>,
+    input: ArmInput<7>,
+) {
     let arm = ArmResolver::new(params).expect("valid parameters");
     let mut out = [ArmResult::default()];
-    c.bench_function(name, |b| {
+    c.bench_function(&format!("{prefix}/{name}"), |b| {
         b.iter(|| {
             let report = resolve_group(
                 std::slice::from_ref(&arm),
@@ -56,26 +107,40 @@ fn bench_one(c: &mut Criterion, name: &str, params: ArmParams<7>, input: ArmInpu
     });
 }
 
-fn resolution(c: &mut Criterion) {
+fn resolution<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
     // thesis-sim left arm at its start, asked for the run's initial ~3 m/s in the plane.
     let q_sim = degrees([90.0, 90.0, -90.0, 20.0, 0.0, 0.0, 0.0]);
     let (_, jac_sim) = thesis_sim().fk_jacobian(&q_sim);
     let u_sim = Vector3::new(2.0, -2.0, 0.0);
     let sim = ArmInput::new(jac_sim, q_sim, u_sim);
+    // Reference point for this machine: bare DLS with constant damping, no limits, no report
+    // (what Pinocchio's DLS computes), with nalgebra's Cholesky.
+    let j3 = jac_sim.fixed_rows::<3>(0).into_owned();
+    c.bench_function(&format!("{prefix}/baseline/plain_dls_7j_3rows"), |b| {
+        b.iter(|| {
+            let j = black_box(&j3);
+            let a = j * j.transpose() + Matrix3::identity() * 1e-4;
+            let y = a.cholesky().map(|c| c.solve(black_box(&u_sim)));
+            black_box(y.map(|y| j.transpose() * y));
+        })
+    });
     bench_one(
         c,
+        prefix,
         "resolve/1arm_7j_3rows",
         thesis_sim_params(TaskRows::Xyz),
         sim.clone(),
     );
     bench_one(
         c,
+        prefix,
         "resolve/1arm_7j_2rows",
         thesis_sim_params(TaskRows::PlanarXy),
         sim.clone(),
     );
     bench_one(
         c,
+        prefix,
         "resolve/1arm_7j_6rows",
         thesis_sim_params(TaskRows::Full),
         sim.clone(),
@@ -87,7 +152,13 @@ fn resolution(c: &mut Criterion) {
         }),
         ..thesis_sim_params(TaskRows::Xyz)
     };
-    bench_one(c, "resolve/1arm_7j_3rows_posture", posture, sim.clone());
+    bench_one(
+        c,
+        prefix,
+        "resolve/1arm_7j_3rows_posture",
+        posture,
+        sim.clone(),
+    );
     // Joint 4 at its upper limit and pushed outward: one clamp and a re-solve.
     let mut clamped = thesis_sim_params(TaskRows::Xyz);
     clamped.q_max[3] = q_sim[3];
@@ -103,7 +174,13 @@ fn resolution(c: &mut Criterion) {
         check.position_limited_joints != 0,
         "the clamp case must clamp"
     );
-    bench_one(c, "resolve/1arm_7j_3rows_clamped", clamped, sim_clamp);
+    bench_one(
+        c,
+        prefix,
+        "resolve/1arm_7j_3rows_clamped",
+        clamped,
+        sim_clamp,
+    );
 
     // dumbo experiment: left arm at its start, joints 2 and 4, planar rows.
     let q_l = degrees([90.0, 10.0, -90.0, -10.0, 0.0, -5.0, 0.0]);
@@ -112,7 +189,13 @@ fn resolution(c: &mut Criterion) {
     let (_, jac_r) = dumbo(true).fk_jacobian(&q_r);
     let left = ArmInput::new(jac_l, q_l, Vector3::new(0.01, 0.02, 0.0));
     let right = ArmInput::new(jac_r, q_r, Vector3::new(-0.01, 0.02, 0.0));
-    bench_one(c, "resolve/1arm_2j_2rows", dumbo_params(), left.clone());
+    bench_one(
+        c,
+        prefix,
+        "resolve/1arm_2j_2rows",
+        dumbo_params(),
+        left.clone(),
+    );
 
     let arms = [
         ArmResolver::new(dumbo_params()).expect("valid"),
@@ -120,7 +203,7 @@ fn resolution(c: &mut Criterion) {
     ];
     let inputs = [left, right];
     let mut out = [ArmResult::default(), ArmResult::default()];
-    c.bench_function("resolve_group/2arms_2j_2rows", |b| {
+    c.bench_function(&format!("{prefix}/resolve_group/2arms_2j_2rows"), |b| {
         b.iter(|| {
             let report = resolve_group(&arms, black_box(&inputs), &mut out);
             black_box((&report, &out));
@@ -128,5 +211,18 @@ fn resolution(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, resolution);
-criterion_main!(benches);
+fn wall(c: &mut Criterion) {
+    resolution(c, "wall");
+}
+
+fn cpu(c: &mut Criterion<ThreadCpuTime>) {
+    resolution(c, "cpu");
+}
+
+criterion_group!(wall_time, wall);
+criterion_group! {
+    name = cpu_time;
+    config = Criterion::default().with_measurement(ThreadCpuTime);
+    targets = cpu
+}
+criterion_main!(wall_time, cpu_time);

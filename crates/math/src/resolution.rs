@@ -23,13 +23,14 @@
 //! 2. Position limits give each joint a velocity box `[lo, hi]` containing 0: no motion further
 //!    past a limit, speed toward a limit at most `q̇_max · d / margin` inside the margin `d <
 //!    margin`, and never more than `d / dt` (one control period cannot cross the limit).
-//! 3. Damped least squares on the free joints S: `A = J_S J_Sᵀ + λ² I` (m×m), Cholesky,
+//! 3. Damped least squares on the free joints S: `A = J_S J_Sᵀ + λ² I` (m×m), LDLᵀ,
 //!    `q̇_S = q̇₀ + J_Sᵀ A⁻¹ (u − J_F q̇_F − J_S q̇₀)` where `q̇₀ = k (q_target − q)` is the posture
 //!    term (zero without posture) and `F` the clamped joints. Without damping this is the
 //!    minimum-norm solution plus the posture term projected into the null space of `J_S`.
-//!    σ_min² is the smallest eigenvalue of `J_S J_Sᵀ` (closed forms for m ≤ 3, Jacobi sweeps for
-//!    6); the damping is Nakamura/Chiaverini's `λ² = λ_max² (1 − (σ_min/σ_threshold)²)` below
-//!    the threshold, 0 above.
+//!    σ_min² is the smallest eigenvalue of `J_S J_Sᵀ` (closed form for m = 2, Newton on the
+//!    characteristic cubic for 3, Jacobi sweeps for 6 and as a fallback); the damping is
+//!    Nakamura/Chiaverini's `λ² = λ_max² (1 − (σ_min/σ_threshold)²)` below the threshold, 0
+//!    above.
 //! 4. The arm's speed-limit scale `s_a = min(1, q̇_max,i / |q̇_i|)` is computed; if a free joint's
 //!    scaled velocity `s_a q̇_i` leaves its box, the most restrictive one (smallest
 //!    `bound / (s_a q̇_i)`) is fixed at its bound and the task is re-solved over the others (at
@@ -99,7 +100,9 @@ impl TaskRows {
     }
 }
 
-/// Optional null-space posture term `q̇₀ = gain · (target − q)` on the actuated joints.
+/// Optional null-space posture term `q̇₀ = gain · (target − q)` on the actuated joints. It acts
+/// even when the request is zero (self-motion of a redundant arm); a held stack publishes zero
+/// without resolving.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Posture<const N: usize> {
     /// 1/s, ≥ 0. It adds joint speed, hence may cause velocity scaling: keep it small.
@@ -176,7 +179,9 @@ pub struct ArmResult<const N: usize> {
     /// rad/s, joint velocities to command (exactly 0.0 for braked joints).
     pub qdot: SVector<f64, N>,
     /// Smallest singular value of the task Jacobian that was solved last (selected rows,
-    /// actuated and unclamped columns: the actuated Jacobian when no joint was clamped).
+    /// actuated and unclamped columns: the actuated Jacobian when no joint was clamped). When
+    /// clamping leaves fewer free joints than task rows (e.g. dumbo with its elbow at a limit)
+    /// that Jacobian is rank-deficient: σ_min = 0 and the damping is λ_max.
     pub sigma_min: f64,
     /// Damping factor λ used in that solve (0 far from singularities).
     pub damping: f64,
@@ -211,8 +216,9 @@ pub struct GroupReport {
     /// Common velocity scale applied to every arm, in (0, 1] (1 = none; also 1 when the outputs
     /// were zeroed for a non-finite input).
     pub scale: f64,
-    /// OR of the arms' `FLAG_*` bits. With `FLAG_NON_FINITE` every output is zero and the arms
-    /// whose input or result was non-finite carry the flag (their other fields are 0).
+    /// OR of the arms' `FLAG_*` bits. With `FLAG_NON_FINITE` every arm's result is
+    /// [`ArmResult::default`] (zero velocity, all fields 0) except that the arms whose input or
+    /// result was non-finite carry the flag.
     pub flags: u32,
 }
 
@@ -230,7 +236,7 @@ impl<const N: usize> ArmResolver<N> {
     pub fn new(params: ArmParams<N>) -> Result<Self, Error> {
         const { assert!(N >= 1 && N <= MAX_JOINTS, "an arm has 1 to 32 joints") };
         let p = &params;
-        if N < MAX_JOINTS && p.actuated >> N != 0 {
+        if p.actuated & !all_joints::<N>() != 0 {
             return Err(invalid(
                 "actuated",
                 format!(
@@ -349,18 +355,16 @@ impl<const N: usize> ArmResolver<N> {
         (lo, hi)
     }
 
-    /// Largest allowed speed (≥ 0) toward a limit at distance `d` (≤ 0: at or past it).
+    /// Largest allowed speed (≥ 0) toward a limit at distance `d` (≤ 0: at or past it): `d/dt`
+    /// and `qd_max d / margin`. The latter only binds inside the margin (outside it is ≥ qd_max,
+    /// which the scaled velocity never exceeds), so no branch on the margin is needed. The
+    /// comparisons (plain minsd/maxsd) also map the NaN of ∞ · 0 (no margin, d = 0) to 0.
     #[inline]
     fn toward_limit(&self, j: usize, d: f64) -> f64 {
-        if d <= 0.0 {
-            return 0.0;
-        }
         let step = d * self.inv_dt;
-        if d < self.params.position_margin {
-            step.min(self.margin_slope[j] * d)
-        } else {
-            step
-        }
+        let slope = self.margin_slope[j] * d;
+        let v = if step < slope { step } else { slope };
+        if v > 0.0 { v } else { 0.0 }
     }
 
     /// Steps 1–4 of the module docs for `M` task rows: the unscaled joint velocities.
@@ -371,8 +375,9 @@ impl<const N: usize> ArmResolver<N> {
         let p = &self.params;
         // Jᵀ of the task rows (N×M): its column dot products give J Jᵀ cheaply.
         // Braked and clamped joints are not free: their rows of `js` are zeroed below.
-        let jt: SMatrix<f64, N, M> = input.jacobian.fixed_rows::<M>(0).transpose();
-        let u: SVector<f64, M> = input.velocity.fixed_rows::<M>(0).into_owned();
+        let mut js: SMatrix<f64, N, M> = input.jacobian.fixed_rows::<M>(0).transpose();
+        // The request less what the clamped joints contribute.
+        let mut u: SVector<f64, M> = input.velocity.fixed_rows::<M>(0).into_owned();
         let (lo, hi) = self.position_box(&input.q);
         let q0_all = match &p.posture {
             Some(posture) => (posture.target - input.q) * posture.gain,
@@ -382,18 +387,20 @@ impl<const N: usize> ArmResolver<N> {
         let mut free = p.actuated;
         let mut fixed = SVector::<f64, N>::zeros();
         let mut limited = 0u32;
-        let mut js = jt;
         let mut q0 = q0_all;
         let mut sigma_min = 0.0;
         let mut lambda = 0.0;
         let mut qdot = SVector::<f64, N>::zeros();
         let mut scale = 1.0;
+        let mut removed = 0u32; // joints whose rows of `js` are already zero
         for _ in 0..=N {
-            for j in 0..N {
-                if free & (1 << j) == 0 {
-                    js.row_mut(j).fill(0.0);
-                    q0[j] = 0.0;
-                }
+            let mut newly = !free & !removed & all_joints::<N>();
+            removed |= newly;
+            while newly != 0 {
+                let j = newly.trailing_zeros() as usize;
+                newly &= newly - 1;
+                js.row_mut(j).fill(0.0);
+                q0[j] = 0.0;
             }
             let mut a: SMatrix<f64, M, M> = js.tr_mul(&js);
             let sigma2 = a.min_eigenvalue().max(0.0);
@@ -404,13 +411,10 @@ impl<const N: usize> ArmResolver<N> {
                 a[(i, i)] += lambda2;
             }
             let mut r = u;
-            if limited != 0 {
-                r -= jt.tr_mul(&fixed);
-            }
             if p.posture.is_some() {
                 r -= js.tr_mul(&q0);
             }
-            qdot = match cholesky_solve(a, r) {
+            qdot = match ldlt_solve(a, r) {
                 Some(y) => q0 + js * y + fixed,
                 // Only reachable through rounding on an ill-scaled J; the caller zeroes the group.
                 None => SVector::repeat(f64::NAN),
@@ -442,21 +446,16 @@ impl<const N: usize> ArmResolver<N> {
             match worst {
                 None => break,
                 Some((j, _, bound)) => {
+                    // Row j is still the joint's Jacobian column (it was free until now).
+                    u -= js.row(j).transpose() * bound;
                     free &= !(1 << j);
                     fixed[j] = bound;
                     limited |= 1 << j;
                 }
             }
         }
-        // The loop ends with every scaled free joint inside its box; this only guards rounding,
-        // and NaN stays NaN for the finiteness check.
-        for j in 0..N {
-            if scale * qdot[j] > hi[j] {
-                qdot[j] = hi[j] / scale;
-            } else if scale * qdot[j] < lo[j] {
-                qdot[j] = lo[j] / scale;
-            }
-        }
+        // Here every free joint's scaled velocity passed the box test above, and a clamped
+        // joint's velocity is exactly its bound (its row of `js` and its q̇₀ are zero).
         Solved {
             qdot,
             scale,
@@ -545,16 +544,25 @@ pub fn damping_squared(sigma_min: f64, sigma_threshold: f64, lambda_max: f64) ->
     }
 }
 
+/// Bitmask of all N joints.
+const fn all_joints<const N: usize>() -> u32 {
+    if N >= 32 { u32::MAX } else { (1 << N) - 1 }
+}
+
+/// ‖J q̇ − u‖ over the task rows. Braked joints' q̇ is 0, so the full columns can be used.
 fn task_error<const N: usize>(
     task: TaskRows,
     jacobian: &SMatrix<f64, 6, N>,
     qdot: &SVector<f64, N>,
     velocity: &Vector6<f64>,
 ) -> f64 {
-    let m = task.count();
-    // Braked joints' q̇ is 0, so the full Jacobian gives the actuated one's product.
-    let e = jacobian * qdot - velocity;
-    e.rows(0, m).norm()
+    match task {
+        TaskRows::PlanarXy => {
+            (jacobian.fixed_rows::<2>(0) * qdot - velocity.fixed_rows::<2>(0)).norm()
+        }
+        TaskRows::Xyz => (jacobian.fixed_rows::<3>(0) * qdot - velocity.fixed_rows::<3>(0)).norm(),
+        TaskRows::Full => (jacobian * qdot - velocity).norm(),
+    }
 }
 
 /// Resolves all the arms one planner drives: `inputs[i]` for `arms[i]` into `out[i]`, with one
@@ -656,56 +664,62 @@ pub fn resolve_group<const N: usize>(
     Ok(GroupReport { scale, flags })
 }
 
-/// No NaN or infinity (without short-circuit, so that it vectorises).
+/// No NaN or infinity. Bitwise and branch-free so that it vectorises: the exponent field is all
+/// ones exactly for a non-finite value, and then adding one to it carries into the sign bit.
+#[inline(always)]
 fn all_finite(xs: &[f64]) -> bool {
-    xs.iter().fold(true, |all, x| all & x.is_finite())
+    const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
+    const EXPONENT_ONE: u64 = 0x0010_0000_0000_0000;
+    let carry = xs.iter().fold(0u64, |acc, x| {
+        acc | ((x.to_bits() & EXPONENT) + EXPONENT_ONE)
+    });
+    carry >> 63 == 0
 }
 
-/// Solves `a x = b` for a symmetric positive definite `a` by Cholesky; `None` if `a` is not
-/// numerically positive definite. Small fixed sizes: fully unrolled, no pivoting needed.
-fn cholesky_solve<const M: usize>(
+/// Solves `a x = b` for a symmetric positive definite `a` (LDLᵀ: one division per row, no
+/// square root); `None` if `a` is not numerically positive definite.
+fn ldlt_solve<const M: usize>(
     mut a: SMatrix<f64, M, M>,
     mut b: SVector<f64, M>,
 ) -> Option<SVector<f64, M>> {
-    // Lower triangle of `a` becomes L (a = L Lᵀ).
+    // Strict lower triangle of `a` becomes L (unit diagonal), `inv_d` the inverse of D.
+    let mut inv_d = SVector::<f64, M>::zeros();
     for j in 0..M {
         let mut d = a[(j, j)];
         for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
+            d -= a[(j, k)] * a[(j, k)] * a[(k, k)];
         }
         if d.is_nan() || d <= 0.0 {
             return None;
         }
-        let d = d.sqrt();
         a[(j, j)] = d;
+        inv_d[j] = 1.0 / d;
         for i in j + 1..M {
             let mut s = a[(i, j)];
             for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
+                s -= a[(i, k)] * a[(j, k)] * a[(k, k)];
             }
-            a[(i, j)] = s / d;
+            a[(i, j)] = s * inv_d[j];
         }
     }
     for i in 0..M {
-        let mut s = b[i];
         for k in 0..i {
-            s -= a[(i, k)] * b[k];
+            b[i] -= a[(i, k)] * b[k];
         }
-        b[i] = s / a[(i, i)];
     }
     for i in (0..M).rev() {
-        let mut s = b[i];
+        b[i] *= inv_d[i];
         for k in i + 1..M {
-            s -= a[(k, i)] * b[k];
+            b[i] -= a[(k, i)] * b[k];
         }
-        b[i] = s / a[(i, i)];
     }
     Some(b)
 }
 
 /// Smallest eigenvalue of a symmetric positive semi-definite m×m matrix (J Jᵀ): a closed form for
-/// m = 2, a closed form with a Jacobi fallback for m = 3, Jacobi for m = 6. Absolute accuracy is
-/// a few ulps of ‖J Jᵀ‖ in every case (σ_min of an exactly singular J comes out ≲ 1e-7).
+/// m = 2, Newton on the characteristic cubic with a Jacobi fallback for m = 3, Jacobi for m = 6.
+/// The error is within tens of ulps of ‖J Jᵀ‖ or 1e-12 relative (σ_min of an exactly singular J
+/// comes out ≲ 1e-7).
 trait MinEigenvalue {
     fn min_eigenvalue(&self) -> f64;
 }
@@ -746,12 +760,15 @@ impl MinEigenvalue for Matrix3<f64> {
                 break;
             }
             let step = -p / slope;
-            if step <= 4.0 * f64::EPSILON * x {
-                // Converged (or p ≥ 0 already: λ_min is 0 within rounding).
-                // The root's error is ≈ ε c2³ / p'(λ_min): accept it unless the two smallest
-                // eigenvalues cluster (small p'), where Jacobi keeps a few ulps of ‖A‖.
-                if slope >= 0.01 * c2 * c2 {
-                    return x;
+            // Quadratic convergence: after a step below 1e-9 x the error is far below an ulp,
+            // so take it and stop (a step ≤ 0 means p ≥ 0: λ_min is 0 within rounding).
+            if step <= 1e-9 * x {
+                // The root's rounding error is about ε c2³ / p'(λ_min). Accept it when that is
+                // within 64 ulps of ‖A‖ or 1e-12 relative; otherwise the two smallest
+                // eigenvalues cluster near 0 (a double singularity) and Jacobi does better.
+                let error = f64::EPSILON * c2 * c2 * c2 / slope;
+                if error <= 64.0 * f64::EPSILON * c2 || error <= 1e-12 * x {
+                    return (x + step).max(0.0);
                 }
                 break;
             }
@@ -859,7 +876,7 @@ mod tests {
                 .symmetric_eigenvalues()
                 .min();
             let got = a.min_eigenvalue();
-            let tol = 64.0 * f64::EPSILON * a.norm();
+            let tol = 64.0 * f64::EPSILON * a.norm() + 4e-12 * want.abs();
             assert!(
                 (got - want).abs() <= tol,
                 "case {case}: {got} vs {want} for {a:?}"
