@@ -159,6 +159,24 @@ fn resolution<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
         posture,
         sim.clone(),
     );
+    // Elbow (joint 4) straight: the stretched arm is singular, so the damping is at λ_max.
+    let q_sing = degrees([90.0, 90.0, -90.0, 0.0, 0.0, 0.0, 0.0]);
+    let (_, jac_sing) = thesis_sim().fk_jacobian(&q_sing);
+    let sing = ArmInput::new(jac_sing, q_sing, u_sim);
+    let check = ArmResolver::new(thesis_sim_params(TaskRows::Xyz))
+        .expect("valid")
+        .resolve(&sing);
+    assert!(
+        check.flags & FLAG_DAMPED != 0,
+        "the singular case must be damped"
+    );
+    bench_one(
+        c,
+        prefix,
+        "resolve/1arm_7j_3rows_singular",
+        thesis_sim_params(TaskRows::Xyz),
+        sing,
+    );
     // Joint 4 at its upper limit and pushed outward: one clamp and a re-solve.
     let mut clamped = thesis_sim_params(TaskRows::Xyz);
     clamped.q_max[3] = q_sim[3];
