@@ -7,6 +7,9 @@
 //!   geometric Jacobian, fixed-size (`DhChain<N>`) and runtime-sized (`DynChain`).
 //! - [`nfppc`]: the navigation-function / prescribed-performance planner (spec `nfppc.md`) and its
 //!   task-space RK4 simulator.
+//! - [`resolution`]: joint velocities from end-effector velocities: damped least squares with
+//!   joint position and velocity limits, one common speed scale for all arms of a planner.
 
 pub mod kinematics;
 pub mod nfppc;
+pub mod resolution;
