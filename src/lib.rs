@@ -1,1 +1,12 @@
-//! Support code for the launch-level integration tests in `tests/` (separate processes over LCM).
+//! Support for the launch-level integration tests in `tests/`: separate processes over LCM.
+//!
+//! Layout: [`run`] starts `dualarm launch` as a child with a hard deadline (its whole process
+//! tree is killed if the test fails or times out) on a per-test udpm port; [`log`] reads a
+//! recorded LCM log into decoded messages by channel and recovers the run's configuration
+//! from LAUNCH_CONFIG; [`checks`] verifies the thesis's properties from the recorded
+//! messages themselves (formation error inside the prescribed bounds at every step, goals
+//! reached, clearances, joint limits), independently of what the planner reported.
+
+pub mod checks;
+pub mod log;
+pub mod run;

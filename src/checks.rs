@@ -1,0 +1,244 @@
+//! The thesis's properties, checked from the recorded messages themselves: positions from
+//! EE_STATE, the bound ρ(t) computed here from the scenario's parameters (not taken from
+//! the planner's status), joint values from the arm messages and the robot description.
+
+use dualarm_config::Scenario;
+use dualarm_math::nfppc::{Rho0, Shape};
+
+use crate::log::RunLog;
+
+/// What the formation check found.
+#[derive(Debug, Clone)]
+pub struct Formation {
+    /// States checked.
+    pub samples: usize,
+    /// Smallest distance of ê to its bound, over every component and state (> 0: inside).
+    pub min_margin: f64,
+    /// Where the smallest margin was (t, component index).
+    pub min_margin_at: (f64, usize),
+    /// First time max |e| fell below 1 mm and stayed there.
+    pub below_1mm_from: Option<f64>,
+    /// The first state outside the bounds, described.
+    pub violation: Option<String>,
+}
+
+/// Task-space positions of a state, agent-major.
+fn task_positions(state: &lcmtypes::dualarm::EeState, dim: usize) -> Vec<f64> {
+    state
+        .arms
+        .iter()
+        .flat_map(|a| a.position[..dim].to_vec())
+        .collect()
+}
+
+/// Planner time of each state: from the planner's status of the same seq when there is one
+/// (it excludes held time), else from utime.
+fn times(run: &RunLog) -> Vec<(f64, &lcmtypes::dualarm::EeState)> {
+    let planner = run.planner_by_seq();
+    let states = run.unique_states();
+    let Some(first) = states.first() else {
+        return Vec::new();
+    };
+    let u0 = first.utime;
+    states
+        .into_iter()
+        .map(|s| {
+            (
+                planner
+                    .get(&s.seq)
+                    .map_or((s.utime - u0) as f64 * 1e-6, |p| p.t),
+                s,
+            )
+        })
+        .collect()
+}
+
+/// e(p) for every neighbour pair and component, in the planner's order.
+fn formation_error(scenario: &Scenario, p: &[f64], pd: &[f64]) -> Vec<f64> {
+    let d = scenario.dim();
+    let mut e = Vec::new();
+    for &(i, j) in &scenario.problem.neighbours {
+        for c in 0..d {
+            e.push(p[i * d + c] - p[j * d + c] - (pd[i * d + c] - pd[j * d + c]));
+        }
+    }
+    e
+}
+
+/// Checks that the formation error stayed inside its prescribed bounds at every recorded
+/// state (spec nfppc.md (3.13)–(3.18)).
+pub fn formation(run: &RunLog, scenario: &Scenario) -> Formation {
+    let perf = &scenario.spec.planner.performance;
+    let d = scenario.dim();
+    let pd = scenario.goal_task_positions();
+    let samples = times(run);
+    let mut report = Formation {
+        samples: samples.len(),
+        min_margin: f64::INFINITY,
+        min_margin_at: (0.0, 0),
+        below_1mm_from: None,
+        violation: None,
+    };
+    let Some((_, first)) = samples.first() else {
+        return report;
+    };
+    let e0 = formation_error(scenario, &task_positions(first, d), &pd);
+    let max_e0 = e0.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let rho0: Vec<f64> = e0
+        .iter()
+        .map(|x| match perf.rho0 {
+            Rho0::PerComponent => x.abs() + perf.rho_offset,
+            Rho0::ScalarMax => max_e0 + perf.rho_offset,
+        })
+        .collect();
+    let branch: Vec<f64> = e0
+        .iter()
+        .map(|x| {
+            if *x >= -perf.zero_tolerance {
+                1.0
+            } else {
+                -1.0
+            }
+        })
+        .collect();
+    let m = perf.overshoot_m;
+    for (t, state) in &samples {
+        let e = formation_error(scenario, &task_positions(state, d), &pd);
+        let a = match perf.shape {
+            Shape::Exponential => 1.0,
+            Shape::LinearDecay { a_min, t_a } => (1.0 - t / t_a).max(a_min),
+        };
+        let max_abs = e.iter().fold(0.0f64, |acc, x| acc.max(x.abs()));
+        if max_abs < 1e-3 {
+            report.below_1mm_from.get_or_insert(*t);
+        } else {
+            report.below_1mm_from = None;
+        }
+        for (k, ek) in e.iter().enumerate() {
+            let rho = a * (rho0[k] - perf.rho_inf) * (-perf.decay_l * t).exp() + perf.rho_inf;
+            let e_hat = ek / rho;
+            let (lower, upper) = if branch[k] > 0.0 {
+                (-m, 1.0)
+            } else {
+                (-1.0, m)
+            };
+            let margin = (e_hat - lower).min(upper - e_hat);
+            if margin < report.min_margin {
+                report.min_margin = margin;
+                report.min_margin_at = (*t, k);
+            }
+            if margin <= 0.0 && report.violation.is_none() {
+                report.violation = Some(format!(
+                    "t = {t:.4} s (seq {}): component {k}: e = {ek:.6} m, rho = {rho:.6} m, e/rho = {e_hat:.4} outside ({lower}, {upper})",
+                    state.seq
+                ));
+            }
+        }
+    }
+    report
+}
+
+/// First planner time at which every agent was within `tolerance` of its goal.
+pub fn goal_time(run: &RunLog, scenario: &Scenario, tolerance: f64) -> Option<f64> {
+    let d = scenario.dim();
+    let pd = scenario.goal_task_positions();
+    times(run).into_iter().find_map(|(t, s)| {
+        let p = task_positions(s, d);
+        let all = (0..scenario.arm_count()).all(|i| {
+            let dist: f64 = (0..d)
+                .map(|c| (p[i * d + c] - pd[i * d + c]).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            dist <= tolerance
+        });
+        all.then_some(t)
+    })
+}
+
+/// Smallest surface distances over the run: (agent–agent, agent–obstacle), metres.
+pub fn clearances(run: &RunLog, scenario: &Scenario) -> (f64, f64) {
+    let d = scenario.dim();
+    let radii = &scenario.spec.agent_radius;
+    let (mut aa, mut ao) = (f64::INFINITY, f64::INFINITY);
+    for s in run.unique_states() {
+        let p = task_positions(s, d);
+        let n = scenario.arm_count();
+        let dist = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        for i in 0..n {
+            let pi = &p[i * d..(i + 1) * d];
+            for j in i + 1..n {
+                aa = aa.min(dist(pi, &p[j * d..(j + 1) * d]) - radii[i] - radii[j]);
+            }
+            for o in &scenario.spec.obstacles {
+                ao = ao.min(dist(pi, &o.centre) - radii[i] - o.radius);
+            }
+        }
+    }
+    (aa, ao)
+}
+
+/// What the joint-limit check found.
+#[derive(Debug, Clone)]
+pub struct JointLimits {
+    pub commands: usize,
+    pub statuses: usize,
+    /// Largest |commanded joint speed| / its limit.
+    pub max_speed_ratio: f64,
+    /// Smallest distance of a joint position to its nearest limit, rad.
+    pub min_position_margin: f64,
+    pub violations: Vec<String>,
+}
+
+/// Every joint command within the velocity limits and every joint position within the
+/// position limits of the robot description.
+pub fn joint_limits(run: &RunLog, scenario: &Scenario) -> JointLimits {
+    let mut r = JointLimits {
+        commands: 0,
+        statuses: 0,
+        max_speed_ratio: 0.0,
+        min_position_margin: f64::INFINITY,
+        violations: Vec::new(),
+    };
+    for arm in scenario.robot.arms() {
+        let lim = arm.limits();
+        let key = arm.name().to_lowercase();
+        for c in run.arm_command.get(&key).into_iter().flatten() {
+            r.commands += 1;
+            for (j, v) in c.velocity.iter().enumerate() {
+                let ratio = v.abs() / lim.velocity_max()[j];
+                r.max_speed_ratio = r.max_speed_ratio.max(ratio);
+                if ratio > 1.0 + 1e-9 && r.violations.len() < 10 {
+                    r.violations.push(format!(
+                        "{} command seq {} joint {}: {v} rad/s over {}",
+                        arm.name(),
+                        c.seq,
+                        j + 1,
+                        lim.velocity_max()[j]
+                    ));
+                }
+            }
+        }
+        for s in run.arm_status.get(&key).into_iter().flatten() {
+            r.statuses += 1;
+            for (j, q) in s.position.iter().enumerate() {
+                let margin = (q - lim.position_min()[j]).min(lim.position_max()[j] - q);
+                r.min_position_margin = r.min_position_margin.min(margin);
+                if margin < -1e-9 && r.violations.len() < 10 {
+                    r.violations.push(format!(
+                        "{} status seq {} joint {}: {q} rad outside the limits",
+                        arm.name(),
+                        s.seq,
+                        j + 1
+                    ));
+                }
+            }
+        }
+    }
+    r
+}

@@ -1,0 +1,121 @@
+//! Starting the launcher from a test, with a deadline and cleanup.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Folder of the built binaries (`target/<profile>`), next to the test executable, unless
+/// `DUALARM_BIN_DIR` says otherwise.
+pub fn bin_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("DUALARM_BIN_DIR") {
+        return PathBuf::from(dir);
+    }
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test>-<hash>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>")
+        .to_path_buf()
+}
+
+/// A binary of the workspace; panics with a hint when it was not built.
+pub fn binary(name: &str) -> PathBuf {
+    let path = bin_dir().join(name);
+    assert!(
+        path.exists(),
+        "{} not built (run the tests with `cargo nextest run --workspace`)",
+        path.display()
+    );
+    path
+}
+
+/// Repository root (where `launch/` and `config/` are).
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A udpm URL on a port of its own (per process and call).
+pub fn unique_lcm_url() -> String {
+    use std::sync::atomic::{AtomicU16, Ordering};
+    static NEXT: AtomicU16 = AtomicU16::new(0);
+    let port =
+        40000 + (std::process::id() % 1500) as u16 * 16 + NEXT.fetch_add(1, Ordering::Relaxed) % 16;
+    format!("udpm://239.255.76.67:{port}?ttl=0")
+}
+
+/// How a launch ended.
+#[derive(Debug)]
+pub struct Finished {
+    /// `None` when the deadline killed it.
+    pub code: Option<i32>,
+    pub stdout: String,
+    pub stderr: String,
+    pub elapsed: Duration,
+}
+
+impl Finished {
+    /// Both streams, for assertion messages.
+    pub fn output(&self) -> String {
+        format!("--- stdout\n{}\n--- stderr\n{}", self.stdout, self.stderr)
+    }
+}
+
+/// Kills the launcher's process group (the launcher's children follow through their
+/// parent-death signal) unless it exited.
+struct Guard(Option<Child>);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(child) = self.0.as_mut() {
+            if child.try_wait().ok().flatten().is_none() {
+                let pgid = child.id() as i32;
+                // SAFETY: signalling a process group we created.
+                unsafe { libc::kill(-pgid, libc::SIGTERM) };
+                let end = Instant::now() + Duration::from_secs(8);
+                while Instant::now() < end && child.try_wait().ok().flatten().is_none() {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                unsafe { libc::kill(-pgid, libc::SIGKILL) };
+            }
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Runs `dualarm <args>` in its own process group with a hard `deadline`; output captured.
+pub fn dualarm(args: &[&str], deadline: Duration) -> Finished {
+    let t0 = Instant::now();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (out_path, err_path) = (dir.path().join("stdout"), dir.path().join("stderr"));
+    let child = {
+        use std::os::unix::process::CommandExt;
+        Command::new(binary("dualarm"))
+            .args(args)
+            .current_dir(dir.path())
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&out_path).expect("stdout file"))
+            .stderr(std::fs::File::create(&err_path).expect("stderr file"))
+            .process_group(0)
+            .spawn()
+            .expect("start dualarm")
+    };
+    let mut guard = Guard(Some(child));
+    let mut code = None;
+    while t0.elapsed() < deadline {
+        let child = guard.0.as_mut().expect("child");
+        if let Some(status) = child.try_wait().expect("wait") {
+            code = Some(status.code().unwrap_or_else(|| {
+                128 + std::os::unix::process::ExitStatusExt::signal(&status).unwrap_or(0)
+            }));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    drop(guard);
+    Finished {
+        code,
+        stdout: std::fs::read_to_string(&out_path).unwrap_or_default(),
+        stderr: std::fs::read_to_string(&err_path).unwrap_or_default(),
+        elapsed: t0.elapsed(),
+    }
+}
