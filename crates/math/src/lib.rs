@@ -1,8 +1,15 @@
-//! Pure math of the dualarm stack: DH kinematics, NF-PPC planner, damped least-squares joint resolution
+//! Pure math of the dualarm stack: DH kinematics, NF-PPC planner, damped least-squares joint
+//! resolution.
 //!
 //! # Layout
 //! One module per concern, all pure (no I/O, no clocks) and allocation-free in their hot paths:
+//! - [`kinematics`]: Craig (modified) DH chains, one-pass forward kinematics and analytic
+//!   geometric Jacobian, fixed-size (`DhChain<N>`) and runtime-sized (`DynChain`).
 //! - [`nfppc`]: the navigation-function / prescribed-performance planner (spec `nfppc.md`) and its
 //!   task-space RK4 simulator.
+//! - [`resolution`]: joint velocities from end-effector velocities: damped least squares with
+//!   joint position and velocity limits, one common speed scale for all arms of a planner.
 
+pub mod kinematics;
 pub mod nfppc;
+pub mod resolution;
