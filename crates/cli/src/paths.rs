@@ -16,24 +16,7 @@ pub fn absolute(p: &Path) -> PathBuf {
 
 /// Removes `.` and folds `name/..` (a leading `..` of a relative path stays).
 pub fn normalize(p: &Path) -> PathBuf {
-    let mut out: Vec<Component<'_>> = Vec::new();
-    for c in p.components() {
-        match c {
-            Component::CurDir => {}
-            Component::ParentDir => match out.last() {
-                Some(Component::Normal(_)) => {
-                    out.pop();
-                }
-                Some(Component::RootDir | Component::Prefix(_)) => {}
-                _ => out.push(c),
-            },
-            other => out.push(other),
-        }
-    }
-    if out.is_empty() {
-        return PathBuf::from(".");
-    }
-    out.iter().collect()
+    dualarm_config::normalize_path(p)
 }
 
 /// `path` relative to the folder `base`, both made absolute and normalised first

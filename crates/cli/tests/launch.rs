@@ -828,9 +828,13 @@ fn a_process_that_does_not_stop_is_killed_after_its_stop_timeout() {
     let f = Fixture::new();
     f.write("hang.ron", "(hang_in_stop: true)\n");
     f.write("a.ron", &relay_config("PING", "A1"));
+    // Ignores SIGTERM (and so does the sleep it becomes).
+    f.script("stubborn.sh", "trap '' TERM\nexec sleep 60");
     let procs = [
         entry("a", RELAY, "a.ron", ""),
         entry("hang", TEST_MODULE, "hang.ron", ", stop_timeout: 0.5"),
+        "(name: \"stubborn\", binary: \"./stubborn.sh\", module: false, stop_timeout: 0.5)"
+            .to_string(),
     ];
     let launch = f.write(
         "l.ron",
@@ -838,8 +842,13 @@ fn a_process_that_does_not_stop_is_killed_after_its_stop_timeout() {
     );
     let bus = Bus::new(&f.url);
     let mut l = f.launch(&launch, &[]);
-    assert!(bus.wait_for(Duration::from_secs(15), |b| b.all_running(2)));
+    assert!(bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)));
+    let stop_began = Instant::now();
     let code = l.wait(&bus, Duration::from_secs(15));
+    assert!(
+        stop_began.elapsed() >= Duration::from_millis(1000),
+        "two stop_timeouts of 0.5 s passed"
+    );
     assert_eq!(
         code,
         1,
@@ -872,9 +881,14 @@ fn a_process_that_does_not_stop_is_killed_after_its_stop_timeout() {
             .contains("killed by SIGKILL: still running 0.5 s after SIGTERM"),
         "{hang:?}"
     );
+    let stubborn = bus.process("stubborn").unwrap();
+    assert_eq!(stubborn.exit_code, 128 + libc::SIGKILL, "{stubborn:?}");
     assert_eq!(bus.process("a").unwrap().exit_code, 0);
     let out = l.stdout();
-    assert!(out.contains("did not stop cleanly: hang"), "{out}");
+    assert!(
+        out.contains("did not stop cleanly: hang, stubborn"),
+        "{out}"
+    );
     let row = out
         .lines()
         .find(|r| r.trim_start().starts_with("hang"))
@@ -980,11 +994,14 @@ fn fake_run(f: &Fixture, test_config: &str, exit_when: &str) -> (Launcher, Bus, 
 fn goal_reached_ends_the_run_with_its_time_and_the_run_statistics() {
     let _s = serial();
     let f = Fixture::new();
-    let (l, _bus, code) = fake_run(
+    // The repository's dumbo description: 20 °/s on every joint.
+    let robot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/robots/dumbo.ron");
+    f.write("robots/dumbo.ron", &std::fs::read_to_string(robot).unwrap());
+    let (l, bus, code) = fake_run(
         &f,
-        "(planner: (rate: 200.0, dt: 0.01, goal_at: 0.5),\n \
-         arms: (names: [\"left_arm\", \"right_arm\"], rate: 200.0, speeds: [0.1, 0.7, 0.2], \
-         skip_every: 7, retry_every: 5))\n",
+        "(planner: (rate: 200.0, dt: 0.01, goal_at: 0.5), robot: \"robots/dumbo.ron\",\n \
+         arms: (names: [\"left_arm\", \"right_arm\"], rate: 200.0, \
+         speeds: [0.1, 0.7, 0.2, 0.0, 0.0, 0.0, 0.0], skip_every: 7, retry_every: 5))\n",
         "[GoalReached, Duration(20.0), Fault]",
     );
     assert_eq!(code, 0, "{}", l.output());
@@ -994,7 +1011,7 @@ fn goal_reached_ends_the_run_with_its_time_and_the_run_statistics() {
         "goal             reached at t = 0.500 s (planner time)",
         "bound margin     smallest 0.3000 (normalised), 3.000e-2 m",
         "agent–agent 0.2000 m, agent–obstacle 0.0500 m",
-        "largest 0.7000 rad/s (left_arm joint 2)",
+        "largest 0.7000 rad/s (left_arm joint 2), 201 % of its limit 0.3491 rad/s (OVER THE LIMIT)",
     ] {
         assert!(out.contains(want), "missing {want:?}:\n{out}");
     }
@@ -1018,6 +1035,9 @@ fn goal_reached_ends_the_run_with_its_time_and_the_run_statistics() {
         }
     }
     let (left, right) = (missing["LEFT_ARM_STATUS"], missing["RIGHT_ARM_STATUS"]);
+    let config = bus.configs.borrow().last().cloned().unwrap();
+    let keys: Vec<&str> = config.files.iter().map(|c| c.path.as_str()).collect();
+    assert_eq!(keys, ["fake.ron", "robots/dumbo.ron"]);
     assert!(left > 0 && retries > 0, "the fake arm skips and retries");
     assert!(
         out.contains(&format!(

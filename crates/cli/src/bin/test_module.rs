@@ -6,7 +6,7 @@
 
 use std::time::Duration;
 
-use dualarm_config::{ConfigError, FileSet, LoadedFile};
+use dualarm_config::{ConfigError, FileSet, LoadedFile, Robot, RobotDescription};
 use lcmtypes::dualarm::{ArmStatus, PlannerStatus};
 use module_kit::{Context, Meta, Module, NoArgs, Tick, TickerId, channels};
 use serde::Deserialize;
@@ -71,6 +71,9 @@ struct TestConfig {
     planner: Option<FakePlanner>,
     #[serde(default)]
     arms: Option<FakeArms>,
+    /// A robot description to read (so that it is among the files `--print-files` lists).
+    #[serde(default)]
+    robot: Option<String>,
 }
 
 struct TestModule {
@@ -101,8 +104,12 @@ impl Module for TestModule {
         c: TestConfig,
         _: &NoArgs,
         file: &LoadedFile,
-        _: &mut FileSet,
+        files: &mut FileSet,
     ) -> Result<TestConfig, ConfigError> {
+        if let Some(robot) = &c.robot {
+            let (desc, robot_file) = files.load::<RobotDescription>(file.resolve(robot))?;
+            Robot::from_description(&desc, &robot_file)?;
+        }
         let mut v = file.validator();
         if let Some(e) = &c.exit_after {
             v.positive("exit_after.seconds", e.seconds);

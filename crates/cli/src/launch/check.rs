@@ -5,11 +5,13 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
+use dualarm_config::{LoadedFile, Robot, RobotDescription};
 use lcmtypes::dualarm::ConfigFile;
 
 use crate::launch::file::Launch;
 use crate::launch::spawn::{RunEnv, command};
 use crate::paths::{absolute, normalize, relative_to};
+use crate::summary::SpeedLimits;
 
 /// How long one `--check-config` may take.
 pub const CHECK_TIMEOUT: Duration = Duration::from_secs(20);
@@ -139,4 +141,51 @@ pub fn config_files(launch: &Launch, files: &FilesRead) -> std::io::Result<Vec<C
         });
     }
     Ok(out)
+}
+
+/// Joint speed limits from the robot description among `files` (the first file that is a
+/// valid robot description), for the summary's "largest joint speed vs its limit".
+pub fn speed_limits(files: &[ConfigFile]) -> Option<SpeedLimits> {
+    files.iter().find_map(|f| {
+        let desc: RobotDescription = dualarm_config::load_str(&f.path, &f.text).ok()?;
+        let file = LoadedFile {
+            path: PathBuf::from(&f.path),
+            text: f.text.clone(),
+        };
+        let robot = Robot::from_description(&desc, &file).ok()?;
+        Some(
+            robot
+                .arms()
+                .iter()
+                .map(|a| (a.name().to_string(), a.limits().velocity_max().to_vec()))
+                .collect(),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speed_limits_come_from_the_robot_description_among_the_files() {
+        let robot = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/robots/dumbo.ron");
+        let files = vec![
+            ConfigFile {
+                path: "../config/planner.ron".into(),
+                text: "(scenario: \"s.ron\")".into(),
+            },
+            ConfigFile {
+                path: "../config/robots/dumbo.ron".into(),
+                text: std::fs::read_to_string(robot).unwrap(),
+            },
+        ];
+        let limits = speed_limits(&files).unwrap();
+        assert_eq!(limits.len(), 2);
+        let left = &limits["left_arm"];
+        assert_eq!(left.len(), 7);
+        // Deg([20, ...]) per second.
+        assert!((left[1] - 20f64.to_radians()).abs() < 1e-12, "{left:?}");
+        assert!(speed_limits(&files[..1]).is_none());
+    }
 }

@@ -20,7 +20,7 @@ use module_kit::RunMode;
 
 use crate::console::Console;
 use crate::exit_codes;
-use crate::launch::check::{CheckFailure, check_modules, config_files};
+use crate::launch::check::{CheckFailure, check_modules, config_files, speed_limits};
 use crate::launch::file::{BinarySearch, Launch};
 use crate::launch::signals::SignalFd;
 use crate::launch::spawn::RunEnv;
@@ -128,15 +128,17 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         env.mode.as_str(),
         run_dir.display()
     ));
+    let speed_limits = speed_limits(&files);
+    if speed_limits.is_none() {
+        tracing::debug!("no robot description among the config files: joint speeds without limits");
+    }
     let setup = RunSetup {
         env,
         run_dir: run_dir.clone(),
         record: opts.record.clone(),
         quiet: opts.quiet,
         files,
-        // The robot description's limits are not readable by the launcher yet: the
-        // summary reports the largest speed without its limit.
-        speed_limits: None,
+        speed_limits,
     };
     let summary = Supervisor::new(&launch, setup, &signals)?.run()?;
     let text = render(&summary);
