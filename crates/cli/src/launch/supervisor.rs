@@ -153,6 +153,7 @@ pub struct Supervisor<'a> {
     published_phase: i8,
     next_progress: Instant,
     progress_mark: (Instant, u64),
+    publish_warned: Option<Instant>,
 }
 
 fn wall_utime() -> i64 {
@@ -228,6 +229,7 @@ impl<'a> Supervisor<'a> {
             published_phase: -1,
             next_progress: now + Duration::from_secs(1),
             progress_mark: (now, 0),
+            publish_warned: None,
         })
     }
 
@@ -245,8 +247,11 @@ impl<'a> Supervisor<'a> {
         self.t0 = Instant::now();
         self.publish_config()?;
         let result = self.event_loop();
-        // Even after an error: nothing may outlive the launcher.
-        self.kill_remaining();
+        if let Err(e) = &result {
+            tracing::error!("launcher error: {e:#}");
+            // Nothing may outlive the launcher.
+            self.stop_remaining();
+        }
         self.wait_readers();
         Console::global().end_progress();
         result?;
@@ -352,7 +357,17 @@ impl<'a> Supervisor<'a> {
             if self.stopping.is_some() && self.advance_stop(Instant::now()) {
                 return Ok(());
             }
-            self.publish_status_if_due(Instant::now())?;
+            // A lost status is not worth stopping the stack for: say so, at most 1/s.
+            if let Err(e) = self.publish_status_if_due(Instant::now()) {
+                let now = Instant::now();
+                if self
+                    .publish_warned
+                    .is_none_or(|t| now.duration_since(t) >= STATUS_PERIOD)
+                {
+                    tracing::warn!("publishing the launcher's status: {e:#}");
+                    self.publish_warned = Some(now);
+                }
+            }
             self.progress_if_due(Instant::now());
         }
     }
@@ -903,20 +918,42 @@ impl<'a> Supervisor<'a> {
         }
     }
 
-    /// Last resort after an error in the loop: SIGKILL whatever still runs and reap it.
-    fn kill_remaining(&mut self) {
-        for i in 0..self.procs.len() {
-            if self.procs[i].instance.is_some() {
-                tracing::error!("killing {} (the launcher is ending)", self.name(i));
-                self.kill_now(i);
-                if let Some(inst) = &mut self.procs[i].instance {
-                    if let Ok(status) = inst.child.wait() {
-                        self.procs[i].exit_code = Some(exit_code_of(status));
+    /// After an error in the loop (or a panic): the stop sequence without the loop, in
+    /// reverse start order, stop signal, `stop_timeout`, SIGKILL. Polls the exits: nothing
+    /// else is going on any more.
+    fn stop_remaining(&mut self) {
+        let mut order: Vec<usize> = self.spawn_order.iter().rev().copied().collect();
+        order.extend((0..self.procs.len()).filter(|i| !self.spawn_order.contains(i)));
+        for i in order {
+            if self.procs[i].instance.is_none() {
+                continue;
+            }
+            tracing::error!(
+                "stopping {} (the launcher is ending after an error)",
+                self.name(i)
+            );
+            self.send_stop_signal(i);
+            let deadline = Instant::now() + self.launch.processes[i].stop_timeout;
+            while let Some(inst) = self.procs[i].instance.as_mut() {
+                match inst.child.try_wait() {
+                    Ok(Some(status)) => {
+                        self.on_exit(i, exit_code_of(status), Instant::now());
+                        break;
                     }
-                    self.procs[i].clean = false;
-                    self.procs[i].state = PState::Failed;
+                    Ok(None) if Instant::now() < deadline => {
+                        std::thread::sleep(Duration::from_millis(10));
+                    }
+                    _ => {
+                        self.kill_now(i);
+                        let code = self.procs[i]
+                            .instance
+                            .as_mut()
+                            .and_then(|inst| inst.child.wait().ok())
+                            .map_or(-1, exit_code_of);
+                        self.on_exit(i, code, Instant::now());
+                        break;
+                    }
                 }
-                self.procs[i].instance = None;
             }
         }
     }
@@ -1080,6 +1117,6 @@ impl<'a> Supervisor<'a> {
 impl Drop for Supervisor<'_> {
     fn drop(&mut self) {
         // A panic or an early return must not leave children behind.
-        self.kill_remaining();
+        self.stop_remaining();
     }
 }
