@@ -22,12 +22,10 @@ pub struct ModuleSeen {
     pub received: Instant,
     /// decode_errors of earlier instances (another pid under the same name).
     pub earlier_decode_errors: i64,
-    /// When this instance's first Running status arrived (the drain may hold several
-    /// statuses of one module: the launcher must not miss a short Running).
-    pub running_since: Option<Instant>,
-    /// This instance's first Faulted status: when, and its last_error.
-    pub faulted: Option<(Instant, String)>,
 }
+
+/// One module instance: its name and pid.
+pub type Instance = (String, i32);
 
 impl ModuleSeen {
     pub fn decode_errors(&self) -> i64 {
@@ -135,6 +133,12 @@ impl ArmStats {
 #[derive(Debug, Default)]
 pub struct BusStats {
     pub modules: BTreeMap<String, ModuleSeen>,
+    /// When each instance's first Running status arrived (one drain may hold several
+    /// statuses of a module: a short Running must not be missed). By pid, so that another
+    /// process of the same name on the bus is not taken for the launched one.
+    pub running_since: BTreeMap<Instance, Instant>,
+    /// Each instance's first Faulted status: when, and its last_error.
+    pub faulted: BTreeMap<Instance, (Instant, String)>,
     /// STACK_CONTROL messages not yet handled by the supervisor.
     pub controls: Vec<StackControl>,
     pub planner: PlannerStats,
@@ -188,31 +192,34 @@ impl BusStats {
     }
 
     fn on_module_status(&mut self, s: ModuleStatus, now: Instant) {
-        let seen = match self.modules.get_mut(&s.name) {
+        let instance = (s.name.clone(), s.pid);
+        if s.state == ModuleStatus::STATE_RUNNING {
+            self.running_since.entry(instance.clone()).or_insert(now);
+        }
+        if s.state == ModuleStatus::STATE_FAULTED {
+            self.faulted
+                .entry(instance)
+                .or_insert_with(|| (now, s.last_error.clone()));
+        }
+        match self.modules.get_mut(&s.name) {
             Some(seen) => {
                 if seen.status.pid != s.pid {
                     seen.earlier_decode_errors += seen.status.decode_errors;
-                    seen.running_since = None;
-                    seen.faulted = None;
                 }
-                seen
+                seen.status = s;
+                seen.received = now;
             }
-            None => self.modules.entry(s.name.clone()).or_insert(ModuleSeen {
-                status: ModuleStatus::default(),
-                received: now,
-                earlier_decode_errors: 0,
-                running_since: None,
-                faulted: None,
-            }),
-        };
-        if s.state == ModuleStatus::STATE_RUNNING && seen.running_since.is_none() {
-            seen.running_since = Some(now);
+            None => {
+                self.modules.insert(
+                    s.name.clone(),
+                    ModuleSeen {
+                        status: s,
+                        received: now,
+                        earlier_decode_errors: 0,
+                    },
+                );
+            }
         }
-        if s.state == ModuleStatus::STATE_FAULTED && seen.faulted.is_none() {
-            seen.faulted = Some((now, s.last_error.clone()));
-        }
-        seen.status = s;
-        seen.received = now;
     }
 
     /// Sum of every module's decode_errors (all instances).
@@ -361,10 +368,10 @@ mod tests {
             };
             b.observe("MODULE_STATUS", &s.encode().unwrap(), now);
         }
-        let k = &b.modules["k"];
-        assert_eq!(k.running_since, Some(now));
-        assert_eq!(k.faulted.as_ref().unwrap().1, "sensor lost");
-        // A new instance starts over.
+        let k = ("k".to_string(), 5);
+        assert_eq!(b.running_since.get(&k), Some(&now));
+        assert_eq!(b.faulted[&k].1, "sensor lost");
+        // Another instance (pid) has its own record.
         let s = ModuleStatus {
             name: "k".into(),
             pid: 6,
@@ -372,7 +379,7 @@ mod tests {
             ..Default::default()
         };
         b.observe("MODULE_STATUS", &s.encode().unwrap(), now);
-        assert!(b.modules["k"].running_since.is_none());
-        assert!(b.modules["k"].faulted.is_none());
+        assert!(!b.running_since.contains_key(&("k".to_string(), 6)));
+        assert_eq!(b.modules["k"].status.pid, 6);
     }
 }

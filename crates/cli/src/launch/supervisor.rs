@@ -101,6 +101,8 @@ struct Proc {
     killed: bool,
     started_once: bool,
     clean: bool,
+    /// Every instance's pid, for matching MODULE_STATUS.
+    pids: Vec<i32>,
 }
 
 /// What LAUNCH_STATUS shows of a process: a change publishes at once.
@@ -154,6 +156,8 @@ pub struct Supervisor<'a> {
     next_progress: Instant,
     progress_mark: (Instant, u64),
     publish_warned: Option<Instant>,
+    /// (name, pid) of MODULE_STATUS publishers this launcher did not start, warned once.
+    foreign: std::collections::BTreeSet<(String, i32)>,
 }
 
 fn wall_utime() -> i64 {
@@ -194,6 +198,7 @@ impl<'a> Supervisor<'a> {
                 killed: false,
                 started_once: false,
                 clean: true,
+                pids: Vec::new(),
             })
             .collect();
         let launch_config = LaunchConfig {
@@ -230,6 +235,7 @@ impl<'a> Supervisor<'a> {
             next_progress: now + Duration::from_secs(1),
             progress_mark: (now, 0),
             publish_warned: None,
+            foreign: Default::default(),
         })
     }
 
@@ -453,19 +459,32 @@ impl<'a> Supervisor<'a> {
     fn update_readiness(&mut self, now: Instant) {
         let bus = self.bus.borrow();
         for (i, p) in self.procs.iter_mut().enumerate() {
+            let name = &self.launch.processes[i].name;
+            // Another process of this name on the bus (a second stack on this URL?).
+            if let Some(seen) = bus.modules.get(name)
+                && seen.status.pid != 0
+                && !p.pids.contains(&seen.status.pid)
+                && self.foreign.insert((name.clone(), seen.status.pid))
+            {
+                tracing::warn!(
+                    "MODULE_STATUS for {name} from pid {}, which this launcher did not start",
+                    seen.status.pid
+                );
+            }
             if p.state != PState::Starting {
                 continue;
             }
             let Some(inst) = &p.instance else { continue };
-            let Some(seen) = bus.modules.get(&self.launch.processes[i].name) else {
-                continue;
-            };
-            if seen.running_since.is_some_and(|t| t >= inst.spawned) {
+            // By pid: a module must be the spawned process itself (wrappers `exec` it).
+            if bus
+                .running_since
+                .get(&(name.clone(), inst.pid))
+                .is_some_and(|t| *t >= inst.spawned)
+            {
                 p.state = PState::Running;
                 p.ready_deadline = None;
                 tracing::info!(
-                    "{} Running after {:.3} s (pid {})",
-                    self.launch.processes[i].name,
+                    "{name} Running after {:.3} s (pid {})",
                     now.duration_since(inst.spawned).as_secs_f64(),
                     inst.pid
                 );
@@ -657,6 +676,7 @@ impl<'a> Supervisor<'a> {
                 p.signalled = None;
                 p.killed = false;
                 p.started_once = true;
+                p.pids.push(pid);
                 if spec.module {
                     p.state = PState::Starting;
                     p.ready_deadline = Some(now + spec.ready_timeout);
@@ -718,20 +738,15 @@ impl<'a> Supervisor<'a> {
             let bus = self.bus.borrow();
             let mut reason = None;
             if self.launch.has_condition(|c| *c == ExitCondition::Fault) {
-                for (i, spec) in self.launch.processes.iter().enumerate() {
-                    let since = self.procs[i]
-                        .instance
-                        .as_ref()
-                        .map_or(self.t0, |inst| inst.spawned);
-                    if let Some((at, error)) =
-                        bus.modules.get(&spec.name).and_then(|m| m.faulted.clone())
-                        && at >= since
-                    {
-                        reason = Some(StopReason::Fault {
-                            module: spec.name.clone(),
-                            error,
-                        });
-                        break;
+                'processes: for (i, spec) in self.launch.processes.iter().enumerate() {
+                    for &pid in &self.procs[i].pids {
+                        if let Some((_, error)) = bus.faulted.get(&(spec.name.clone(), pid)) {
+                            reason = Some(StopReason::Fault {
+                                module: spec.name.clone(),
+                                error: error.clone(),
+                            });
+                            break 'processes;
+                        }
                     }
                 }
                 if reason.is_none()
