@@ -545,6 +545,27 @@ fn a_bad_module_config_fails_before_anything_starts() {
     );
 }
 
+#[test]
+fn launch_help_documents_the_format_and_the_exit_codes() {
+    let f = Fixture::new();
+    let out = f.dualarm(&["launch", "--help"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    for want in [
+        "exit_when: [GoalReached, Duration(30.0), Fault]",
+        "0    success",
+        "1    a process died",
+        "2    invalid launch file or module config",
+        "3    time limit reached without reaching the goal",
+        "4    stopped by an operator",
+        "130  Ctrl-C",
+        "--record <FILE.lcmlog>",
+        "--log-dir <DIR>",
+    ] {
+        assert!(text.contains(want), "{want:?} missing from --help:\n{text}");
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // A full run of relays
 
@@ -1223,4 +1244,59 @@ fn ctrl_c_stops_every_process_in_reverse_order() {
         "{}",
         l.stdout()
     );
+}
+
+#[test]
+fn status_and_stop_without_a_launcher_list_the_modules_on_the_bus() {
+    let _s = serial();
+    let f = Fixture::new();
+    let config = f.write("r.ron", &relay_config("PING", "A1"));
+    let relay = Path::new(dualarm()).with_file_name(RELAY);
+    let mut child = Command::new(relay)
+        .arg("--config")
+        .arg(&config)
+        .args(["--lcm-url", &f.url, "--name", "lonely"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    struct Kill<'a>(&'a mut Child);
+    impl Drop for Kill<'_> {
+        fn drop(&mut self) {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+    let guard = Kill(&mut child);
+    let bus = Bus::new(&f.url);
+    assert!(bus.wait_for(Duration::from_secs(10), |b| {
+        b.modules
+            .borrow()
+            .iter()
+            .any(|s| s.state == ModuleStatus::STATE_RUNNING)
+    }));
+    let out = f.dualarm(&["status", "--lcm-url", &f.url]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("no launcher seen"), "{text}");
+    let row = text
+        .lines()
+        .find(|l| l.starts_with("lonely"))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(row.contains("Running"), "{row}");
+
+    let out = f.dualarm(&["stop", "--lcm-url", &f.url, "--reason", "bye"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("no launcher seen; modules: lonely Stopped"),
+        "{text}"
+    );
+    let end = Instant::now() + Duration::from_secs(5);
+    let code = loop {
+        if let Some(s) = guard.0.try_wait().unwrap() {
+            break s.code();
+        }
+        assert!(Instant::now() < end, "the relay did not stop");
+        bus.pump(Duration::from_millis(20));
+    };
+    assert_eq!(code, Some(0));
 }

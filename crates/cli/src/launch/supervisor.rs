@@ -246,6 +246,11 @@ impl<'a> Supervisor<'a> {
                 let r = Recorder::start(&self.setup.env.lcm_url, path)
                     .with_context(|| format!("starting the recorder on {}", path.display()))?;
                 tracing::info!("recording every channel to {}", path.display());
+                if self.setup.env.lcm_url.starts_with("udpm://")
+                    && let Some(note) = crate::record::receive_buffer_note()
+                {
+                    tracing::warn!("recorder: {note}");
+                }
                 Some(r)
             }
             None => None,
