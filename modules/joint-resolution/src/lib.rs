@@ -1,1 +1,245 @@
-//! dualarm joint-resolution module
+//! The dualarm joint-resolution module: the planner's end-effector velocities
+//! (`EE_VELOCITY_COMMAND`) and the kinematics' Jacobians (`EE_STATE`) in, every arm's joint
+//! velocities (`<ARM>_COMMAND`) and what was done (`RESOLUTION_STATUS`) out.
+//!
+//! Layout: [`JointResolution`] is the [`Module`]: it subscribes the two inputs, hands them to
+//! the [`engine::Engine`] (the logic without the runtime: EE_STATEs kept by seq, each command
+//! answered into reused message buffers, safe zeros and their reasons), then publishes and
+//! counts. [`group`] turns the robot's run-time joint count into the const-generic resolver
+//! of `dualarm_math::resolution` (all arms in one group, one common scale); [`config`] is the
+//! typed config file and its validation against the scenario and the robot description. The
+//! binary (`src/main.rs`) only hands the command line to module-kit.
+//!
+//! Publishing happens only when a command arrives, with the EE_STATE of the command's seq, so
+//! a dead planner means no commands and the arm's own watchdog acts. Lockstep and real time
+//! differ in one check only: in real time a state received longer ago than `max_state_age`
+//! (monotonic clock) is answered with zero; lockstep never reads a clock, so a run is
+//! deterministic, and a repeated seq (a sim-arm retry) is answered again with the same result.
+
+pub mod config;
+pub mod engine;
+pub mod group;
+
+use dualarm_config::{ConfigError, FileSet, LoadedFile};
+use lcmtypes::dualarm::{EeState, EeVelocityCommand, ResolutionStatus};
+use module_kit::{Context, Meta, Module, NoArgs, RunMode};
+
+pub use config::{Channels, JointResolutionConfig, Setup};
+pub use engine::{Answer, Engine, ZeroCause};
+
+/// Names of the module-specific counters in MODULE_STATUS.
+pub mod counters {
+    /// Commands resolved (not zeroed).
+    pub const RESOLVED: &str = "resolved";
+    /// Resolved with a common scale below 1.
+    pub const SCALED: &str = "scaled";
+    /// Resolved with a joint slowed or stopped by its position margin.
+    pub const POSITION_LIMITED: &str = "position_limited";
+    /// Resolved with damping active (near a singularity).
+    pub const DAMPED: &str = "damped";
+    /// Commands whose seq was answered before (lockstep retries), answered again.
+    pub const REPEATS: &str = "repeats_answered";
+    /// EE_STATEs whose seq was kept already (retries), replaced.
+    pub const STATE_REPEATS: &str = "state_repeats";
+    /// Zeros because the stack was held.
+    pub const HELD: &str = "zero_held";
+    /// Safety zeros: no matching EE_STATE (also counted as bad input).
+    pub const NO_STATE: &str = "zero_no_state";
+    /// Safety zeros: the EE_STATE was too old, real time only (also bad input).
+    pub const STALE_STATE: &str = "zero_stale_state";
+    /// Safety zeros: a non-finite input or result (also bad input).
+    pub const NON_FINITE: &str = "zero_non_finite";
+    /// Commands carrying the planner's FLAG_FAULT_ZERO (resolved as given, FLAG_SAFE_ZERO).
+    pub const PLANNER_FAULT_ZERO: &str = "planner_fault_zero";
+
+    pub const ALL: [&str; 11] = [
+        RESOLVED,
+        SCALED,
+        POSITION_LIMITED,
+        DAMPED,
+        REPEATS,
+        STATE_REPEATS,
+        HELD,
+        NO_STATE,
+        STALE_STATE,
+        NON_FINITE,
+        PLANNER_FAULT_ZERO,
+    ];
+}
+
+/// The module's inputs.
+#[derive(Debug, Clone)]
+pub enum Msg {
+    State(EeState),
+    Command(EeVelocityCommand),
+}
+
+/// The joint-resolution module.
+pub struct JointResolution {
+    engine: Engine,
+    channels: Channels,
+    command_channels: Vec<String>,
+    stopped: bool,
+}
+
+impl JointResolution {
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// Publishes every arm command, then the status when `with_status`.
+    fn publish(&mut self, ctx: &mut Context<Msg>, with_status: bool) -> anyhow::Result<()> {
+        let host_utime = engine::monotonic_utime();
+        for c in self.engine.commands_mut() {
+            c.host_utime = host_utime;
+        }
+        for (channel, command) in self.command_channels.iter().zip(self.engine.commands()) {
+            ctx.publish(channel, command)?;
+        }
+        if with_status {
+            self.engine.status_mut().host_utime = host_utime;
+            ctx.publish(&self.channels.resolution_status, self.engine.status())?;
+        }
+        Ok(())
+    }
+
+    fn on_command(
+        &mut self,
+        ctx: &mut Context<Msg>,
+        command: &EeVelocityCommand,
+    ) -> anyhow::Result<()> {
+        let answer = match self.engine.answer(command, ctx.now(), ctx.is_held()) {
+            Ok(a) => a,
+            Err(e) => {
+                ctx.bad_input(format_args!("EE_VELOCITY_COMMAND: {e}"));
+                return Ok(());
+            }
+        };
+        if answer.repeat {
+            ctx.add_counter(counters::REPEATS, 1);
+        }
+        if command.flags & EeVelocityCommand::FLAG_FAULT_ZERO != 0 {
+            ctx.add_counter(counters::PLANNER_FAULT_ZERO, 1);
+        }
+        match answer.zero {
+            None => {
+                ctx.add_counter(counters::RESOLVED, 1);
+                let flags = self.engine.status().flags;
+                for (flag, counter) in [
+                    (ResolutionStatus::FLAG_SCALED, counters::SCALED),
+                    (
+                        ResolutionStatus::FLAG_POSITION_LIMITED,
+                        counters::POSITION_LIMITED,
+                    ),
+                    (ResolutionStatus::FLAG_DAMPED, counters::DAMPED),
+                ] {
+                    if flags & flag != 0 {
+                        ctx.add_counter(counter, 1);
+                    }
+                }
+            }
+            Some(cause) => {
+                let counter = match cause {
+                    ZeroCause::Held => counters::HELD,
+                    ZeroCause::NoState(_) => counters::NO_STATE,
+                    ZeroCause::Stale { .. } => counters::STALE_STATE,
+                    ZeroCause::NonFinite(_) => counters::NON_FINITE,
+                };
+                ctx.add_counter(counter, 1);
+                if cause.is_fault() {
+                    ctx.bad_input(format_args!(
+                        "EE_VELOCITY_COMMAND seq {}: zero published: {cause}",
+                        command.seq
+                    ));
+                }
+            }
+        }
+        self.publish(ctx, true)
+    }
+}
+
+impl Module for JointResolution {
+    type Config = JointResolutionConfig;
+    type Args = NoArgs;
+    type Setup = Setup;
+    type Msg = Msg;
+    const KIND: &'static str = "joint-resolution";
+    const ABOUT: &'static str = "dualarm joint-resolution module: EE_VELOCITY_COMMAND and \
+                                 EE_STATE in, every <ARM>_COMMAND (joint velocities, one common \
+                                 scale for all arms, limits respected) and RESOLUTION_STATUS out";
+
+    fn configure(
+        config: JointResolutionConfig,
+        _: &NoArgs,
+        file: &LoadedFile,
+        files: &mut FileSet,
+    ) -> Result<Setup, ConfigError> {
+        config.resolve(file, files)
+    }
+
+    fn new(setup: Setup, ctx: &mut Context<Msg>) -> anyhow::Result<Self> {
+        let channels = setup.channels.clone();
+        let command_channels = setup
+            .arms
+            .iter()
+            .map(|a| a.command_channel.clone())
+            .collect();
+        ctx.subscribe(&channels.ee_state, Msg::State)?;
+        ctx.subscribe(&channels.ee_velocity_command, Msg::Command)?;
+        for counter in counters::ALL {
+            ctx.set_counter(counter, 0);
+        }
+        let engine = Engine::new(setup, ctx.mode() == RunMode::Realtime);
+        Ok(JointResolution {
+            engine,
+            channels,
+            command_channels,
+            stopped: false,
+        })
+    }
+
+    fn start(&mut self, ctx: &mut Context<Msg>) -> anyhow::Result<()> {
+        tracing::info!(
+            mode = ctx.mode().as_str(),
+            inputs = ?[&self.channels.ee_state, &self.channels.ee_velocity_command],
+            outputs = ?self.command_channels,
+            status = %self.channels.resolution_status,
+            "ready"
+        );
+        Ok(())
+    }
+
+    fn on_message(&mut self, ctx: &mut Context<Msg>, msg: Msg, meta: &Meta) -> anyhow::Result<()> {
+        match msg {
+            Msg::State(state) => {
+                let seq = state.seq;
+                match self.engine.store_state(state, meta.received) {
+                    Ok(engine::Stored::New) => {}
+                    Ok(engine::Stored::Repeat) => ctx.add_counter(counters::STATE_REPEATS, 1),
+                    Err(e) => ctx.bad_input(format_args!("EE_STATE seq {seq}: {e}")),
+                }
+                Ok(())
+            }
+            Msg::Command(command) => self.on_command(ctx, &command),
+        }
+    }
+
+    /// A new run: forget every state and answered seq.
+    fn on_reset(&mut self, ctx: &mut Context<Msg>, _reason: &str) -> anyhow::Result<()> {
+        self.engine.reset();
+        ctx.clear_fault();
+        Ok(())
+    }
+
+    /// Zero velocity for every arm, once, with the last answer's lineage (real time: the arm
+    /// stops now instead of at its watchdog; lockstep: sim-arm has moved on and ignores it).
+    fn stop(&mut self, ctx: &mut Context<Msg>) -> anyhow::Result<()> {
+        if std::mem::replace(&mut self.stopped, true) {
+            return Ok(());
+        }
+        if self.engine.safe_stop() {
+            self.publish(ctx, false)?;
+        }
+        Ok(())
+    }
+}

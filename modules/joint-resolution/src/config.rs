@@ -1,0 +1,569 @@
+//! The joint-resolution module's config file (`config/joint-resolution/<scenario>.ron`) and
+//! what `configure` resolves it into.
+//!
+//! Everything about the run comes from the scenario (task rows, actuated joints, control
+//! period, damping, position margin, posture) and its robot description (joint limits). This
+//! file may only tighten the limits (`velocity_limit_factor`, `limits`), and holds the
+//! module's own settings: the real-time staleness limit, the state history and the channels.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use dualarm_config::{Angles, ConfigError, FileSet, LoadedFile, Scenario, TaskAxes, Validator};
+use dualarm_math::resolution::{self, TaskRows};
+use serde::Deserialize;
+
+use crate::group::{ArmSpec, Group, GroupError, GroupSpec};
+
+/// The file as written.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JointResolutionConfig {
+    /// The scenario, relative to this file.
+    pub scenario: PathBuf,
+    /// In (0, 1]: every joint speed limit of the robot description is multiplied by this.
+    #[serde(default = "one")]
+    pub velocity_limit_factor: f64,
+    /// s, real-time mode only: a command whose EE_STATE was received longer ago than this
+    /// (monotonic clock) is answered with zero. Lockstep never looks at it.
+    pub max_state_age: f64,
+    /// EE_STATEs kept by seq for the commands that answer them.
+    #[serde(default = "default_history")]
+    pub history: usize,
+    /// Per-arm joint limits tighter than the robot description's.
+    #[serde(default)]
+    pub limits: Vec<ArmLimitsConfig>,
+    #[serde(default)]
+    pub channels: ChannelsConfig,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn default_history() -> usize {
+    DEFAULT_HISTORY
+}
+
+/// Tighter limits for one arm; each list has one entry per joint of the arm.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmLimitsConfig {
+    /// The arm's name in the robot description.
+    pub arm: String,
+    /// Each ≥ the robot's minimum.
+    #[serde(default)]
+    pub position_min: Option<Angles>,
+    /// Each ≤ the robot's maximum.
+    #[serde(default)]
+    pub position_max: Option<Angles>,
+    /// Per second; each in (0, the robot's limit].
+    #[serde(default)]
+    pub velocity_max: Option<Angles>,
+}
+
+/// Channel names; each defaults to the architecture's name.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelsConfig {
+    /// Input [default `EE_STATE`].
+    #[serde(default)]
+    pub ee_state: Option<String>,
+    /// Input [default `EE_VELOCITY_COMMAND`].
+    #[serde(default)]
+    pub ee_velocity_command: Option<String>,
+    /// Output [default `RESOLUTION_STATUS`].
+    #[serde(default)]
+    pub resolution_status: Option<String>,
+    /// Output per arm name [default `<ARM>_COMMAND`, e.g. `LEFT_ARM_COMMAND`].
+    #[serde(default)]
+    pub arm_command: BTreeMap<String, String>,
+}
+
+/// One arm as the module sees it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmSetup {
+    pub name: String,
+    pub joints: usize,
+    pub command_channel: String,
+}
+
+/// The resolved channel names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channels {
+    pub ee_state: String,
+    pub ee_velocity_command: String,
+    pub resolution_status: String,
+}
+
+/// Everything the module needs, validated.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    pub scenario: Scenario,
+    /// The effective parameters (robot order), as given to the resolver.
+    pub spec: GroupSpec,
+    /// The validated resolvers.
+    pub group: Group,
+    /// Planar task with `hold_z`: the third task row is held at vz = 0 whatever the command
+    /// says in z.
+    pub hold_z: bool,
+    pub arms: Vec<ArmSetup>,
+    pub max_state_age: Duration,
+    pub history: usize,
+    pub channels: Channels,
+}
+
+/// Default number of EE_STATEs kept.
+pub const DEFAULT_HISTORY: usize = 64;
+/// Largest history: a state older than this many seqs is not answered in any sane pipeline.
+pub const MAX_HISTORY: usize = 4096;
+/// s: a staleness limit beyond an hour protects nothing; a larger value is a typo.
+const MAX_STATE_AGE_LIMIT: f64 = 3600.0;
+/// liblcm's limit on channel names.
+const MAX_CHANNEL_LEN: usize = 63;
+
+fn channel_problem(name: &str) -> Option<String> {
+    if name.is_empty() {
+        Some("a channel name must not be empty".into())
+    } else if name.len() > MAX_CHANNEL_LEN {
+        Some(format!(
+            "`{name}` is longer than {MAX_CHANNEL_LEN} characters"
+        ))
+    } else if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
+        Some(format!(
+            "`{name}` contains whitespace or control characters"
+        ))
+    } else {
+        None
+    }
+}
+
+/// Angle in the unit the file wrote it in (for messages).
+fn written(list: &Angles, j: usize) -> String {
+    let unit = match list {
+        Angles::Deg(_) => "deg",
+        Angles::Rad(_) => "rad",
+    };
+    format!("{} {unit}", list.written()[j])
+}
+
+fn in_unit(list: &Angles, radians: f64) -> String {
+    match list {
+        Angles::Deg(_) => format!("{} deg", radians.to_degrees()),
+        Angles::Rad(_) => format!("{radians} rad"),
+    }
+}
+
+/// One arm's effective limits, starting from the robot's.
+struct Limits {
+    q_min: Vec<f64>,
+    q_max: Vec<f64>,
+    qd_max: Vec<f64>,
+    /// Index in `limits` of this arm's override entry.
+    entry: Option<usize>,
+    positions_tightened: bool,
+}
+
+impl JointResolutionConfig {
+    /// Loads the scenario through `files` and validates this file's values and the
+    /// parameters the resolver is built from.
+    pub fn resolve(self, file: &LoadedFile, files: &mut FileSet) -> Result<Setup, ConfigError> {
+        let mut v = file.validator();
+        let factor = self.velocity_limit_factor;
+        v.check(
+            factor.is_finite() && factor > 0.0 && factor <= 1.0,
+            "velocity_limit_factor",
+            || format!("must be in (0, 1] (it may only tighten the robot's limits), got {factor}"),
+        );
+        let max_state_age = Some(self.max_state_age)
+            .filter(|age| *age > 0.0 && *age <= MAX_STATE_AGE_LIMIT)
+            .and_then(|age| Duration::try_from_secs_f64(age).ok());
+        v.check(max_state_age.is_some(), "max_state_age", || {
+            format!(
+                "must be > 0 s and at most {MAX_STATE_AGE_LIMIT} s, got {}",
+                self.max_state_age
+            )
+        });
+        v.check((1..=MAX_HISTORY).contains(&self.history), "history", || {
+            format!("must be in [1, {MAX_HISTORY}], got {}", self.history)
+        });
+        // This file's own errors come first; the scenario's are located in its own file.
+        let scenario = match Scenario::load(files, file.resolve(&self.scenario)) {
+            Ok(s) => s,
+            Err(e) => return Err(v.into_errors().into_iter().next().unwrap_or(e)),
+        };
+
+        let limits = self.arm_limits(&mut v, &scenario, factor);
+        let arms = self.arm_setups(&mut v, &scenario);
+        let channels = Channels {
+            ee_state: self
+                .channels
+                .ee_state
+                .clone()
+                .unwrap_or_else(|| module_kit::channels::EE_STATE.to_string()),
+            ee_velocity_command: self
+                .channels
+                .ee_velocity_command
+                .clone()
+                .unwrap_or_else(|| module_kit::channels::EE_VELOCITY_COMMAND.to_string()),
+            resolution_status: self
+                .channels
+                .resolution_status
+                .clone()
+                .unwrap_or_else(|| module_kit::channels::RESOLUTION_STATUS.to_string()),
+        };
+        let mut all: Vec<(&str, &str)> = vec![
+            ("channels.ee_state", &channels.ee_state),
+            (
+                "channels.ee_velocity_command",
+                &channels.ee_velocity_command,
+            ),
+            ("channels.resolution_status", &channels.resolution_status),
+        ];
+        all.extend(
+            arms.iter()
+                .map(|a| ("channels.arm_command", a.command_channel.as_str())),
+        );
+        for (i, (key, name)) in all.iter().enumerate() {
+            if let Some(problem) = channel_problem(name) {
+                v.error(*key, problem);
+            } else if all[..i].iter().any(|(_, other)| other == name) {
+                // An output on an input would feed the module its own messages.
+                v.error(
+                    *key,
+                    format!("channel `{name}` is used twice; every channel must be distinct"),
+                );
+            }
+        }
+        if !v.is_ok() {
+            return Err(v.into_errors().remove(0));
+        }
+
+        let axes = scenario.spec.task.axes;
+        let hold_z = axes == TaskAxes::XY && scenario.spec.task.hold_z;
+        let task = match axes {
+            TaskAxes::XY if hold_z => TaskRows::Xyz,
+            TaskAxes::XY => TaskRows::PlanarXy,
+            TaskAxes::XYZ => TaskRows::Xyz,
+        };
+        let r = &scenario.spec.resolution;
+        let posture = r.posture.as_ref();
+        let spec = GroupSpec {
+            task,
+            position_margin: r.position_margin.radians(),
+            dt: scenario.period,
+            sigma_threshold: r.sigma_threshold,
+            lambda_max: r.lambda_max,
+            posture_gain: posture.map_or(0.0, |p| p.gain),
+            arms: limits
+                .iter()
+                .enumerate()
+                .map(|(i, l)| ArmSpec {
+                    joints: scenario.robot.arms()[i].joint_count(),
+                    actuated: scenario.actuated_bits(i),
+                    q_min: l.q_min.clone(),
+                    q_max: l.q_max.clone(),
+                    qd_max: l.qd_max.clone(),
+                    posture_target: posture.map(|p| p.target[i].radians()),
+                })
+                .collect(),
+        };
+        let group = match Group::new(&spec) {
+            Ok(g) => g,
+            Err(e) => return Err(locate_group_error(e, file, &scenario, &limits, hold_z)),
+        };
+        Ok(Setup {
+            scenario,
+            spec,
+            group,
+            hold_z,
+            arms,
+            max_state_age: max_state_age.unwrap_or_default(),
+            history: self.history,
+            channels,
+        })
+    }
+
+    /// The robot's limits tightened by `velocity_limit_factor` and `limits`, checked.
+    fn arm_limits(&self, v: &mut Validator<'_>, scenario: &Scenario, factor: f64) -> Vec<Limits> {
+        let robot = &scenario.robot;
+        let mut out: Vec<Limits> = robot
+            .arms()
+            .iter()
+            .map(|arm| {
+                let l = arm.limits();
+                Limits {
+                    q_min: l.position_min().to_vec(),
+                    q_max: l.position_max().to_vec(),
+                    qd_max: l.velocity_max().iter().map(|vmax| vmax * factor).collect(),
+                    entry: None,
+                    positions_tightened: false,
+                }
+            })
+            .collect();
+        for (k, entry) in self.limits.iter().enumerate() {
+            let key = format!("limits[{k}]");
+            let Some(i) = robot.arm_index(&entry.arm) else {
+                v.error(
+                    format!("{key}.arm"),
+                    format!(
+                        "unknown arm `{}`; the robot's arms are {}",
+                        entry.arm,
+                        robot.arm_names().join(", ")
+                    ),
+                );
+                continue;
+            };
+            if out[i].entry.is_some() {
+                v.error(
+                    format!("{key}.arm"),
+                    format!("arm `{}` is listed twice", entry.arm),
+                );
+                continue;
+            }
+            out[i].entry = Some(k);
+            let arm = &robot.arms()[i];
+            let n = arm.joint_count();
+            let robot_limits = arm.limits();
+            let lists = [
+                ("position_min", &entry.position_min),
+                ("position_max", &entry.position_max),
+                ("velocity_max", &entry.velocity_max),
+            ];
+            let mut shapes_ok = true;
+            for (field, list) in lists {
+                let Some(list) = list else { continue };
+                let key = format!("{key}.{field}");
+                if list.len() != n {
+                    shapes_ok = false;
+                    v.error(
+                        &key,
+                        format!(
+                            "has {} entries but arm `{}` has {n} joints",
+                            list.len(),
+                            entry.arm
+                        ),
+                    );
+                }
+                for (j, &value) in list.written().iter().enumerate() {
+                    if !v.finite(&format!("{key}[{j}]"), value) {
+                        shapes_ok = false;
+                    }
+                }
+            }
+            if !shapes_ok {
+                continue;
+            }
+            let limits = &mut out[i];
+            if let Some(list) = &entry.position_min {
+                for (j, q) in list.radians().into_iter().enumerate() {
+                    let robot_min = robot_limits.position_min()[j];
+                    if q < robot_min {
+                        v.error(
+                            format!("{key}.position_min[{j}]"),
+                            format!(
+                                "joint {} minimum {} is looser than the robot's {}: this file \
+                                 may only tighten limits",
+                                j + 1,
+                                written(list, j),
+                                in_unit(list, robot_min)
+                            ),
+                        );
+                    } else {
+                        limits.q_min[j] = q;
+                        limits.positions_tightened = true;
+                    }
+                }
+            }
+            if let Some(list) = &entry.position_max {
+                for (j, q) in list.radians().into_iter().enumerate() {
+                    let robot_max = robot_limits.position_max()[j];
+                    if q > robot_max {
+                        v.error(
+                            format!("{key}.position_max[{j}]"),
+                            format!(
+                                "joint {} maximum {} is looser than the robot's {}: this file \
+                                 may only tighten limits",
+                                j + 1,
+                                written(list, j),
+                                in_unit(list, robot_max)
+                            ),
+                        );
+                    } else {
+                        limits.q_max[j] = q;
+                        limits.positions_tightened = true;
+                    }
+                }
+            }
+            if let Some(list) = &entry.velocity_max {
+                for (j, vmax) in list.radians().into_iter().enumerate() {
+                    let robot_vmax = robot_limits.velocity_max()[j];
+                    if vmax <= 0.0 {
+                        v.error(
+                            format!("{key}.velocity_max[{j}]"),
+                            format!(
+                                "joint {} speed limit must be > 0, got {}",
+                                j + 1,
+                                written(list, j)
+                            ),
+                        );
+                    } else if vmax > robot_vmax {
+                        v.error(
+                            format!("{key}.velocity_max[{j}]"),
+                            format!(
+                                "joint {} speed limit {}/s is looser than the robot's {}/s: \
+                                 this file may only tighten limits",
+                                j + 1,
+                                written(list, j),
+                                in_unit(list, robot_vmax)
+                            ),
+                        );
+                    } else {
+                        limits.qd_max[j] = limits.qd_max[j].min(vmax);
+                    }
+                }
+            }
+            // Tightened ranges must stay ranges and hold the run's actuated start and goal.
+            for j in 0..n {
+                if !scenario.actuated[i][j] && limits.q_min[j] < limits.q_max[j] {
+                    continue;
+                }
+                let (lo, hi) = (limits.q_min[j], limits.q_max[j]);
+                let key_min = format!("{key}.position_min[{j}]");
+                if lo >= hi {
+                    let field = if entry.position_min.is_some() {
+                        key_min
+                    } else {
+                        format!("{key}.position_max[{j}]")
+                    };
+                    v.error(
+                        field,
+                        format!(
+                            "joint {}: minimum {:.4} rad is not below maximum {:.4} rad",
+                            j + 1,
+                            lo,
+                            hi
+                        ),
+                    );
+                    continue;
+                }
+                for (what, q) in [
+                    ("initial", scenario.initial_q[i][j]),
+                    ("goal", scenario.goal_q[i][j]),
+                ] {
+                    if q < lo || q > hi {
+                        let field = if q < lo {
+                            key_min.clone()
+                        } else {
+                            format!("{key}.position_max[{j}]")
+                        };
+                        v.error(
+                            field,
+                            format!(
+                                "joint {} range [{:.2}, {:.2}] deg excludes the scenario's {what} \
+                                 angle {:.2} deg",
+                                j + 1,
+                                lo.to_degrees(),
+                                hi.to_degrees(),
+                                q.to_degrees()
+                            ),
+                        );
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn arm_setups(&self, v: &mut Validator<'_>, scenario: &Scenario) -> Vec<ArmSetup> {
+        let robot = &scenario.robot;
+        for name in self.channels.arm_command.keys() {
+            if robot.arm(name).is_none() {
+                v.error(
+                    "channels.arm_command",
+                    format!(
+                        "unknown arm `{name}`; the robot's arms are {}",
+                        robot.arm_names().join(", ")
+                    ),
+                );
+            }
+        }
+        robot
+            .arms()
+            .iter()
+            .map(|arm| ArmSetup {
+                name: arm.name().to_string(),
+                joints: arm.joint_count(),
+                command_channel: self
+                    .channels
+                    .arm_command
+                    .get(arm.name())
+                    .cloned()
+                    .unwrap_or_else(|| arm.command_channel()),
+            })
+            .collect()
+    }
+}
+
+/// A resolver parameter error, located where the value was written: the scenario for
+/// everything it owns, this file for the limits it tightened.
+fn locate_group_error(
+    e: GroupError,
+    own: &LoadedFile,
+    scenario: &Scenario,
+    limits: &[Limits],
+    hold_z: bool,
+) -> ConfigError {
+    let mut sv = scenario.file.validator();
+    let GroupError::Arm {
+        arm,
+        source: resolution::Error::InvalidParameter { parameter, reason },
+    } = &e
+    else {
+        sv.error("", e.to_string());
+        return sv.into_errors().remove(0);
+    };
+    let name = scenario
+        .robot
+        .arms()
+        .get(*arm)
+        .map_or("?", |a| a.name())
+        .to_string();
+    let message = format!("arm `{name}`: {reason}");
+    let entry = limits.get(*arm).and_then(|l| l.entry);
+    let tightened = limits.get(*arm).is_some_and(|l| l.positions_tightened);
+    let key = match parameter.as_str() {
+        "sigma_threshold" => "resolution.sigma_threshold".to_string(),
+        "lambda_max" => "resolution.lambda_max".to_string(),
+        "dt" => "control_rate".to_string(),
+        "posture.gain" => "resolution.posture.gain".to_string(),
+        p if p.starts_with("posture.target") => format!("resolution.posture.target[{arm}]"),
+        "actuated" => {
+            let hint = if hold_z {
+                " (a planar task with hold_z has three task rows: x, y and the held z; set \
+                 task.hold_z: false or actuate more joints)"
+            } else {
+                ""
+            };
+            sv.error("actuated_joints", format!("{message}{hint}"));
+            return sv.into_errors().remove(0);
+        }
+        "position_margin" if tightened => {
+            // The range this file narrowed is what the margin no longer fits.
+            let mut v = own.validator();
+            v.error(
+                entry.map_or_else(String::new, |k| format!("limits[{k}]")),
+                format!(
+                    "{message} (the scenario's resolution.position_margin must be less than \
+                     half of every tightened actuated range)"
+                ),
+            );
+            return v.into_errors().remove(0);
+        }
+        "position_margin" => "resolution.position_margin".to_string(),
+        _ => String::new(),
+    };
+    sv.error(key, message);
+    sv.into_errors().remove(0)
+}

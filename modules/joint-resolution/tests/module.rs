@@ -1,0 +1,774 @@
+//! The module on memq with a manual clock: EE_STATE and EE_VELOCITY_COMMAND in, every arm's
+//! command and RESOLUTION_STATUS out, compared with `resolve_group` called directly; lineage,
+//! the common scale, braked joints, position limits, retries, every kind of bad input, hold.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use dualarm_config::Scenario;
+use dualarm_joint_resolution::counters;
+use lcmtypes::dualarm::{ArmCommand, EeState, EeVelocityCommand, ResolutionStatus, StackControl};
+use module_kit::{Harness, RunMode};
+use nalgebra::{Matrix2, Vector2};
+
+type Module = dualarm_joint_resolution::JointResolution;
+
+fn initial_state(s: &Scenario, seq: i64) -> EeState {
+    ee_state(s, seq, &s.initial_q)
+}
+
+fn send(h: &mut Harness<Module>, state: &EeState, velocity: &[[f64; 3]]) {
+    h.publish("EE_STATE", state);
+    h.publish("EE_VELOCITY_COMMAND", &command(state, velocity));
+    assert!(h.step().is_none(), "the module keeps running");
+}
+
+/// The module's answer equals the reference, bit for bit, and carries the state's lineage.
+fn assert_matches_reference(
+    s: &Scenario,
+    state: &EeState,
+    velocity: &[[f64; 3]],
+    commands: &[ArmCommand],
+    status: &ResolutionStatus,
+) {
+    let (expected, report) = reference(s, state, velocity);
+    assert_eq!(status.seq, state.seq);
+    assert_eq!(status.utime, state.utime);
+    assert_eq!(status.scale, report.scale);
+    assert_eq!(status.flags, report.flags as i32);
+    assert_eq!(status.num_arms as usize, s.robot.arms().len());
+    for (i, ((c, a), e)) in commands.iter().zip(&status.arms).zip(&expected).enumerate() {
+        let name = s.robot.arms()[i].name();
+        assert_eq!(c.arm_name, name);
+        assert_eq!(a.arm_name, name);
+        assert_eq!(c.velocity, e.qdot.as_slice(), "arm {i}");
+        assert_eq!(c.num_joints as usize, c.velocity.len());
+        assert_eq!(
+            (c.seq, c.arm_seq, c.utime),
+            (state.seq, arm_seq(state.seq, i), arm_utime(state.seq, i)),
+            "lineage of arm {i}"
+        );
+        assert_eq!(a.min_singular_value, e.sigma_min);
+        assert_eq!(a.damping, e.damping);
+        assert_eq!(a.task_error, e.task_error);
+        assert_eq!(a.saturated_joints, e.saturated_joints as i32);
+        assert_eq!(a.position_limited_joints, e.position_limited_joints as i32);
+        assert_eq!(a.flags, e.flags as i32);
+        let mut flags = 0;
+        if report.scale < 1.0 {
+            flags |= ArmCommand::FLAG_SCALED;
+        }
+        if e.position_limited_joints != 0 {
+            flags |= ArmCommand::FLAG_POSITION_LIMITED;
+        }
+        assert_eq!(c.flags, flags, "arm {i}");
+    }
+}
+
+/// A zero answer: every joint exactly 0, the flags given.
+fn assert_zero(
+    commands: &[ArmCommand],
+    status: &ResolutionStatus,
+    status_flags: i32,
+    command_flags: i32,
+) {
+    assert_all_finite(commands, status);
+    assert_eq!(status.flags, status_flags, "{status:?}");
+    assert_eq!(status.scale, 1.0);
+    for c in commands {
+        assert!(c.velocity.iter().all(|v| *v == 0.0), "{c:?}");
+        assert_eq!(c.flags, command_flags, "{c:?}");
+    }
+}
+
+#[test]
+fn dumbo_commands_are_resolve_group_on_the_same_inputs_with_the_lineage() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    for seq in [0, 1, 2] {
+        let mut q = s.initial_q.clone();
+        q[0][1] += 0.01 * seq as f64;
+        q[1][3] -= 0.02 * seq as f64;
+        let state = ee_state(&s, seq, &q);
+        let velocity = [[0.002, 0.004, 0.0], [-0.003, 0.001, 0.0]];
+        send(&mut h, &state, &velocity);
+        let (commands, status) = out.one();
+        assert_matches_reference(&s, &state, &velocity, &commands, &status);
+        assert_eq!(status.scale, 1.0, "a slow request is not scaled");
+        for (i, c) in commands.iter().enumerate() {
+            assert!(
+                c.velocity[1] != 0.0 && c.velocity[3] != 0.0,
+                "arm {i} moves"
+            );
+            let got = achieved(&state.arms[i], &c.velocity, 2);
+            for r in 0..2 {
+                assert!((got[r] - velocity[i][r]).abs() < 1e-12, "arm {i}: {got:?}");
+            }
+        }
+    }
+    assert_eq!(h.context().counter(counters::RESOLVED), 3);
+    assert_eq!(h.context().counters().bad_inputs, 0);
+}
+
+#[test]
+fn thesis_sim_resolves_seven_joints_and_holds_z() {
+    let s = scenario("thesis-sim");
+    let mut h = harness("thesis-sim", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let state = initial_state(&s, 4);
+    // A z request is ignored: the planar task holds vz = 0 with its third row.
+    let velocity = [[0.3, -0.2, 0.5], [0.1, 0.4, -0.5]];
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+    for (i, c) in commands.iter().enumerate() {
+        assert_eq!(c.velocity.len(), 7);
+        let got = achieved(&state.arms[i], &c.velocity, 3);
+        assert!((got[0] - velocity[i][0]).abs() < 1e-9, "{got:?}");
+        assert!((got[1] - velocity[i][1]).abs() < 1e-9, "{got:?}");
+        assert!(got[2].abs() < 1e-9, "z held: {got:?}");
+    }
+}
+
+/// The joint velocities of the planar two-joint solve q̇_S = J_S⁻¹ u (dumbo: joints 2, 4).
+fn dumbo_inverse(state: &EeState, i: usize, u: [f64; 3]) -> Vector2<f64> {
+    let j = &state.arms[i].jacobian;
+    let js = Matrix2::new(j[0][1], j[0][3], j[1][1], j[1][3]);
+    js.try_inverse().expect("regular at the start") * Vector2::new(u[0], u[1])
+}
+
+#[test]
+fn a_fast_request_is_scaled_by_one_common_factor_for_both_arms() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let state = initial_state(&s, 0);
+    // 3 m/s each, in different directions: the arms alone would need different scales.
+    let velocity = [[3.0, 0.0, 0.0], [0.0, -3.0, 0.0]];
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+
+    // Independently: each arm's own scale from the exact inverse and the 20°/s limit.
+    let limit = 20.0 * DEG;
+    let own: Vec<f64> = (0..2)
+        .map(|i| {
+            let qd = dumbo_inverse(&state, i, velocity[i]);
+            (limit / qd[0].abs()).min(limit / qd[1].abs())
+        })
+        .collect();
+    let common = own[0].min(own[1]);
+    assert!(common < 0.1, "3 m/s is far beyond 20°/s: scale {common}");
+    assert!(
+        own[0].max(own[1]) > 1.2 * common,
+        "the arms' own scales differ: {own:?}"
+    );
+    assert!(
+        (status.scale - common).abs() < 1e-12 * common,
+        "{} vs {common}",
+        status.scale
+    );
+    assert_ne!(status.flags & ResolutionStatus::FLAG_SCALED, 0);
+    assert_eq!(status.flags & ResolutionStatus::FLAG_DAMPED, 0);
+    for (i, c) in commands.iter().enumerate() {
+        assert_ne!(c.flags & ArmCommand::FLAG_SCALED, 0, "arm {i}");
+        assert!(c.velocity.iter().all(|v| v.abs() <= limit), "{c:?}");
+        // Achieved = request × the one common scale, through the Jacobian.
+        let got = achieved(&state.arms[i], &c.velocity, 2);
+        for r in 0..2 {
+            assert!(
+                (got[r] - status.scale * velocity[i][r]).abs() < 1e-12,
+                "arm {i}: {got:?} vs {} × {:?}",
+                status.scale,
+                velocity[i]
+            );
+        }
+        // Direction kept: the same joint velocities as the unscaled inverse, scaled.
+        let qd = dumbo_inverse(&state, i, velocity[i]) * status.scale;
+        assert!((c.velocity[1] - qd[0]).abs() < 1e-12 && (c.velocity[3] - qd[1]).abs() < 1e-12);
+    }
+    // The limiting arm has a joint exactly at 20°/s, reported as saturated.
+    let limiting = if own[0] < own[1] { 0 } else { 1 };
+    let c = &commands[limiting];
+    let at_limit: Vec<usize> = (0..7)
+        .filter(|&j| (c.velocity[j].abs() - limit).abs() < 1e-12)
+        .collect();
+    assert!(!at_limit.is_empty(), "{c:?}");
+    for j in at_limit {
+        assert_ne!(status.arms[limiting].saturated_joints & (1 << j), 0);
+    }
+    assert_eq!(h.context().counter(counters::SCALED), 1);
+}
+
+#[test]
+fn braked_joints_are_exactly_zero() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    for (seq, velocity) in [
+        (0, [[0.01, -0.02, 0.0], [0.03, 0.01, 0.0]]),
+        (1, [[3.0, 1.0, 0.7], [-2.0, 3.0, -0.4]]),
+    ] {
+        let state = initial_state(&s, seq);
+        send(&mut h, &state, &velocity);
+        let (commands, _) = out.one();
+        for c in &commands {
+            for j in [0, 2, 4, 5, 6] {
+                assert_eq!(
+                    c.velocity[j].to_bits(),
+                    0.0f64.to_bits(),
+                    "joint {}: {c:?}",
+                    j + 1
+                );
+            }
+            assert!(c.velocity[1] != 0.0 && c.velocity[3] != 0.0);
+        }
+    }
+}
+
+#[test]
+fn a_joint_at_its_limit_driven_outward_stays_put() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let lower = s.robot.arms()[0].limits().position_min()[3];
+    let mut q = s.initial_q.clone();
+    q[0][3] = lower; // left elbow at its −120° limit
+    let state = ee_state(&s, 0, &q);
+    // The request the elbow alone would give moving further down (outward), plus a little of
+    // joint 2, for the left arm; an ordinary request for the right one.
+    let j = &state.arms[0].jacobian;
+    let outward = [
+        -0.1 * j[0][3] + 0.05 * j[0][1],
+        -0.1 * j[1][3] + 0.05 * j[1][1],
+        0.0,
+    ];
+    let velocity = [outward, [0.001, 0.002, 0.0]];
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+    assert_eq!(
+        commands[0].velocity[3], 0.0,
+        "the elbow stays put: {:?}",
+        commands[0]
+    );
+    assert_ne!(commands[0].flags & ArmCommand::FLAG_POSITION_LIMITED, 0);
+    assert_eq!(status.arms[0].position_limited_joints, 1 << 3);
+    assert_ne!(status.flags & ResolutionStatus::FLAG_POSITION_LIMITED, 0);
+    assert_eq!(commands[1].flags & ArmCommand::FLAG_POSITION_LIMITED, 0);
+    assert_eq!(status.arms[1].position_limited_joints, 0);
+    assert!(
+        status.arms[0].task_error > 0.0,
+        "not all of the request is achieved"
+    );
+
+    // Driven inward from the same limit, the elbow moves.
+    let state = ee_state(&s, 1, &q);
+    let inward = [0.1 * j[0][3], 0.1 * j[1][3], 0.0];
+    let velocity = [inward, [0.001, 0.002, 0.0]];
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+    assert!(commands[0].velocity[3] > 0.09, "{:?}", commands[0]);
+    assert_eq!(status.arms[0].position_limited_joints, 0);
+}
+
+#[test]
+fn a_retry_is_answered_again_with_the_same_commands() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let state = initial_state(&s, 7);
+    let velocity = [[2.0, 0.5, 0.0], [0.01, -0.02, 0.0]];
+    send(&mut h, &state, &velocity);
+    let first = out.one();
+    // sim-arm re-published status 7: kinematics sends EE_STATE 7 again, the planner answers it.
+    send(&mut h, &state, &velocity);
+    let second = out.one();
+    assert_eq!(
+        without_host_time(first.0, first.1),
+        without_host_time(second.0, second.1)
+    );
+    assert_eq!(h.context().counter(counters::REPEATS), 1);
+    assert_eq!(h.context().counter(counters::STATE_REPEATS), 1);
+    assert_eq!(h.context().counters().bad_inputs, 0);
+}
+
+#[test]
+fn a_command_without_its_state_gets_zero_with_arm_seq_minus_one() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let state = initial_state(&s, 5);
+    // The command arrives, its state does not (or not yet).
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&state, &[[0.01, 0.0, 0.0]; 2]),
+    );
+    h.step();
+    let (commands, status) = out.one();
+    assert_zero(
+        &commands,
+        &status,
+        ResolutionStatus::FLAG_NO_STATE,
+        ArmCommand::FLAG_SAFE_ZERO,
+    );
+    for c in &commands {
+        assert_eq!((c.seq, c.arm_seq, c.utime), (5, -1, state.utime));
+    }
+    for a in &status.arms {
+        assert_eq!(a.flags, ResolutionStatus::FLAG_NO_STATE);
+        assert!(
+            (a.task_error - 0.01).abs() < 1e-15,
+            "nothing of the request achieved"
+        );
+    }
+    assert_eq!(h.context().counters().bad_inputs, 1);
+    assert_eq!(h.context().counter(counters::NO_STATE), 1);
+
+    // A state of that seq but another utime (another run) does not match either.
+    let mut other = initial_state(&s, 6);
+    other.utime += 1;
+    h.publish("EE_STATE", &other);
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&initial_state(&s, 6), &[[0.01, 0.0, 0.0]; 2]),
+    );
+    h.step();
+    let (commands, status) = out.one();
+    assert_zero(
+        &commands,
+        &status,
+        ResolutionStatus::FLAG_NO_STATE,
+        ArmCommand::FLAG_SAFE_ZERO,
+    );
+    assert!(commands.iter().all(|c| c.arm_seq == -1));
+
+    // Once the state is there (the retry), the same seq is resolved.
+    let state = initial_state(&s, 6);
+    send(&mut h, &state, &[[0.01, 0.0, 0.0]; 2]);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &[[0.01, 0.0, 0.0]; 2], &commands, &status);
+    h.advance(Duration::from_millis(1001));
+    let m = last_module_status(&h);
+    assert_eq!(m.bad_inputs, 2);
+    assert!(
+        m.last_error.contains("seq 6") && m.last_error.contains("utime"),
+        "{}",
+        m.last_error
+    );
+}
+
+#[test]
+fn a_stale_state_is_zeroed_in_real_time() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Realtime);
+    let out = Outputs::new(&h, &s);
+    let velocity = [[0.01, 0.0, 0.0]; 2];
+    // max_state_age is 50 ms in the shipped config.
+    let state = initial_state(&s, 1);
+    h.publish("EE_STATE", &state);
+    h.step();
+    h.advance(Duration::from_millis(40));
+    h.publish("EE_VELOCITY_COMMAND", &command(&state, &velocity));
+    h.step();
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+
+    let state = initial_state(&s, 2);
+    h.publish("EE_STATE", &state);
+    h.step();
+    h.advance(Duration::from_millis(51));
+    h.publish("EE_VELOCITY_COMMAND", &command(&state, &velocity));
+    h.step();
+    let (commands, status) = out.one();
+    assert_zero(
+        &commands,
+        &status,
+        ResolutionStatus::FLAG_STALE_STATE,
+        ArmCommand::FLAG_SAFE_ZERO,
+    );
+    for (i, c) in commands.iter().enumerate() {
+        // The state is known, so is the lineage: a real-time driver applies this zero.
+        assert_eq!((c.arm_seq, c.utime), (arm_seq(2, i), arm_utime(2, i)));
+    }
+    assert_eq!(h.context().counter(counters::STALE_STATE), 1);
+    assert_eq!(h.context().counters().bad_inputs, 1);
+}
+
+#[test]
+fn lockstep_never_looks_at_the_clock() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let velocity = [[0.01, 0.0, 0.0]; 2];
+    let state = initial_state(&s, 1);
+    h.publish("EE_STATE", &state);
+    h.step();
+    h.advance(Duration::from_secs(10));
+    h.publish("EE_VELOCITY_COMMAND", &command(&state, &velocity));
+    h.step();
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+    assert_eq!(h.context().counter(counters::STALE_STATE), 0);
+}
+
+#[test]
+fn nan_in_the_command_zeroes_every_arm() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    // Also in z, which the planar task does not use.
+    for (seq, bad) in [(0, [0.01, f64::NAN, 0.0]), (1, [0.0, 0.0, f64::INFINITY])] {
+        let state = initial_state(&s, seq);
+        send(&mut h, &state, &[[0.01, 0.0, 0.0], bad]);
+        let (commands, status) = out.one();
+        assert_zero(
+            &commands,
+            &status,
+            ResolutionStatus::FLAG_NON_FINITE,
+            ArmCommand::FLAG_SAFE_ZERO,
+        );
+        assert_eq!(status.arms[0].flags, 0);
+        assert_eq!(status.arms[1].flags, ResolutionStatus::FLAG_NON_FINITE);
+        for (i, c) in commands.iter().enumerate() {
+            assert_eq!(c.arm_seq, arm_seq(seq, i));
+        }
+    }
+    assert_eq!(h.context().counter(counters::NON_FINITE), 2);
+    assert_eq!(h.context().counters().bad_inputs, 2);
+}
+
+#[test]
+fn nan_in_the_jacobian_or_the_joints_zeroes_every_arm() {
+    let s = scenario("thesis-sim");
+    let mut h = harness("thesis-sim", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let mut jacobian = initial_state(&s, 0);
+    jacobian.arms[0].jacobian[1][3] = f64::NAN;
+    let mut joints = initial_state(&s, 1);
+    joints.arms[1].joint_position[6] = f64::NEG_INFINITY;
+    for (state, bad_arm) in [(jacobian, 0), (joints, 1)] {
+        send(&mut h, &state, &[[0.1, 0.0, 0.0], [0.0, 0.1, 0.0]]);
+        let (commands, status) = out.one();
+        assert_zero(
+            &commands,
+            &status,
+            ResolutionStatus::FLAG_NON_FINITE,
+            ArmCommand::FLAG_SAFE_ZERO,
+        );
+        for (i, a) in status.arms.iter().enumerate() {
+            let expected = if i == bad_arm {
+                ResolutionStatus::FLAG_NON_FINITE
+            } else {
+                0
+            };
+            assert_eq!(a.flags, expected, "arm {i}");
+        }
+    }
+    assert_eq!(h.context().counters().bad_inputs, 2);
+}
+
+#[test]
+fn a_command_for_another_arm_count_gets_zero() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    for (seq, velocity) in [(0, vec![[0.01, 0.0, 0.0]]), (1, vec![[0.01, 0.0, 0.0]; 3])] {
+        let state = initial_state(&s, seq);
+        h.publish("EE_STATE", &state);
+        h.publish("EE_VELOCITY_COMMAND", &command(&state, &velocity));
+        h.step();
+        let (commands, status) = out.one();
+        assert_zero(
+            &commands,
+            &status,
+            ResolutionStatus::FLAG_NO_STATE,
+            ArmCommand::FLAG_SAFE_ZERO,
+        );
+        assert!(commands.iter().all(|c| c.arm_seq == -1));
+    }
+    assert_eq!(h.context().counters().bad_inputs, 2);
+}
+
+#[test]
+fn a_state_for_another_robot_is_refused() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let mut one_arm = initial_state(&s, 0);
+    one_arm.arms.pop();
+    one_arm.num_arms = 1;
+    let mut swapped = initial_state(&s, 1);
+    swapped.arms.swap(0, 1);
+    let mut short = initial_state(&s, 2);
+    for row in &mut short.arms[1].jacobian {
+        row.pop();
+    }
+    short.arms[1].joint_position.pop();
+    short.arms[1].num_joints = 6;
+    let mut negative = initial_state(&s, 3);
+    negative.seq = -3;
+    for state in [&one_arm, &swapped, &short, &negative] {
+        h.publish("EE_STATE", state);
+    }
+    h.step();
+    assert_eq!(h.context().counters().bad_inputs, 4);
+    assert!(out.is_empty(), "a state alone publishes nothing");
+    // Their commands find no state.
+    for seq in 0..3 {
+        let state = initial_state(&s, seq);
+        h.publish(
+            "EE_VELOCITY_COMMAND",
+            &command(&state, &[[0.01, 0.0, 0.0]; 2]),
+        );
+        h.step();
+        let (commands, status) = out.one();
+        assert_eq!(status.flags, ResolutionStatus::FLAG_NO_STATE);
+        assert!(commands.iter().all(|c| c.arm_seq == -1));
+    }
+}
+
+#[test]
+fn garbage_bytes_are_counted_as_decode_errors() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    h.publish_raw("EE_STATE", b"not an lcm message");
+    h.publish_raw("EE_VELOCITY_COMMAND", &[0xff; 40]);
+    h.step();
+    assert!(out.is_empty());
+    h.advance(Duration::from_millis(1001));
+    let m = last_module_status(&h);
+    assert_eq!(
+        (m.decode_errors, m.bad_inputs, m.messages_in),
+        (2, 0, 0),
+        "{m:?}"
+    );
+}
+
+#[test]
+fn hold_gives_zero_with_flag_hold_and_resume_continues() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let velocity = [[0.01, 0.02, 0.0], [-0.01, 0.02, 0.0]];
+    h.control(StackControl::COMMAND_HOLD, "", "operator");
+    let state = initial_state(&s, 0);
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_zero(
+        &commands,
+        &status,
+        ResolutionStatus::FLAG_HOLD,
+        ArmCommand::FLAG_HOLD,
+    );
+    for (i, c) in commands.iter().enumerate() {
+        assert_eq!(c.arm_seq, arm_seq(0, i));
+    }
+    // Held and no state: both said.
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&initial_state(&s, 1), &velocity),
+    );
+    h.step();
+    let (commands, status) = out.one();
+    assert_zero(
+        &commands,
+        &status,
+        ResolutionStatus::FLAG_HOLD | ResolutionStatus::FLAG_NO_STATE,
+        ArmCommand::FLAG_HOLD | ArmCommand::FLAG_SAFE_ZERO,
+    );
+    assert_eq!(
+        h.context().counters().bad_inputs,
+        0,
+        "a hold is not bad input"
+    );
+    assert_eq!(h.context().counter(counters::HELD), 2);
+
+    h.control(StackControl::COMMAND_RESUME, "", "");
+    let state = initial_state(&s, 2);
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+}
+
+#[test]
+fn the_planners_flags_are_resolved_as_given_and_shown() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    for (seq, flags, status_flag, command_flag) in [
+        (
+            0,
+            EeVelocityCommand::FLAG_HOLD,
+            ResolutionStatus::FLAG_HOLD,
+            ArmCommand::FLAG_HOLD,
+        ),
+        (
+            1,
+            EeVelocityCommand::FLAG_FAULT_ZERO,
+            0,
+            ArmCommand::FLAG_SAFE_ZERO,
+        ),
+    ] {
+        let state = initial_state(&s, seq);
+        let mut c = command(&state, &[[0.0; 3]; 2]);
+        c.flags = flags;
+        h.publish("EE_STATE", &state);
+        h.publish("EE_VELOCITY_COMMAND", &c);
+        h.step();
+        let (commands, status) = out.one();
+        assert_zero(&commands, &status, status_flag, command_flag);
+        for (i, c) in commands.iter().enumerate() {
+            assert_eq!(c.arm_seq, arm_seq(seq, i));
+            assert_eq!(status.arms[i].flags, status_flag);
+            // Resolved: the Jacobian's σ_min is reported (a zero answer would say 0).
+            assert!(status.arms[i].min_singular_value > 0.03);
+        }
+    }
+    assert_eq!(h.context().counter(counters::RESOLVED), 2);
+    assert_eq!(h.context().counter(counters::PLANNER_FAULT_ZERO), 1);
+    assert_eq!(h.context().counters().bad_inputs, 0);
+}
+
+#[test]
+fn an_older_command_is_refused_and_nothing_published() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let old = initial_state(&s, 9);
+    let new = initial_state(&s, 10);
+    h.publish("EE_STATE", &old);
+    send(&mut h, &new, &[[0.01, 0.0, 0.0]; 2]);
+    out.one();
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&old, &[[0.01, 0.0, 0.0]; 2]),
+    );
+    let mut negative = command(&new, &[[0.01, 0.0, 0.0]; 2]);
+    negative.seq = -1;
+    h.publish("EE_VELOCITY_COMMAND", &negative);
+    h.step();
+    assert!(out.is_empty());
+    assert_eq!(h.context().counters().bad_inputs, 2);
+}
+
+#[test]
+fn an_older_state_is_refused() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    h.publish("EE_STATE", &initial_state(&s, 10));
+    h.publish("EE_STATE", &initial_state(&s, 9));
+    h.step();
+    assert_eq!(h.context().counters().bad_inputs, 1);
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&initial_state(&s, 9), &[[0.01, 0.0, 0.0]; 2]),
+    );
+    h.step();
+    assert_eq!(out.one().1.flags, ResolutionStatus::FLAG_NO_STATE);
+}
+
+#[test]
+fn the_history_keeps_the_last_states_by_seq() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    // history: 64 in the shipped config: seq 0 is overwritten by seq 64.
+    for seq in 0..=64 {
+        h.publish("EE_STATE", &initial_state(&s, seq));
+    }
+    h.step();
+    let velocity = [[0.01, 0.0, 0.0]; 2];
+    for (seq, flags) in [(0, ResolutionStatus::FLAG_NO_STATE), (1, 0), (64, 0)] {
+        h.publish(
+            "EE_VELOCITY_COMMAND",
+            &command(&initial_state(&s, seq), &velocity),
+        );
+        h.step();
+        assert_eq!(out.one().1.flags, flags, "seq {seq}");
+    }
+}
+
+#[test]
+fn reset_forgets_the_states() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let velocity = [[0.01, 0.0, 0.0]; 2];
+    send(&mut h, &initial_state(&s, 20), &velocity);
+    assert_eq!(out.one().1.flags, 0);
+    h.publish("EE_STATE", &initial_state(&s, 21));
+    h.step();
+    h.control(StackControl::COMMAND_RESET, "", "new run");
+    h.step();
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&initial_state(&s, 21), &velocity),
+    );
+    h.step();
+    assert_eq!(out.one().1.flags, ResolutionStatus::FLAG_NO_STATE);
+    // Without a reset, a lower seq is out of order; after one, a new run may count from 0.
+    send(&mut h, &initial_state(&s, 0), &velocity);
+    assert!(out.is_empty());
+    h.control(StackControl::COMMAND_RESET, "", "new run");
+    send(&mut h, &initial_state(&s, 0), &velocity);
+    assert_eq!(out.one().1.flags, 0);
+}
+
+#[test]
+fn stop_publishes_zero_with_the_last_lineage_once() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Realtime);
+    let out = Outputs::new(&h, &s);
+    send(&mut h, &initial_state(&s, 3), &[[0.01, 0.0, 0.0]; 2]);
+    out.one();
+    let exit = h.terminate();
+    assert_eq!(exit.code, 0);
+    for (i, c) in out.arms.iter().enumerate() {
+        let all = c.take();
+        assert_eq!(all.len(), 1, "{all:?}");
+        assert!(all[0].velocity.iter().all(|v| *v == 0.0));
+        assert_eq!(all[0].flags, ArmCommand::FLAG_SAFE_ZERO);
+        assert_eq!(all[0].arm_seq, arm_seq(3, i));
+    }
+    assert!(out.status.is_empty());
+    h.terminate();
+    assert!(out.is_empty(), "stop is idempotent");
+}
+
+#[test]
+fn stop_before_any_command_publishes_nothing() {
+    let s = scenario("dumbo-exp2");
+    let mut h = harness("dumbo-exp2", RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    h.control(StackControl::COMMAND_STOP, "", "done");
+    assert_eq!(h.step().map(|e| e.code), Some(0));
+    assert!(out.is_empty());
+}
+
+#[test]
+fn module_status_shows_the_counters() {
+    let s = scenario("dumbo-exp1");
+    let mut h = harness("dumbo-exp1", RunMode::Lockstep);
+    let _out = Outputs::new(&h, &s);
+    send(&mut h, &initial_state(&s, 0), &[[3.0, 0.0, 0.0]; 2]);
+    h.advance(Duration::from_millis(1001));
+    let m = last_module_status(&h);
+    let value = |name: &str| {
+        m.counter_name
+            .iter()
+            .position(|n| n == name)
+            .map(|i| m.counter_value[i])
+    };
+    assert_eq!(m.num_counters as usize, counters::ALL.len());
+    assert_eq!(value(counters::RESOLVED), Some(1));
+    assert_eq!(value(counters::SCALED), Some(1));
+    assert_eq!(value(counters::NO_STATE), Some(0));
+    assert_eq!((m.messages_in, m.messages_out), (2, 3));
+}
