@@ -772,3 +772,86 @@ fn module_status_shows_the_counters() {
     assert_eq!(value(counters::NO_STATE), Some(0));
     assert_eq!((m.messages_in, m.messages_out), (2, 3));
 }
+
+#[test]
+fn the_scenarios_posture_reaches_the_resolver() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scenario_file, config) = write_variant(
+        dir.path(),
+        "thesis-sim",
+        &[(
+            "position_margin: Deg(5))",
+            "position_margin: Deg(5), posture: (gain: 2, target: [\
+             Deg([80, 90, -90, 30, 10, 0, 0]), Deg([-80, 90, -90, -30, -10, 0, 0])]))",
+        )],
+        "",
+    );
+    let s = scenario_at(&scenario_file);
+    assert!(s.spec.resolution.posture.is_some());
+    let mut h = harness_from(&config, RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    // No request: the posture term alone moves the joints, in the task's null space.
+    let state = initial_state(&s, 0);
+    let velocity = [[0.0; 3]; 2];
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+    for (i, c) in commands.iter().enumerate() {
+        assert!(
+            c.velocity.iter().any(|v| v.abs() > 0.01),
+            "self-motion: {c:?}"
+        );
+        let got = achieved(&state.arms[i], &c.velocity, 3);
+        assert!(
+            got.iter().all(|v| v.abs() < 1e-9),
+            "the tool stays: {got:?}"
+        );
+    }
+    // A held stack publishes zero without resolving, posture or not.
+    h.control(StackControl::COMMAND_HOLD, "", "");
+    send(&mut h, &initial_state(&s, 1), &velocity);
+    let (commands, status) = out.one();
+    assert_zero(
+        &commands,
+        &status,
+        ResolutionStatus::FLAG_HOLD,
+        ArmCommand::FLAG_HOLD,
+    );
+}
+
+#[test]
+fn tightened_speed_limits_are_the_ones_used() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    // Every limit halved to 10°/s, and the left elbow down to 5°/s.
+    let (scenario_file, config) = write_variant(
+        dir.path(),
+        "dumbo-exp1",
+        &[],
+        "    velocity_limit_factor: 0.5,\n    limits: [(arm: \"left_arm\", \
+         velocity_max: Deg([20, 20, 20, 5, 20, 20, 20]))],\n",
+    );
+    let s = scenario_at(&scenario_file);
+    let mut h = harness_from(&config, RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    let state = initial_state(&s, 0);
+    let velocity = [[0.3, 0.1, 0.0], [-0.2, 0.3, 0.0]];
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    let limits = [[10.0 * DEG, 5.0 * DEG], [10.0 * DEG, 10.0 * DEG]];
+    let own: Vec<f64> = (0..2)
+        .map(|i| {
+            let qd = dumbo_inverse(&state, i, velocity[i]);
+            (limits[i][0] / qd[0].abs()).min(limits[i][1] / qd[1].abs())
+        })
+        .collect();
+    let common = own[0].min(own[1]);
+    assert!(common < 1.0);
+    assert!(
+        (status.scale - common).abs() < 1e-12 * common,
+        "{} vs {common}",
+        status.scale
+    );
+    for (i, c) in commands.iter().enumerate() {
+        assert!(c.velocity[1].abs() <= limits[i][0] && c.velocity[3].abs() <= limits[i][1]);
+    }
+}

@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use dualarm_config::{FileSet, Scenario, TaskAxes};
 use dualarm_joint_resolution::JointResolution;
 use dualarm_math::resolution::{
-    ArmInput, ArmParams, ArmResolver, ArmResult, GroupReport, TaskRows, resolve_group,
+    ArmInput, ArmParams, ArmResolver, ArmResult, GroupReport, Posture, TaskRows, resolve_group,
 };
 use lcmtypes::dualarm::{
     ArmCommand, EeArmState, EeState, EeVelocityCommand, ModuleStatus, ResolutionStatus,
@@ -39,9 +39,56 @@ pub fn scenario(name: &str) -> Scenario {
 
 /// The module on memq in `mode`, from the shipped config of `scenario`.
 pub fn harness(scenario: &str, mode: RunMode) -> Harness<JointResolution> {
-    let (setup, _) =
-        load_setup::<JointResolution>(&config_path(scenario), &NoArgs {}).expect("config loads");
+    harness_from(&config_path(scenario), mode)
+}
+
+/// The module on memq in `mode`, from the config file `config`.
+pub fn harness_from(config: &std::path::Path, mode: RunMode) -> Harness<JointResolution> {
+    let (setup, _) = load_setup::<JointResolution>(config, &NoArgs {}).expect("config loads");
     Harness::with_mode(setup, "joint-resolution", mode).expect("module starts")
+}
+
+/// A copy of scenario `name` in `dir` with each `(from, to)` replaced (its robot path made
+/// absolute), and a joint-resolution config for it with `body` after the scenario line.
+pub fn write_variant(
+    dir: &std::path::Path,
+    name: &str,
+    replace: &[(&str, &str)],
+    body: &str,
+) -> (PathBuf, PathBuf) {
+    let text = std::fs::read_to_string(repo(&format!("config/scenarios/{name}.ron")))
+        .expect("read the scenario");
+    let robot_line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("robot:"))
+        .expect("a robot line");
+    let robot = robot_line
+        .split('"')
+        .nth(1)
+        .expect("a quoted robot path")
+        .to_string();
+    let absolute = repo("config/scenarios").join(&robot).display().to_string();
+    let mut text = text.replace(&format!("{robot:?}"), &format!("{absolute:?}"));
+    for (from, to) in replace {
+        assert!(text.contains(from), "{from}");
+        text = text.replace(from, to);
+    }
+    let scenario = dir.join(format!("{name}.ron"));
+    std::fs::write(&scenario, text).expect("write the scenario");
+    let config = dir.join("joint-resolution.ron");
+    std::fs::write(
+        &config,
+        format!(
+            "(\n    scenario: {:?},\n    max_state_age: 0.05,\n{body})\n",
+            scenario.display().to_string()
+        ),
+    )
+    .expect("write the config");
+    (scenario, config)
+}
+
+pub fn scenario_at(path: &std::path::Path) -> Scenario {
+    Scenario::load(&mut FileSet::new(), path).expect("the scenario loads")
 }
 
 /// Everything the module publishes.
@@ -168,7 +215,10 @@ pub fn reference_params(s: &Scenario, i: usize) -> ArmParams<7> {
         dt: 1.0 / s.spec.control_rate,
         sigma_threshold: r.sigma_threshold,
         lambda_max: r.lambda_max,
-        posture: None,
+        posture: r.posture.as_ref().map(|p| Posture {
+            gain: p.gain,
+            target: SVector::from_column_slice(&p.target[i].radians()),
+        }),
     }
 }
 
