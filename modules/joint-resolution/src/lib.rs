@@ -15,6 +15,19 @@
 //! differ in one check only: in real time a state received longer ago than `max_state_age`
 //! (monotonic clock) is answered with zero; lockstep never reads a clock, so a run is
 //! deterministic, and a repeated seq (a sim-arm retry) is answered again with the same result.
+//!
+//! Outputs of one command: each `<ARM>_COMMAND` has `seq` = the EE seq and `arm_seq`/`utime` =
+//! that arm's status lineage from the EE_STATE (sim-arm matches `arm_seq` in lockstep);
+//! FLAG_SCALED (common scale < 1), FLAG_POSITION_LIMITED (this arm), FLAG_HOLD, FLAG_SAFE_ZERO.
+//! RESOLUTION_STATUS has the common scale, the OR of the flags and per arm σ_min, damping,
+//! ‖J q̇ − u‖ and the saturated / position-limited joint bits. Zero for every arm instead:
+//! - FLAG_NO_STATE: no kept EE_STATE of the seq, one with another utime, or a command with
+//!   another arm count (`arm_seq` −1: the arm seq is unknown);
+//! - FLAG_STALE_STATE (real time only), FLAG_NON_FINITE (per-arm flag on the offending arm);
+//! - FLAG_HOLD: STACK_CONTROL hold (not bad input; the others are counted as bad input).
+//!
+//! A command carrying the planner's FLAG_HOLD / FLAG_FAULT_ZERO is resolved as given (its
+//! request is zero) and shown as FLAG_HOLD / FLAG_SAFE_ZERO on the arm commands.
 
 pub mod config;
 pub mod engine;
