@@ -529,3 +529,23 @@ fn refill(dst: &mut Vec<f64>, src: &[f64]) {
     dst.clear();
     dst.extend_from_slice(src);
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sanitize_zeroes_only_non_finite_values() {
+        let mut v = [1.5, f64::NAN, -2.0, f64::INFINITY, f64::NEG_INFINITY];
+        assert!(sanitize(&mut v));
+        assert_eq!(v, [1.5, 0.0, -2.0, 0.0, 0.0]);
+        assert!(!sanitize(&mut v));
+    }
+
+    #[test]
+    fn host_utime_is_monotonic_microseconds() {
+        let a = host_utime();
+        let b = host_utime();
+        assert!(a > 0 && b >= a);
+    }
+}

@@ -132,6 +132,8 @@ pub struct SimReport {
     pub negligible_start_speed: bool,
     pub final_p: Vec<f64>,
     pub final_goal_distance: Vec<f64>,
+    /// max |e| at the last state, m.
+    pub final_max_abs_e: f64,
     pub csv: Option<PathBuf>,
     pub csv_rows: usize,
 }
@@ -363,6 +365,10 @@ pub fn run_scenario(scenario: &Scenario, args: &SimulateArgs) -> Result<SimRepor
             })
             .collect()
     };
+    let final_max_abs_e = {
+        planner.evaluate(summary.t_end, &summary.final_p)?;
+        planner.evaluation().max_abs_e()
+    };
     let kind_min = |agent_agent: bool| {
         planner
             .edges()
@@ -400,6 +406,7 @@ pub fn run_scenario(scenario: &Scenario, args: &SimulateArgs) -> Result<SimRepor
         negligible_start_speed: summary.negligible_start_speed,
         final_p: summary.final_p.clone(),
         final_goal_distance,
+        final_max_abs_e,
         csv: args.csv.clone(),
         csv_rows: rows,
         components,
@@ -529,6 +536,7 @@ impl SimReport {
         );
         line("final p", list(&self.final_p));
         line("final goal distance", list(&self.final_goal_distance));
+        line("final max|e|", format!("{:.6e} m", self.final_max_abs_e));
         if let Some(csv) = &self.csv {
             line("csv", format!("{} ({} rows)", csv.display(), self.csv_rows));
         }

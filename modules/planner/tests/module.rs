@@ -623,3 +623,78 @@ fn config_errors_name_the_key() {
         assert!(err.to_string().contains(key), "{text}: {err}");
     }
 }
+
+#[test]
+fn a_run_that_starts_held_begins_its_time_at_resume() {
+    let mut r = Rig::new("thesis-sim");
+    let p0 = r.start();
+    let mut direct = r.direct(&p0);
+    let q = task(&r.scenario, &p0);
+    r.control(StackControl::COMMAND_HOLD);
+    for k in 0..3 {
+        let (c, s) = r.send_at(k, T0_US + k * PERIOD_US, &p0);
+        assert_eq!(c.flags, EeVelocityCommand::FLAG_HOLD);
+        assert_eq!((s.state, s.t, s.run), (PlannerStatus::STATE_HELD, 0.0, 0));
+    }
+    r.control(StackControl::COMMAND_RESUME);
+    // The first state after resume is still t = 0; time runs from there.
+    for k in 3..5 {
+        let state = r.state(k, T0_US + k * PERIOD_US, &p0);
+        let answer = r.send(&state).unwrap();
+        let ev = direct
+            .evaluate(t_of(state.utime, T0_US + 3 * PERIOD_US), &q)
+            .unwrap();
+        assert_answer(&answer, ev, &state, 2);
+    }
+}
+
+/// A spatial (XYZ) variant of thesis-sim: the command carries u_z.
+#[test]
+fn a_spatial_task_commands_all_three_axes() {
+    let base = scenario("thesis-sim");
+    let z = base.initial_positions[0].z;
+    let text = std::fs::read_to_string(repo("config/scenarios/thesis-sim.ron")).unwrap();
+    let robot = repo("config/robots/thesis-sim.ron").display().to_string();
+    let text = text
+        .replace("\"../robots/thesis-sim.ron\"", &format!("{robot:?}"))
+        .replace("axes: XY", "axes: XYZ")
+        .replace(
+            "centre: [0.2, -0.15]",
+            &format!("centre: [0.2, -0.15, {z}]"),
+        )
+        .replace("centre: [0, 0]", &format!("centre: [0, 0, {z}]"));
+    let dir = tempfile::tempdir().unwrap();
+    let scenario_file = dir.path().join("spatial.ron");
+    std::fs::write(&scenario_file, text).unwrap();
+    let cfg = dir.path().join("planner.ron");
+    std::fs::write(&cfg, format!("(scenario: {:?})", "spatial.ron")).unwrap();
+    let (setup, _) = module_kit::load_setup::<PlannerModule>(&cfg, &NoArgs {}).unwrap();
+    let spatial = setup.scenario.clone();
+    assert_eq!(spatial.dim(), 3);
+    let mut h = Harness::<PlannerModule>::new(setup).unwrap();
+    let cmds = h.collect::<EeVelocityCommand>("EE_VELOCITY_COMMAND");
+    let sts = h.collect::<PlannerStatus>("PLANNER_STATUS");
+
+    // Lift agent 1 a little out of the plane, so u_z is not zero.
+    let mut world: Vec<[f64; 3]> = spatial
+        .initial_positions
+        .iter()
+        .map(|p| [p.x, p.y, p.z])
+        .collect();
+    let r = Rig::new("thesis-sim");
+    h.publish("EE_STATE", &r.state(1, 0, &world));
+    h.step();
+    world[0][2] += 0.02;
+    let state = r.state(2, PERIOD_US, &world);
+    h.publish("EE_STATE", &state);
+    h.step();
+    let answer = (cmds.all()[1].clone(), sts.all()[1].clone());
+    let mut direct = spatial.planner().unwrap();
+    direct.start_run(&spatial.initial_task_positions()).unwrap();
+    let ev = direct
+        .evaluate(t_of(PERIOD_US, 0), &task(&spatial, &world))
+        .unwrap();
+    assert_answer(&answer, ev, &state, 3);
+    assert_eq!(answer.1.num_components, 6, "two pairs x three axes");
+    assert!(answer.0.velocity[0][2] != 0.0, "u_z of the lifted agent");
+}
