@@ -244,7 +244,10 @@ fn simulate_writes_csv_and_a_summary_and_exits_0() {
         .collect();
     let steps = j["steps"].as_u64().unwrap() as usize;
     // Every 100th state, and the last one.
-    assert_eq!(rows.len(), steps / 100 + 1 + usize::from(steps % 100 != 0));
+    assert_eq!(
+        rows.len(),
+        steps / 100 + 1 + usize::from(!steps.is_multiple_of(100))
+    );
     assert_eq!(j["csv_rows"].as_u64(), Some(rows.len() as u64));
     assert_eq!(rows[1][0], 1.0, "row 2 is t = 100 dt");
     assert_eq!(rows.last().unwrap()[0], goals);
