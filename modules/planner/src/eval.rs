@@ -45,7 +45,8 @@ pub struct EvalArgs {
     /// Planner time, s since the start of the run (sets rho(t) and alpha(t))
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub t: f64,
-    /// Positions in task coordinates, agent-major, m: x1 y1 [z1] x2 y2 [z2] ...
+    /// Positions in task coordinates, agent-major, m: x1 y1 [z1] x2 y2 [z2] ... (negative
+    /// values as -0.5 or -5e2; clap takes -.5 and -1e-3 for flags)
     #[arg(long, value_name = "X", num_args = 1.., required = true, allow_negative_numbers = true)]
     pub p: Vec<f64>,
     /// Anchor the run (e0, rho0, branches) here instead of at the scenario's initial positions
