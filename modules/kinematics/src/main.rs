@@ -1,43 +1,35 @@
-//! `dualarm-kinematics`: the kinematics module's binary. Subcommands; `fk` is one.
-
-use std::process::ExitCode;
+//! `dualarm-kinematics`: the kinematics module (`--config FILE --lcm-url URL`) and its tool
+//! subcommands (`fk`).
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
-use dualarm_kinematics::fk;
+use dualarm_kinematics::{Kinematics, fk};
 
-#[derive(Debug, Parser)]
-#[command(
-    name = "dualarm-kinematics",
-    version,
-    about = "dualarm kinematics module"
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Debug, Subcommand)]
-enum Command {
+/// Tool subcommands: run instead of the module.
+#[derive(Debug, Clone, clap::Subcommand)]
+enum Tool {
     /// Print the tool position `x y z` (m, world frame) of one arm at given joint angles
     Fk(fk::FkArgs),
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    let result = match &cli.command {
-        Command::Fk(args) => fk::run(args)
+/// Runs a tool; its exit code.
+fn run_tool(tool: Tool) -> i32 {
+    let result = match &tool {
+        Tool::Fk(args) => fk::run(args)
             .with_context(|| format!("fk of arm `{}` in {}", args.arm, args.robot.display())),
     };
     match result {
         Ok(line) => {
             println!("{line}");
-            ExitCode::SUCCESS
+            0
         }
         Err(e) => {
             eprintln!("error: {e:#}");
             // Usage and input errors exit 2, as clap's own do.
-            ExitCode::from(2)
+            2
         }
     }
+}
+
+fn main() {
+    module_kit::run_with_tools::<Kinematics, Tool>(run_tool)
 }
