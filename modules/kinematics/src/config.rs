@@ -43,6 +43,9 @@ pub struct Setup {
     pub ee_state_channel: String,
 }
 
+/// s: a staleness limit beyond an hour protects nothing; a larger value is a typo.
+const MAX_STATUS_AGE_LIMIT: f64 = 3600.0;
+
 /// liblcm's limit on channel names.
 const MAX_CHANNEL_LEN: usize = 63;
 
@@ -66,11 +69,14 @@ impl KinematicsConfig {
     /// Loads the scenario through `files` and validates this file's values.
     pub fn resolve(self, file: &LoadedFile, files: &mut FileSet) -> Result<Setup, ConfigError> {
         let mut v = file.validator();
-        let max_status_age = Duration::try_from_secs_f64(self.max_status_age)
-            .ok()
-            .filter(|age| !age.is_zero());
+        let max_status_age = Some(self.max_status_age)
+            .filter(|age| *age > 0.0 && *age <= MAX_STATUS_AGE_LIMIT)
+            .and_then(|age| Duration::try_from_secs_f64(age).ok());
         v.check(max_status_age.is_some(), "max_status_age", || {
-            format!("must be > 0 s, got {}", self.max_status_age)
+            format!(
+                "must be > 0 s and at most {MAX_STATUS_AGE_LIMIT} s, got {}",
+                self.max_status_age
+            )
         });
         // This file's own errors come first; the scenario's are located in its own file.
         let scenario = match Scenario::load(files, file.resolve(&self.scenario)) {

@@ -238,7 +238,8 @@ fn monotonic_utime() -> i64 {
     if rc != 0 {
         return 0;
     }
-    i64::from(ts.tv_sec) * 1_000_000 + i64::from(ts.tv_nsec) / 1_000
+    // time_t and c_long are i64 on the 64-bit Linux the stack runs on.
+    ts.tv_sec * 1_000_000 + ts.tv_nsec / 1_000
 }
 
 impl Kinematics {
