@@ -4,19 +4,27 @@
 //! Layout: [`Kinematics`] is the [`Module`]: it subscribes one status channel per arm of the
 //! scenario's robot, checks each status, turns it into that arm's entry of the one reused
 //! `EE_STATE` message ([`ArmModel::update`]), and decides when the message is complete:
-//! per arm seq in lockstep ([`Kinematics::on_lockstep_status`]), per fresh status of every
-//! arm in real time ([`Kinematics::on_realtime_status`]). [`config`] is the typed config
-//! file and its validation; [`fk`] is the `dualarm-kinematics fk` tool; [`Error`] is this
+//! per arm seq in lockstep (`on_lockstep_status`), per fresh status of every arm in real time
+//! (`on_realtime_status`). [`config`] is the typed config file and its validation; [`fk`] is the `dualarm-kinematics fk` tool; [`Error`] is this
 //! crate's error. The binary (`src/main.rs`) only hands the command line to module-kit. The
 //! math lives in `dualarm_math::kinematics`, the robot files in `dualarm_config::robot`.
 //!
 //! Lockstep: the statuses of one sim-arm seq from all arms form a set; a complete set is
 //! published once with the next EE_STATE seq; the same set sent again by every arm (a
 //! sim-arm retry) is published again unchanged, so the pipeline answers the retry; a status
-//! older than the newest set is refused; a newer seq abandons an incomplete set. No clock is
-//! read, so a run is deterministic. Real time: the latest status of each arm is combined and
+//! older than the newest set is refused; a newer seq abandons an incomplete set. No clock
+//! decides anything (only the diagnostic `host_utime` reads one), so a run is deterministic. Real time: the latest status of each arm is combined and
 //! published when every arm has sent a new one, unless one of them was received longer ago
 //! than `max_status_age` (monotonic clock).
+//!
+//! Refused, counted (`bad_inputs`, last error) and never forwarded: a wrong joint count, a
+//! non-finite position, an arm name other than the channel's arm, a negative seq, an
+//! out-of-order seq, a stale set (real time), a retry whose joints moved (lockstep).
+//! Undecodable bytes are counted by module-kit (`decode_errors`). An arm's flags (FLAG_FAULT
+//! included) are forwarded in `arm_flags`: the planner and joint-resolution decide. Custom
+//! counters: [`COUNTER_RETRIES`], [`COUNTER_SUPERSEDED`], [`COUNTER_STALE`]. Hold changes
+//! nothing here (nothing moves; the modules downstream answer states with zero motion); reset
+//! forgets the sets and seqs so a driver may start over at seq 0.
 
 pub mod config;
 pub mod fk;
