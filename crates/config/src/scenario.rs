@@ -212,14 +212,15 @@ impl Scenario {
                     v.error(&k, format!("joint {} is not finite", j + 1));
                 } else {
                     let lim = arm.limits();
-                    for j in 0..q.len() {
-                        v.check(q[j] >= lim.position_min()[j] && q[j] <= lim.position_max()[j], &k, || {
+                    for (j, &qj) in q.iter().enumerate() {
+                        let (lo, hi) = (lim.position_min()[j], lim.position_max()[j]);
+                        v.check(qj >= lo && qj <= hi, &k, || {
                             format!(
                                 "joint {} at {:.2} deg is outside the robot's limits [{:.1}, {:.1}] deg",
                                 j + 1,
-                                q[j].to_degrees(),
-                                lim.position_min()[j].to_degrees(),
-                                lim.position_max()[j].to_degrees()
+                                qj.to_degrees(),
+                                lo.to_degrees(),
+                                hi.to_degrees()
                             )
                         });
                     }
