@@ -353,8 +353,15 @@ pub fn summarize(run: &RunRecord<'_>) -> Summary {
     }
 }
 
-fn or_none(v: Option<String>) -> String {
-    v.unwrap_or_else(|| "no PLANNER_STATUS seen".to_string())
+/// `v`, or why there is nothing to show.
+fn or_none(v: Option<String>, planner_messages: u64) -> String {
+    v.unwrap_or_else(|| {
+        if planner_messages == 0 {
+            "no PLANNER_STATUS seen".to_string()
+        } else {
+            "-".to_string()
+        }
+    })
 }
 
 /// The summary as printed at the end of a run (and saved as `summary.txt`).
@@ -399,18 +406,20 @@ pub fn render(s: &Summary) -> String {
     let goal = match (s.goal_reached_t, s.final_goal_distance) {
         (Some(t), _) => Some(format!("reached at t = {t:.3} s (planner time)")),
         (None, Some(d)) => Some(format!("not reached (largest distance {d:.4} m)")),
+        (None, None) if s.planner_messages > 0 => Some("not reached".to_string()),
         (None, None) => None,
     };
-    let _ = writeln!(out, "  goal             {}", or_none(goal));
+    let n = s.planner_messages;
+    let _ = writeln!(out, "  goal             {}", or_none(goal, n));
     let margin = s.min_margin.map(|m| {
         let metres = s
             .min_margin_m
             .map_or_else(String::new, |mm| format!(", {mm:.3e} m"));
         format!("smallest {m:.4} (normalised){metres}")
     });
-    let _ = writeln!(out, "  bound margin     {}", or_none(margin));
+    let _ = writeln!(out, "  bound margin     {}", or_none(margin, n));
     let clearance = match (s.min_agent_clearance, s.min_obstacle_clearance) {
-        (None, None) if s.planner_messages == 0 => None,
+        (None, None) => None,
         (aa, ao) => {
             let f = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |v| format!("{v:.4} m"));
             Some(format!(
@@ -420,7 +429,7 @@ pub fn render(s: &Summary) -> String {
             ))
         }
     };
-    let _ = writeln!(out, "  clearance        {}", or_none(clearance));
+    let _ = writeln!(out, "  clearance        {}", or_none(clearance, n));
     let speed = match &s.joint_speed {
         None => "no arm status seen".to_string(),
         Some(j) => {
@@ -449,7 +458,7 @@ pub fn render(s: &Summary) -> String {
         Some(per_channel) => {
             let total: u64 = per_channel.values().sum();
             let mut t = format!(
-                "{total} missing seqs (recorder, {} channels with seq)",
+                "{total} missing seqs (recorder; channels with seq: {})",
                 per_channel.len()
             );
             let lossy: Vec<String> = per_channel
@@ -699,7 +708,7 @@ mod tests {
             "smallest 0.1000 (normalised), 1.000e-2 m",
             "agent–agent 0.0500 m, agent–obstacle 0.0100 m",
             "0.2500 rad/s (right_arm joint 1), 83 % of its limit 0.3000 rad/s",
-            "2 missing seqs (recorder, 2 channels with seq): LEFT_ARM_STATUS 2",
+            "2 missing seqs (recorder; channels with seq: 2): LEFT_ARM_STATUS 2",
             "lockstep retries 3",
             "run.lcmlog: 100 events, 12.0 kB",
         ] {
@@ -724,7 +733,22 @@ mod tests {
         assert_eq!((j.joint, j.speed, j.limit), (2, 2.5, None));
         let text = render(&s);
         assert!(text.contains("limit unknown"), "{text}");
-        assert!(text.contains("no PLANNER_STATUS seen"), "{text}");
+        assert!(
+            text.contains("goal             no PLANNER_STATUS seen"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_waiting_planner_is_seen_but_reports_nothing_yet() {
+        let mut bus = BusStats::default();
+        // A planner waiting for its first state: no agents, no components, no edges.
+        let waiting = PlannerStatus::default().encode().unwrap();
+        bus.observe("PLANNER_STATUS", &waiting, Instant::now());
+        let text = render(&summarize(&record(&bus, StopReason::AllExited)));
+        assert!(text.contains("goal             not reached\n"), "{text}");
+        assert!(text.contains("bound margin     -\n"), "{text}");
+        assert!(text.contains("clearance        -\n"), "{text}");
     }
 
     #[test]

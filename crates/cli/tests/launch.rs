@@ -1062,7 +1062,7 @@ fn goal_reached_ends_the_run_with_its_time_and_the_run_statistics() {
     assert!(left > 0 && retries > 0, "the fake arm skips and retries");
     assert!(
         out.contains(&format!(
-            "{} missing seqs (recorder, 3 channels with seq): LEFT_ARM_STATUS {left}, RIGHT_ARM_STATUS {right}",
+            "{} missing seqs (recorder; channels with seq: 3): LEFT_ARM_STATUS {left}, RIGHT_ARM_STATUS {right}",
             left + right
         )),
         "{out}"
