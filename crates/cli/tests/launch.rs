@@ -1130,7 +1130,7 @@ fn a_time_limit_without_the_goal_exits_3_and_faults_exit_1() {
 // Operator commands and signals
 
 #[test]
-fn operator_status_hold_resume_and_stop_with_a_reason() {
+fn operator_status_hold_resume_reset_and_stop_with_a_reason() {
     let _s = serial();
     let f = Fixture::new();
     let launch = three_relays(&f, "");
@@ -1166,6 +1166,12 @@ fn operator_status_hold_resume_and_stop_with_a_reason() {
     let out = f.dualarm(&["resume", "--lcm-url", url]);
     assert!(
         String::from_utf8_lossy(&out.stdout).contains("not held: a, b, c"),
+        "{out:?}"
+    );
+
+    let out = f.dualarm(&["reset", "--lcm-url", url, "--reason", "again"]);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("modules on the bus: a, b, c"),
         "{out:?}"
     );
 
