@@ -925,11 +925,16 @@ fn a_process_that_does_not_stop_is_killed_after_its_stop_timeout() {
 fn a_plain_program_that_fails_is_reported_and_left_when_not_required() {
     let _s = serial();
     let f = Fixture::new();
-    f.script("fail.sh", "echo about to fail; echo oops >&2; exit 3");
+    f.script(
+        "fail.sh",
+        "echo \"args $* url $LCM_DEFAULT_URL mode $DUALARM_MODE foo $FOO\"\n\
+         echo about to fail; echo oops >&2; exit 3",
+    );
     f.write("a.ron", &relay_config("PING", "A1"));
     let procs = [
         entry("a", RELAY, "a.ron", ""),
-        "(name: \"script\", binary: \"./fail.sh\", module: false, required: false, after: [\"a\"])"
+        "(name: \"script\", binary: \"./fail.sh\", module: false, required: false, \
+         after: [\"a\"], args: [\"x\", \"y\"], env: {\"FOO\": \"bar\"})"
             .to_string(),
     ];
     let launch = f.write(
@@ -937,13 +942,20 @@ fn a_plain_program_that_fails_is_reported_and_left_when_not_required() {
         &launch_text("plain", &f.url, &procs, "    exit_when: [Duration(1.0)],\n"),
     );
     let bus = Bus::new(&f.url);
-    let mut l = f.launch(&launch, &[]);
+    let mut l = f.launch(&launch, &["--mode", "realtime"]);
     let code = l.wait(&bus, Duration::from_secs(15));
     assert_eq!(
         code,
         0,
         "a non-required failure does not fail the run\n{}",
         l.output()
+    );
+    // A plain program gets its args and env and the launcher's URL and mode, no contract flags.
+    let want = format!("[script] args x y url {} mode realtime foo bar", f.url);
+    assert!(l.stdout().contains(&want), "{}", l.stdout());
+    assert!(
+        l.stderr().contains("mode=\"realtime\""),
+        "the relay got --mode realtime"
     );
     let script = bus.process("script").unwrap();
     assert_eq!(
