@@ -284,11 +284,7 @@ impl Scenario {
             },
         );
         let r = &spec.resolution;
-        v.check(
-            r.sigma_threshold.is_finite() && r.sigma_threshold >= 0.0,
-            "resolution.sigma_threshold",
-            || format!("must be >= 0, got {}", r.sigma_threshold),
-        );
+        v.positive("resolution.sigma_threshold", r.sigma_threshold);
         v.positive("resolution.lambda_max", r.lambda_max);
         let margin = r.position_margin.radians();
         v.check(
