@@ -275,6 +275,13 @@ impl SimArm {
         }
     }
 
+    /// Standing re-publications follow the hold or fault at their own period.
+    fn restart_standing_timer(&self, ctx: &mut Context<Msg>) {
+        if let Some(id) = self.standing_ticker {
+            ctx.restart_ticker(id);
+        }
+    }
+
     fn lockstep_command(
         &mut self,
         ctx: &mut Context<Msg>,
@@ -347,6 +354,7 @@ impl SimArm {
                 arm.pending = None;
                 arm.model.stand();
             }
+            self.restart_standing_timer(ctx);
             return self.publish_all(ctx, 0);
         }
         self.retries = self.retries.saturating_add(1);
@@ -560,6 +568,7 @@ impl Module for SimArm {
                 arm.pending = None;
                 arm.model.stand();
             }
+            self.restart_standing_timer(ctx);
             self.publish_all(ctx, 0)?;
         }
         Ok(())
