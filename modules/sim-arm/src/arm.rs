@@ -144,13 +144,13 @@ impl ArmModel {
         debug_assert_eq!(command.len(), self.joint_count());
         let s = &self.setup;
         let mut limits = StepLimits::default();
-        for j in 0..self.position.len() {
+        for (j, &commanded) in command.iter().enumerate() {
             if !s.actuated[j] {
                 self.velocity[j] = 0.0;
                 continue;
             }
             let vmax = s.velocity_max[j];
-            let mut v = command[j];
+            let mut v = commanded;
             if v.abs() > vmax {
                 v = vmax.copysign(v);
                 limits.velocity_limited = true;

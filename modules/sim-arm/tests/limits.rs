@@ -98,7 +98,7 @@ fn a_joint_stops_at_its_position_limit_and_can_leave_it() {
     // analytic count just short of it.
     let n = steps as f64;
     assert!(
-        n >= analytic - 1e-6 && n <= analytic + 1.0 + 1e-6,
+        (analytic - 1e-6..=analytic + 1.0 + 1e-6).contains(&n),
         "{steps} steps, analytic {analytic}"
     );
     assert_eq!(s.position[1], limit, "stopped exactly at the limit");
@@ -150,7 +150,7 @@ fn speed_and_position_limits_on_one_joint_set_both_flags() {
     }
     let n = k as f64;
     assert!(
-        n >= 550.0 - 1e-6 && n <= 551.0 + 1e-6,
+        (550.0 - 1e-6..=551.0 + 1e-6).contains(&n),
         "{k} steps for 110° at 0.2° per step"
     );
 }

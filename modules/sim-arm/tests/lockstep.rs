@@ -45,8 +45,8 @@ fn starts_at_the_scenarios_initial_joints_and_holds_until_a_command() {
         ("dumbo-exp2", dumbo_q0()),
     ] {
         let mut r = Rig::lockstep(load(&config_file(scenario)));
-        for arm in 0..2 {
-            assert_close(r.h.module().position(arm), &q0[arm], 1e-15, scenario);
+        for (arm, q0) in q0.iter().enumerate() {
+            assert_close(r.h.module().position(arm), q0, 1e-15, scenario);
         }
         // Nothing is stepped or re-published before the retry timeout.
         r.advance(RETRY - Duration::from_millis(1));
@@ -201,10 +201,10 @@ fn a_missing_command_re_publishes_the_identical_status_after_the_retry_timeout()
         } else {
             RETRY
         });
-        for arm in 0..2 {
+        for (arm, original) in original.iter().enumerate() {
             let got = r.take(arm);
             assert_eq!(got.len(), 1, "retry {retry}: one re-publication per arm");
-            let mut expected = original[arm].clone();
+            let mut expected = original.clone();
             expected.flags |= ArmStatus::FLAG_RETRY;
             expected.retries = retry;
             assert_eq!(deterministic(got[0].clone()), deterministic(expected));
@@ -493,12 +493,12 @@ fn stop_publishes_a_last_standing_status() {
             r.h.terminate()
         };
         assert_eq!(exit.code, 0);
-        for arm in 0..2 {
+        for (arm, before) in before.iter().enumerate() {
             let last = r.take(arm);
             assert_eq!(last.len(), 1, "one last status");
             assert_eq!(last[0].seq, 5, "no step");
             assert_eq!(last[0].velocity, vec![0.0; 7]);
-            assert_eq!(last[0].position, before[arm].position);
+            assert_eq!(last[0].position, before.position);
         }
         assert_eq!(r.h.state_history().last(), Some(&State::Stopped));
     }
