@@ -180,6 +180,8 @@ pub struct SimArm {
     utime: i64,
     /// Re-publications of the current seq (lockstep).
     retries: i32,
+    /// First seq of the current run: commands answering earlier statuses are stale.
+    run_first_seq: i64,
     fault: Option<String>,
     drop_first_command_for_seqs: BTreeSet<i64>,
     clock: MonotonicMicros,
@@ -387,7 +389,8 @@ impl SimArm {
             ));
             return Ok(());
         }
-        if command.arm_seq < arm.command_seq {
+        // Older than the latest accepted one, or answering a status of a previous run.
+        if command.arm_seq < arm.command_seq.max(self.run_first_seq) {
             ctx.add_counter(counters::STALE_COMMANDS, 1);
             return Ok(());
         }
@@ -483,6 +486,7 @@ impl Module for SimArm {
             seq: 0,
             utime: 0,
             retries: 0,
+            run_first_seq: 0,
             fault: None,
             drop_first_command_for_seqs: setup.drop_first_command_for_seqs,
             clock: MonotonicMicros::new(now),
@@ -543,6 +547,13 @@ impl Module for SimArm {
             return Ok(());
         }
         arm.non_finite = false;
+        if command.arm_seq < 0 {
+            ctx.bad_input(format_args!(
+                "{}: arm_seq {} answers no status",
+                meta.channel, command.arm_seq
+            ));
+            return Ok(());
+        }
         match self.mode {
             RunMode::Lockstep => self.lockstep_command(ctx, i, command, meta.received),
             RunMode::Realtime => self.realtime_command(ctx, i, command, meta.received),
@@ -598,11 +609,14 @@ impl Module for SimArm {
         if self.mode == RunMode::Lockstep && !self.stopped {
             // A new seq: the old one stays bound to the old positions.
             self.seq += 1;
+            self.run_first_seq = self.seq;
             self.utime = self.lockstep_utime();
             self.publish_all(ctx, 0)?;
             self.restart_retry_timer(ctx);
+        } else {
+            // Real time: the next tick publishes the new run.
+            self.run_first_seq = self.seq + 1;
         }
-        // Real time: the next tick publishes the new run.
         Ok(())
     }
 

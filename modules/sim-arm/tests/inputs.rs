@@ -68,9 +68,10 @@ fn wrong_joint_counts_and_arm_names_are_refused() {
     r.h.publish(left, &command("right_arm", 0, &V));
     r.h.publish(left, &command("middle_arm", 0, &V));
     r.h.publish(left, &command("LEFT_ARM", 0, &V));
+    r.h.publish(left, &command("left_arm", -1, &V));
     r.send(1, 0, &V);
     assert!(r.h.step().is_none());
-    assert_eq!(r.bad_inputs(), 6);
+    assert_eq!(r.bad_inputs(), 7);
     assert_eq!(r.h.module().seq(), 0, "no valid left command: no step");
     assert!(
         r.take(0).is_empty() && r.take(1).is_empty(),
@@ -81,7 +82,7 @@ fn wrong_joint_counts_and_arm_names_are_refused() {
     assert_eq!(r.last(0).seq, 1, "still running");
     r.advance(Duration::from_millis(1001));
     let ms = r.module_status.last().expect("MODULE_STATUS");
-    assert_eq!(ms.bad_inputs, 6);
+    assert_eq!(ms.bad_inputs, 7);
     assert!(
         ms.last_error.contains("LEFT_ARM_COMMAND"),
         "{}",

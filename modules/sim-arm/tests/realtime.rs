@@ -296,6 +296,21 @@ fn reset_goes_back_to_the_initial_joints_at_the_next_tick() {
     assert_eq!((l.command_seq, l.command_age), (-1, -1.0));
     assert_eq!(r.counter(counters::RESETS), 1);
     assert_eq!(r.h.state(), State::Running);
+    // A late answer to a status of the old run is stale; one to the new run is taken.
+    r.send(0, l.seq - 1, &VL);
+    let [s, _] = tick(&mut r);
+    assert_eq!(s.flags, ArmStatus::FLAG_WAITING_FIRST_COMMAND);
+    assert_eq!(s.position, l0.position);
+    assert_eq!(r.counter(counters::STALE_COMMANDS), 1);
+    r.send(0, l.seq, &VL);
+    let [s, _] = tick(&mut r);
+    assert_eq!(s.flags, 0);
+    assert_close(
+        &s.position,
+        &moved(&l0.position, &VL, T),
+        1e-15,
+        "the new run moves",
+    );
 }
 
 #[test]
