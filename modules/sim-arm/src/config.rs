@@ -85,7 +85,7 @@ pub struct Setup {
     pub arms: Vec<ArmSetup>,
     /// s, the scenario's period (1 / control_rate), used as is for lockstep steps.
     pub period: f64,
-    /// µs, the same period as an exact integer: lockstep utime = seq · period_us.
+    /// µs, the same period as an exact integer: lockstep utime = steps · period_us.
     pub period_us: i64,
     pub retry_timeout: Duration,
     pub max_retries: u32,
@@ -115,8 +115,8 @@ impl SimArmConfig {
             v.error(
                 "control_rate",
                 format!(
-                    "sim-arm needs a period of a whole number of microseconds (utime = seq · \
-                     period), but 1e6 / {} Hz = {} µs",
+                    "sim-arm needs a period of a whole number of microseconds (utime = steps \
+                     · period), but 1e6 / {} Hz = {} µs",
                     scenario.spec.control_rate,
                     1e6 / scenario.spec.control_rate
                 ),

@@ -7,7 +7,8 @@
 //! integration, command checks); this file is the [`Module`] implementation, [`SimArm`], with
 //! the two ways time runs:
 //!
-//! - **Lockstep** (default): status k of every arm (one seq, `utime = k · period_us`), then
+//! - **Lockstep** (default): status k of every arm (one seq; `utime = n · period_us`, n the
+//!   steps since the run began, so `utime = k · period_us` in the first run), then
 //!   wait for one valid command per arm with `arm_seq == k`, then one step of exactly the
 //!   scenario's period and status k + 1. Commands for another seq are stale (counted, ignored).
 //!   Missing commands: status k again after `retry_timeout` (FLAG_RETRY, `retries` + 1); after
@@ -20,10 +21,12 @@
 //!   `command_timeout` stands (FLAG_WATCHDOG, one watchdog trip per expiry).
 //!
 //! In both modes an arm stands until its first valid command of the run
-//! (FLAG_WAITING_FIRST_COMMAND). Reset: initial joints, a new run, seq and utime go on counting
-//! (a status after a reset always has a new seq, so no seq is ever published with two
-//! different positions; downstream modules start their own run on the same STACK_CONTROL
-//! reset, and FLAG_WAITING_FIRST_COMMAND marks the first status of a run).
+//! (FLAG_WAITING_FIRST_COMMAND). Reset (STACK_CONTROL): fault cleared, initial joints, a new
+//! run. The seq goes on counting (a status after a reset always has a new seq, so no seq is
+//! ever published with two different positions). Lockstep utime starts again at 0, so the
+//! planner sees a new run from the message time alone (its "utime went back" rule), even if
+//! the reset reached only sim-arm or reached the planner after an old state; in real time
+//! utime stays the monotonic clock and the planner's own reset starts its run.
 
 pub mod arm;
 pub mod config;
@@ -269,9 +272,9 @@ impl SimArm {
         Ok(())
     }
 
-    /// Lockstep utime of the current seq.
+    /// Lockstep utime of the current seq: simulated time since the run began.
     fn lockstep_utime(&self) -> i64 {
-        self.seq * self.period_us
+        (self.seq - self.run_first_seq) * self.period_us
     }
 
     fn restart_retry_timer(&self, ctx: &mut Context<Msg>) {

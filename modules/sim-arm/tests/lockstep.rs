@@ -275,7 +275,11 @@ fn max_retries_is_a_fault_until_reset() {
     let s = r.take(0);
     assert_eq!(s.len(), 1);
     let s = &s[0];
-    assert_eq!((s.seq, s.utime, s.retries), (2, 2 * T_US, 0));
+    assert_eq!(
+        (s.seq, s.utime, s.retries),
+        (2, 0, 0),
+        "new seq, utime from 0"
+    );
     assert_eq!(s.flags, ArmStatus::FLAG_WAITING_FIRST_COMMAND);
     assert_eq!(s.fault, "");
     assert_close(&s.position, &thesis_q0()[0], 1e-15, "initial joints");
@@ -284,7 +288,7 @@ fn max_retries_is_a_fault_until_reset() {
     assert_eq!(r.counter(counters::RESETS), 1);
     r.answer(2, &VL, &VR);
     let s = r.last(0);
-    assert_eq!((s.seq, s.utime, s.flags), (3, 3 * T_US, 0));
+    assert_eq!((s.seq, s.utime, s.flags), (3, T_US, 0));
     let expected: Vec<f64> = thesis_q0()[0]
         .iter()
         .zip(VL)
@@ -464,7 +468,11 @@ fn reset_mid_run_restarts_from_the_initial_joints_with_a_new_seq() {
     r.h.step();
     let s = r.take(0);
     assert_eq!(s.len(), 1);
-    assert_eq!((s[0].seq, s[0].utime), (4, 4 * T_US), "seq and utime go on");
+    assert_eq!(
+        (s[0].seq, s[0].utime),
+        (4, 0),
+        "seq goes on, the run's time starts at 0"
+    );
     assert_eq!(s[0].flags, ArmStatus::FLAG_WAITING_FIRST_COMMAND);
     assert_close(&s[0].position, &thesis_q0()[0], 1e-15, "initial joints");
     assert_eq!(s[0].velocity, vec![0.0; 7]);
@@ -472,7 +480,7 @@ fn reset_mid_run_restarts_from_the_initial_joints_with_a_new_seq() {
     r.answer(3, &VL, &VR);
     assert_eq!(r.h.module().seq(), 4);
     r.answer(4, &VL, &VR);
-    assert_eq!(r.last(0).seq, 5);
+    assert_eq!((r.last(0).seq, r.last(0).utime), (5, T_US));
 }
 
 #[test]
