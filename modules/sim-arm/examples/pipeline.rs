@@ -50,9 +50,10 @@ fn main() -> anyhow::Result<()> {
             ..Default::default()
         })
         .collect();
-    // Seq whose status each arm has shown, and when the stepping started.
-    let mut seen = [-1i64; 2];
-    let mut answered = -1i64;
+    // (seq, retries) of the latest status each arm has shown: a re-published status (a
+    // sim-arm retry) is answered again, as the stack's modules do.
+    let mut seen = [(-1i64, 0i32); 2];
+    let mut answered = (-1i64, 0i32);
     let mut first: Option<(Instant, i64)> = None;
     let mut retries = 0;
     let mut last: Option<ArmStatus> = None;
@@ -62,25 +63,25 @@ fn main() -> anyhow::Result<()> {
         let pending: Vec<(usize, ArmStatus)> = inbox.borrow_mut().drain(..).collect();
         for (i, s) in pending {
             retries += i64::from(s.flags & ArmStatus::FLAG_RETRY != 0 && s.seq > 0);
-            seen[i] = seen[i].max(s.seq);
+            seen[i] = seen[i].max((s.seq, s.retries));
             if i == 0 {
                 last = Some(s);
             }
         }
         let k = seen[0].min(seen[1]);
-        if k > answered && k >= 0 {
+        if k > answered && k.0 >= 0 {
             if first.is_none() {
-                first = Some((Instant::now(), k));
+                first = Some((Instant::now(), k.0));
             }
             if let Some((t0, k0)) = first
-                && k - k0 >= steps
+                && k.0 - k0 >= steps
             {
                 let elapsed = t0.elapsed().as_secs_f64();
-                let n = (k - k0) as f64;
+                let n = (k.0 - k0) as f64;
                 println!(
                     "{} steps over {url} in {elapsed:.3} s: {:.0} steps/s, {:.1} µs per \
                      step; {retries} retries seen",
-                    k - k0,
+                    k.0 - k0,
                     n / elapsed,
                     elapsed / n * 1e6
                 );
@@ -93,8 +94,8 @@ fn main() -> anyhow::Result<()> {
                 return Ok(());
             }
             for (c, (_, _, channel)) in commands.iter_mut().zip(ARMS) {
-                c.arm_seq = k;
-                c.seq = k;
+                c.arm_seq = k.0;
+                c.seq = k.0;
                 lcm.publish(channel, c)?;
             }
             answered = k;
