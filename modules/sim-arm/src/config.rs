@@ -103,6 +103,8 @@ pub fn exact_period_us(control_rate: f64) -> Option<i64> {
 
 /// Longest accepted timeout (s): anything longer is a typo, not a setting.
 const MAX_TIMEOUT: f64 = 3600.0;
+/// Most retries of one status (at any sensible timeout, hours of waiting).
+const MAX_RETRIES: u32 = 100_000;
 
 impl SimArmConfig {
     /// Loads the scenario through `files` and validates everything.
@@ -138,9 +140,17 @@ impl SimArmConfig {
                 )
             },
         );
-        v.check(self.max_retries >= 1, "max_retries", || {
-            "must be at least 1 (the retry is what recovers a lost command)".into()
-        });
+        v.check(
+            (1..=MAX_RETRIES).contains(&self.max_retries),
+            "max_retries",
+            || {
+                format!(
+                    "must be in [1, {MAX_RETRIES}] (the retry is what recovers a lost \
+                     command), got {}",
+                    self.max_retries
+                )
+            },
+        );
         v.check(
             self.command_timeout.is_finite()
                 && self.command_timeout >= 2.0 * period

@@ -73,6 +73,8 @@ fn bad_values_are_located_errors() {
     let mut c = Custom::new("thesis-sim");
     c.max_retries = 0;
     assert!(error_of(&c).contains("max_retries"));
+    c.max_retries = u32::MAX;
+    assert!(error_of(&c).contains("max_retries"));
 
     // Two periods at 5 kHz are 0.4 ms.
     let mut c = Custom::new("thesis-sim");
