@@ -56,6 +56,8 @@ pub mod counters {
     pub const INJECTED_DROPS: &str = "injected_drops";
     /// STACK_CONTROL resets (new runs).
     pub const RESETS: &str = "resets";
+    /// Safety zeros (joint-resolution had no usable state) applied at once in real time.
+    pub const SAFE_ZEROS: &str = "safe_zeros";
 }
 
 /// sim-arm's input.
@@ -550,6 +552,25 @@ impl Module for SimArm {
             return Ok(());
         }
         arm.non_finite = false;
+        if command.flags & ArmCommand::FLAG_SAFE_ZERO != 0 {
+            match self.mode {
+                // Stop now, whatever status it answers (joint-resolution may not know the
+                // seq: arm_seq -1); waiting for the watchdog would keep the arm moving.
+                RunMode::Realtime => {
+                    arm.commanded.iter_mut().for_each(|v| *v = 0.0);
+                    ctx.add_counter(counters::SAFE_ZEROS, 1);
+                }
+                // A zero that answers no status cannot be stepped with; the retry handles it.
+                RunMode::Lockstep if command.arm_seq < 0 => {
+                    ctx.add_counter(counters::STALE_COMMANDS, 1);
+                    return Ok(());
+                }
+                RunMode::Lockstep => {}
+            }
+            if command.arm_seq < 0 {
+                return Ok(());
+            }
+        }
         if command.arm_seq < 0 {
             ctx.bad_input(format_args!(
                 "{}: arm_seq {} answers no status",

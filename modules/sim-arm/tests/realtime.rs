@@ -334,3 +334,30 @@ fn stop_publishes_a_last_standing_status() {
     );
     assert_eq!(last[0].utime - l1.utime, 5_000);
 }
+
+#[test]
+fn a_safety_zero_stops_the_arm_at_once_whatever_seq_it_carries() {
+    let mut r = dumbo();
+    let [l0, r0] = tick(&mut r);
+    r.send(0, l0.seq, &VL);
+    r.send(1, r0.seq, &VR);
+    let [moving, _] = tick(&mut r);
+    assert!(moving.velocity.iter().any(|v| *v != 0.0), "moving");
+    // joint-resolution without a usable state: zero, FLAG_SAFE_ZERO, arm_seq -1.
+    let mut zero = common::command(ARMS[0], -1, &[0.0; 7]);
+    zero.flags = lcmtypes::dualarm::ArmCommand::FLAG_SAFE_ZERO;
+    r.h.publish("LEFT_ARM_COMMAND", &zero);
+    let [l, rt] = tick(&mut r);
+    assert_eq!(
+        l.velocity,
+        vec![0.0; 7],
+        "left stopped on the next tick, long before the watchdog"
+    );
+    assert!(!has(&l, ArmStatus::FLAG_WATCHDOG));
+    assert!(
+        rt.velocity.iter().any(|v| *v != 0.0),
+        "the other arm keeps its command"
+    );
+    assert_eq!(r.counter(counters::SAFE_ZEROS), 1);
+    assert_eq!(r.bad_inputs(), 0, "a safety zero is not bad input");
+}
