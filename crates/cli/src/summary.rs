@@ -369,6 +369,8 @@ pub fn render(s: &Summary) -> String {
     let mut out = String::new();
     let verdict = match s.exit_code {
         exit_codes::SUCCESS => "success",
+        exit_codes::OPERATOR_STOP => "stopped",
+        c if c > 128 => "interrupted",
         _ => "FAILED",
     };
     let _ = writeln!(
@@ -614,7 +616,18 @@ mod tests {
             reason: "done".into(),
             sender: String::new(),
         };
-        assert_eq!(summarize(&r).exit_code, 4);
+        let s = summarize(&r);
+        assert_eq!(s.exit_code, 4);
+        assert!(render(&s).starts_with("== t: stopped (exit 4): stopped by operator: done"));
+        r.reason = StopReason::Signal {
+            signal: libc::SIGINT,
+        };
+        assert!(render(&summarize(&r)).starts_with("== t: interrupted (exit 130)"));
+        r.reason = StopReason::NotReady {
+            name: "a".into(),
+            timeout: 1.0,
+        };
+        assert!(render(&summarize(&r)).starts_with("== t: FAILED (exit 1)"));
     }
 
     #[test]
