@@ -12,7 +12,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow};
-use crossbeam_channel::{Receiver, Sender};
+use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use lcm::{EventLog, Lcm, Message};
 use lcmtypes::dualarm::*;
 use module_kit::channels;
@@ -252,7 +252,8 @@ fn record(
         }
     };
     let started = Instant::now();
-    while stop.try_recv().is_err() {
+    // Until asked to stop, or until the launcher side is gone (the sender dropped).
+    while matches!(stop.try_recv(), Err(TryRecvError::Empty)) {
         lcm.handle_timeout(Duration::from_millis(50))?;
     }
     let drain_end = Instant::now() + MAX_DRAIN;

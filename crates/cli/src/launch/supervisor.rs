@@ -256,7 +256,9 @@ impl<'a> Supervisor<'a> {
             None => None,
         };
         self.t0 = Instant::now();
-        self.publish_config()?;
+        if let Err(e) = self.publish_config() {
+            tracing::warn!("{e:#}");
+        }
         let result = self.event_loop();
         if let Err(e) = &result {
             tracing::error!("launcher error: {e:#}");
@@ -265,19 +267,26 @@ impl<'a> Supervisor<'a> {
         }
         self.wait_readers();
         Console::global().end_progress();
-        result?;
         let reason = self
             .stopping
             .as_ref()
             .map(|s| s.reason.clone())
             .unwrap_or(StopReason::AllExited);
-        // The final LAUNCH_STATUS goes into the recording too.
+        // The final LAUNCH_STATUS goes into the recording too, and the recording is closed
+        // properly even after an error.
         let preliminary = self.summarize(&reason, None);
-        self.publish_finished(&preliminary.reason)?;
-        let report = match recorder {
-            Some(r) => Some(r.finish().context("recorder")?),
+        if let Err(e) = self.publish_finished(&preliminary.reason) {
+            tracing::warn!("publishing the final LAUNCH_STATUS: {e:#}");
+        }
+        let report = match recorder.map(Recorder::finish) {
+            Some(Ok(r)) => Some(r),
+            Some(Err(e)) => {
+                tracing::error!("recorder: {e:#}");
+                None
+            }
             None => None,
         };
+        result?;
         Ok(self.summarize(&reason, report.as_ref()))
     }
 
