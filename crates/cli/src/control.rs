@@ -57,8 +57,10 @@ const SPACING: Duration = Duration::from_millis(66);
 const LAUNCHER_SEEN_WITHIN: Duration = Duration::from_millis(1500);
 /// A launcher silent this long has gone (its FINISHED status may have been lost).
 const LAUNCHER_SILENT: Duration = Duration::from_secs(3);
-/// How long hold/resume wait for the modules to report it.
-const ACK_WAIT: Duration = Duration::from_millis(1200);
+/// How long hold/resume wait for the modules to report it (they do at once; a loaded
+/// machine may delay them), and how long reset listens for the modules on the bus.
+const ACK_WAIT: Duration = Duration::from_secs(3);
+const RESET_LISTEN: Duration = Duration::from_millis(1200);
 
 fn wall_utime() -> i64 {
     SystemTime::now()
@@ -113,7 +115,7 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
             wait_held(&lcm, opts, &heard, want_held)
         }
         Command::Reset => {
-            pump(&lcm, Instant::now() + ACK_WAIT)?;
+            pump(&lcm, Instant::now() + RESET_LISTEN)?;
             let names: Vec<String> = heard.borrow().modules.keys().cloned().collect();
             println!("modules on the bus: {}", list_or_none(&names));
             Ok(0)

@@ -14,8 +14,19 @@ use lcm::Lcm;
 use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus};
 use module_kit::channels;
 
-/// How long a one-shot `dualarm status` listens (every status is published at 1 Hz).
+/// How long a one-shot `dualarm status` listens (every status is published at 1 Hz)...
 pub const LISTEN: Duration = Duration::from_millis(1500);
+/// ...and at most, while a launched process that runs has no MODULE_STATUS yet.
+pub const LISTEN_MAX: Duration = Duration::from_secs(3);
+
+/// A launched process is running but its module was not heard yet.
+fn missing_module(heard: &Heard) -> bool {
+    heard.launch.as_ref().is_some_and(|l| {
+        l.processes.iter().any(|p| {
+            p.state == ProcessStatus::STATE_RUNNING && !heard.modules.contains_key(&p.name)
+        })
+    })
+}
 
 pub fn process_state_name(code: i8) -> &'static str {
     match code {
@@ -195,7 +206,12 @@ pub fn run(lcm_url: Option<&str>, watch: bool) -> anyhow::Result<i32> {
     let lcm = Lcm::new(lcm_url).context("creating the LCM instance")?;
     let (heard, _subs) = listen(&lcm)?;
     if !watch {
-        pump(&lcm, Instant::now() + LISTEN)?;
+        let start = Instant::now();
+        pump(&lcm, start + LISTEN)?;
+        // A plain program has no MODULE_STATUS: this only waits up to LISTEN_MAX.
+        while missing_module(&heard.borrow()) && start.elapsed() < LISTEN_MAX {
+            pump(&lcm, Instant::now() + Duration::from_millis(100))?;
+        }
         print!("{}", render(&heard.borrow()));
         return Ok(0);
     }
