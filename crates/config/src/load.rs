@@ -280,6 +280,9 @@ fn code_offsets(bytes: &[u8], start: usize) -> impl Iterator<Item = usize> + '_ 
                     i += 2;
                 }
                 b'"' => {
+                    // The opening quote is code (a string can be a sequence element); what
+                    // follows up to the closing quote is not.
+                    let at = i;
                     i += 1;
                     while i < bytes.len() && bytes[i] != b'"' {
                         if bytes[i] == b'\\' {
@@ -288,6 +291,7 @@ fn code_offsets(bytes: &[u8], start: usize) -> impl Iterator<Item = usize> + '_ 
                         i += 1;
                     }
                     i += 1;
+                    return Some(at);
                 }
                 _ => {
                     let at = i;
@@ -455,6 +459,13 @@ mod tests {
         assert!(errs[0].message.contains("1.5"));
         assert_eq!((errs[1].line, errs[1].column), (Some(4), Some(30)));
         assert_eq!((errs[2].line, errs[2].column), (Some(4), Some(14)));
+    }
+
+    #[test]
+    fn locate_finds_string_elements() {
+        let text = "(after: [\"a\", \"b,c\", \"d\"])";
+        assert_eq!(locate_key(text, "after[2]"), Some((1, 22)));
+        assert_eq!(locate_key(text, "after[1]"), Some((1, 15)));
     }
 
     #[test]

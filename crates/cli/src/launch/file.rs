@@ -5,7 +5,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dualarm_config::load::locate_key;
 use dualarm_config::{ConfigError, LoadedFile, Validator};
 use module_kit::RunMode;
 use serde::Deserialize;
@@ -245,25 +244,6 @@ pub fn load(path: &Path, search: &BinarySearch) -> Result<Launch, Vec<ConfigErro
     validate(file, &loaded, path, search)
 }
 
-/// An error at `key`, an element of a list of strings: `dualarm_config`'s key locator does
-/// not find string elements, so the position falls back to the list (`list_key`).
-fn error_in_list(
-    v: &mut Validator<'_>,
-    loaded: &LoadedFile,
-    key: String,
-    list_key: &str,
-    message: String,
-) {
-    let pos = locate_key(&loaded.text, &key).or_else(|| locate_key(&loaded.text, list_key));
-    v.extend([ConfigError {
-        file: loaded.path.clone(),
-        line: pos.map(|p| p.0),
-        column: pos.map(|p| p.1),
-        key,
-        message,
-    }]);
-}
-
 fn positive_seconds(v: &mut Validator<'_>, key: &str, value: Option<f64>, default: f64) -> f64 {
     match value {
         Some(s) => {
@@ -448,11 +428,8 @@ fn validate(
                 }
                 None => {
                     references_ok = false;
-                    error_in_list(
-                        &mut v,
-                        loaded,
+                    v.error(
                         format!("processes[{i}].after[{k}]"),
-                        &format!("processes[{i}].after"),
                         format!("unknown process `{dep}`"),
                     );
                 }
