@@ -204,6 +204,12 @@ impl<W: Write> Writer<W> {
         writeln!(self.output, "{record}").map_err(|e| Error::io("writing candump log", e))
     }
 
+    pub fn flush(&mut self) -> Result<()> {
+        self.output
+            .flush()
+            .map_err(|e| Error::io("flushing candump log", e))
+    }
+
     pub fn into_inner(self) -> W {
         self.output
     }

@@ -1,6 +1,6 @@
-//! arm-io's CAN side: the Schunk PowerCube protocol of the LWA3 arms, a small [`CanBus`] trait with a
-//! SocketCAN and an in-memory implementation, a simulated module chain, candump logs, and the driver core
-//! that the arm-io module runs once per control period.
+//! arm-io: the Schunk PowerCube protocol of the LWA3 arms, a small [`CanBus`] trait with a SocketCAN
+//! and an in-memory implementation, a simulated module chain, candump logs, the driver core, and the
+//! `dualarm-arm-io` module that runs it once per control period (the hardware swap-in for sim-arm).
 //!
 //! # Layout
 //!
@@ -13,21 +13,30 @@
 //! - [`bus`]: the [`CanBus`] trait (send once, receive with a timeout, raw fd, bus state), transmit
 //!   back-off ([`bus::send_with_backoff`]); [`bus::memory`] is the deterministic in-memory bus with
 //!   injectable transmit-full and bus-off; [`bus::socketcan`] (cargo feature `socketcan`, on by default)
-//!   the Linux one.
+//!   the Linux one; [`bus::logging`] writes any bus's traffic to a candump log (`--candump`).
 //! - [`sim`]: simulated PowerCube modules answering on any [`CanBus`], stepped in simulated time or served
 //!   in real time, with injectable faults; [`sim::SimRig`] steps a driver and a chain together.
 //! - [`driver`]: [`ArmDriver`], the start-up sequence, the per-cycle step, fault handling and reset, as
 //!   pure logic over a [`CanBus`] with the time passed in, so the module runs it from a `poll()` loop on
 //!   [`CanBus::raw_fd`] and tests run it in simulated time.
+//! - [`config`]: the module's config file (CAN wiring of the arms, approach, lockstep retries) and
+//!   the validated [`config::Setup`] built from it, the scenario and the command line.
+//! - [`approach`]: the approach move to the scenario's initial joints (pure planning) and its
+//!   confirmation on the terminal.
+//! - [`module`]: [`ArmIo`], the `dualarm-arm-io` process on module-kit: lockstep on the simulated
+//!   chain or real time on SocketCAN or the simulated chain, faults, reset, `--candump`.
 //!
 //! Units are SI throughout (rad, rad/s, rad/s², s); times are [`std::time::Duration`]s on a monotonic clock
 //! whose origin the caller picks.
 
+pub mod approach;
 pub mod bus;
 pub mod candump;
+pub mod config;
 pub mod driver;
 mod error;
 pub mod frame;
+pub mod module;
 pub mod protocol;
 pub mod sim;
 
@@ -37,4 +46,5 @@ pub use driver::{
 };
 pub use error::{Error, Result};
 pub use frame::{BusErrorEvent, CanFrame, CanId};
+pub use module::ArmIo;
 pub use protocol::{ModuleId, Reply, Request};

@@ -2,8 +2,10 @@
 //!
 //! A bus is small on purpose: one transmit attempt, a receive with a timeout (zero = non-blocking), a raw fd
 //! for poll loops where there is one, and the controller state. Retrying a full transmit queue is policy and
-//! lives here once ([`send_with_backoff`]), not in each implementation.
+//! lives here once ([`send_with_backoff`]), not in each implementation. [`logging::LoggingBus`] wraps
+//! any bus and writes its traffic to a candump log.
 
+pub mod logging;
 pub mod memory;
 #[cfg(feature = "socketcan")]
 pub mod socketcan;

@@ -1,0 +1,208 @@
+//! Shared helpers of the arm-io module tests: the real config (or an edited copy), the module on
+//! a memq harness with the simulated bus, commands, statuses, and the candump log it wrote.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use dualarm_arm_io::ArmIo;
+use dualarm_arm_io::candump::{Record, read_log};
+use dualarm_arm_io::config::{Args, BusKind, Setup, SimStart};
+use lcmtypes::dualarm::{ArmCommand, ArmStatus, ModuleStatus};
+use module_kit::{Collected, Harness, RunMode, load_setup};
+
+pub const ARMS: [&str; 2] = ["left_arm", "right_arm"];
+pub const DEG: f64 = std::f64::consts::PI / 180.0;
+/// dumbo-exp1: 100 Hz.
+pub const PERIOD: Duration = Duration::from_millis(10);
+/// The config's lockstep retry timeout.
+pub const RETRY: Duration = Duration::from_millis(500);
+
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// `config/arm-io/dumbo-exp1.ron`.
+pub fn config_file() -> PathBuf {
+    repo().join("config/arm-io/dumbo-exp1.ron")
+}
+
+/// The scenario's initial joints of dumbo-exp1.
+pub fn q0() -> [Vec<f64>; 2] {
+    [
+        deg(&[90.0, 10.0, -90.0, -10.0, 0.0, -5.0, 0.0]),
+        deg(&[-90.0, 10.0, -90.0, 10.0, 0.0, 5.0, 0.0]),
+    ]
+}
+
+pub fn deg(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|d| d * DEG).collect()
+}
+
+/// `--bus sim` with a candump log in `dir`.
+pub fn sim_args(dir: &Path) -> Args {
+    Args {
+        bus: BusKind::Sim,
+        candump: Some(dir.join("bus.candump")),
+        approach: false,
+        approach_confirmed: false,
+        approach_only: false,
+        sim_start: SimStart::Initial,
+    }
+}
+
+/// The real config with `edits` (find, replace) applied, written to `dir`; loaded as the
+/// process would (errors as text).
+pub fn try_setup(dir: &Path, edits: &[(&str, &str)], args: &Args) -> Result<Setup, String> {
+    let mut text = std::fs::read_to_string(config_file()).unwrap();
+    let scenario = repo().join("config/scenarios/dumbo-exp1.ron");
+    text = text.replace(
+        "\"../scenarios/dumbo-exp1.ron\"",
+        &format!("{:?}", scenario.display().to_string()),
+    );
+    for (from, to) in edits {
+        assert!(text.contains(from), "the config has no {from:?}");
+        text = text.replacen(from, to, 1);
+    }
+    let path = dir.join("arm-io.ron");
+    std::fs::write(&path, text).unwrap();
+    load_setup::<ArmIo>(&path, args)
+        .map(|(s, _)| s)
+        .map_err(|e| e.to_string())
+}
+
+pub fn setup(dir: &Path, edits: &[(&str, &str)], args: &Args) -> Setup {
+    try_setup(dir, edits, args).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The module on a harness, with a collector per arm status channel.
+pub struct Rig {
+    pub h: Harness<ArmIo>,
+    pub status: Vec<Collected<ArmStatus>>,
+    pub module_status: Collected<ModuleStatus>,
+    pub dir: tempfile::TempDir,
+}
+
+impl Rig {
+    pub fn try_new(
+        mode: RunMode,
+        args: impl FnOnce(&mut Args),
+        edits: &[(&str, &str)],
+    ) -> anyhow::Result<Rig> {
+        let dir = tempfile::tempdir().unwrap();
+        let mut a = sim_args(dir.path());
+        args(&mut a);
+        let setup = setup(dir.path(), edits, &a);
+        let h = Harness::with_mode(setup, "arm-io", mode)?;
+        let status = ARMS
+            .iter()
+            .map(|a| h.collect::<ArmStatus>(&format!("{}_STATUS", a.to_uppercase())))
+            .collect();
+        let module_status = h.collect::<ModuleStatus>(module_kit::channels::MODULE_STATUS);
+        Ok(Rig {
+            h,
+            status,
+            module_status,
+            dir,
+        })
+    }
+
+    pub fn lockstep() -> Rig {
+        Rig::try_new(RunMode::Lockstep, |_| {}, &[]).expect("arm-io starts")
+    }
+
+    pub fn realtime() -> Rig {
+        Rig::try_new(RunMode::Realtime, |_| {}, &[]).expect("arm-io starts")
+    }
+
+    /// Publishes a command for arm `arm` answering `arm_seq` with joint velocities `v` (7).
+    pub fn send(&self, arm: usize, arm_seq: i64, v: &[f64]) {
+        self.send_command(arm, command(ARMS[arm], arm_seq, v));
+    }
+
+    pub fn send_command(&self, arm: usize, c: ArmCommand) {
+        self.h
+            .publish(&format!("{}_COMMAND", ARMS[arm].to_uppercase()), &c);
+    }
+
+    /// Both arms' commands for `arm_seq`, then dispatch.
+    pub fn answer(&mut self, arm_seq: i64, left: &[f64], right: &[f64]) {
+        self.send(0, arm_seq, left);
+        self.send(1, arm_seq, right);
+        assert!(self.h.step().is_none(), "still running");
+    }
+
+    pub fn take(&self, arm: usize) -> Vec<ArmStatus> {
+        self.status[arm].take()
+    }
+
+    pub fn last(&self, arm: usize) -> ArmStatus {
+        self.status[arm].last().expect("a status")
+    }
+
+    pub fn advance(&mut self, by: Duration) {
+        assert!(self.h.advance(by).is_none(), "still running");
+    }
+
+    pub fn counter(&self, name: &str) -> i64 {
+        self.h.context().counter(name)
+    }
+
+    pub fn bad_inputs(&self) -> i64 {
+        self.h.context().counters().bad_inputs
+    }
+
+    /// Position (rad) of simulated module `module` of arm `arm`.
+    pub fn module_position(&self, arm: usize, module: u8) -> f64 {
+        self.h
+            .module()
+            .sim_chain(arm)
+            .unwrap()
+            .module(module)
+            .unwrap()
+            .position()
+    }
+
+    /// The candump log so far (after the module flushed it: at stop).
+    pub fn candump(&self) -> Vec<Record> {
+        let text = std::fs::read_to_string(self.dir.path().join("bus.candump")).unwrap();
+        read_log(text.as_bytes()).unwrap()
+    }
+}
+
+/// Joint velocities with only joints 2 and 4 (the actuated ones) set.
+pub fn v24(v2: f64, v4: f64) -> [f64; 7] {
+    [0.0, v2, 0.0, v4, 0.0, 0.0, 0.0]
+}
+
+pub fn command(arm: &str, arm_seq: i64, velocity: &[f64]) -> ArmCommand {
+    ArmCommand {
+        utime: 0,
+        seq: arm_seq,
+        arm_seq,
+        host_utime: 0,
+        arm_name: arm.to_string(),
+        num_joints: velocity.len() as i32,
+        velocity: velocity.to_vec(),
+        flags: 0,
+    }
+}
+
+pub fn has(status: &ArmStatus, flag: i32) -> bool {
+    status.flags & flag != 0
+}
+
+pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: lengths");
+    for (j, (x, y)) in a.iter().zip(b).enumerate() {
+        assert!((x - y).abs() <= tol, "{what}: joint {}: {x} vs {y}", j + 1);
+    }
+}
+
+/// A status with its non-deterministic diagnostics blanked.
+pub fn deterministic(mut s: ArmStatus) -> ArmStatus {
+    s.host_utime = 0;
+    s.command_age = 0.0;
+    s
+}

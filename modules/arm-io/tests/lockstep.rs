@@ -1,0 +1,427 @@
+//! The arm-io module in lockstep on the simulated bus: start-up, status k → commands of seq k →
+//! one period and one cycle, retries, faults and reset, hold, stop, determinism, bad commands,
+//! and the candump log of all of it. Memq harness, manual clock.
+
+mod common;
+
+use common::*;
+use dualarm_arm_io::candump::Record;
+use dualarm_arm_io::module::counters;
+use dualarm_arm_io::protocol::{IdRole, Motion, ParamId, Request, StateWord};
+use dualarm_arm_io::{CanFrame, DriverState};
+use lcmtypes::dualarm::{ArmCommand, ArmStatus, StackControl};
+use module_kit::State;
+
+fn master_requests(log: &[Record], iface: &str) -> Vec<(std::time::Duration, Request)> {
+    log.iter()
+        .filter(|r| r.iface == iface && is_master(&r.frame))
+        .map(|r| (r.time, Request::from_frame(&r.frame).unwrap()))
+        .collect()
+}
+
+fn is_master(frame: &CanFrame) -> bool {
+    matches!(
+        frame.standard_data_id().and_then(IdRole::of),
+        Some(IdRole::Command(_) | IdRole::Get(_) | IdRole::Broadcast)
+    )
+}
+
+#[test]
+fn starts_at_the_initial_joints_holding_after_the_real_start_up() {
+    let mut r = Rig::lockstep();
+    assert_eq!(r.h.state(), State::Running);
+    assert_eq!(r.h.module().seq(), 0);
+    for arm in 0..2 {
+        assert_eq!(r.h.module().driver(arm).state(), DriverState::Running);
+        assert_eq!(
+            r.h.module().driver(arm).info().serial,
+            Some([41261, 41253][arm])
+        );
+    }
+    // Status 0 again at the retry timeout, unchanged.
+    r.advance(RETRY - std::time::Duration::from_millis(1));
+    assert!(r.take(0).is_empty());
+    r.advance(std::time::Duration::from_millis(1));
+    for arm in 0..2 {
+        let s = r.take(arm);
+        assert_eq!(s.len(), 1);
+        let s = &s[0];
+        assert_eq!(s.arm_name, ARMS[arm]);
+        assert_eq!((s.seq, s.utime, s.retries), (0, 0, 1));
+        assert_eq!(s.mode, ArmStatus::MODE_LOCKSTEP);
+        assert_eq!(
+            s.flags,
+            ArmStatus::FLAG_WAITING_FIRST_COMMAND | ArmStatus::FLAG_RETRY
+        );
+        // Positions come from the modules' f32 replies.
+        assert_close(&s.position, &q0()[arm], 1e-6, "initial joints");
+        assert_eq!(s.commanded_velocity, vec![0.0; 7]);
+        assert_eq!((s.command_seq, s.command_age), (-1, -1.0));
+        assert_eq!(s.fault, "");
+    }
+    r.h.terminate();
+    let log = r.candump();
+    for (arm, iface) in ["can0", "can1"].iter().enumerate() {
+        let reqs = master_requests(&log, iface);
+        // Identify first: the serial of module 1, then the rest of the start-up, then one hold
+        // cycle; the stop's halts last.
+        assert_eq!(
+            reqs[0].1.to_frame().to_string(),
+            "0C1#0A1A",
+            "{iface}: the arm is identified first"
+        );
+        let serial_reply = log
+            .iter()
+            .find(|r| r.iface == *iface && r.frame.to_string().starts_with("0A1#0A1A"))
+            .unwrap();
+        let serial = [0x2D, 0x25][arm];
+        assert_eq!(serial_reply.frame.data()[2], serial, "{iface}");
+        let halts: Vec<String> = reqs[reqs.len() - 8..]
+            .iter()
+            .map(|(_, q)| q.to_frame().to_string())
+            .collect();
+        let mut expected = vec!["100#02".to_string()];
+        expected.extend((1..=7).map(|i| format!("0E{i}#02")));
+        assert_eq!(halts, expected, "{iface}: stopped = every module halted");
+        // Braked joints never got a motion command; the actuated ones one hold at start-up and
+        // one in the first cycle.
+        let motions: Vec<u8> = reqs
+            .iter()
+            .filter_map(|(_, q)| match q {
+                Request::Motion(m, Motion::Step { .. }) => Some(m.get()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(motions, [2, 4, 2, 4], "{iface}");
+    }
+}
+
+#[test]
+fn each_answered_status_is_one_period_and_one_cycle() {
+    let mut r = Rig::lockstep();
+    let (v2, v4) = (0.2, -0.3);
+    let mut statuses = Vec::new();
+    for k in 0..200 {
+        r.answer(k, &v24(v2, v4), &v24(-v2, -v4));
+        let s = r.take(0);
+        assert_eq!(s.len(), 1, "one status per step");
+        let right = r.take(1);
+        assert_eq!(right.len(), 1);
+        assert_eq!((right[0].seq, right[0].utime), (s[0].seq, s[0].utime));
+        statuses.push(s[0].clone());
+    }
+    for (k, s) in statuses.iter().enumerate() {
+        let k = k as i64 + 1;
+        assert_eq!((s.seq, s.utime, s.command_seq), (k, k * 10_000, k - 1));
+        assert_eq!(s.flags & ArmStatus::FLAG_WAITING_FIRST_COMMAND, 0);
+        assert_eq!(s.commanded_velocity, v24(v2, v4).to_vec());
+    }
+    // 2 s of simulated time. The arm moves one period behind the commands (a position comes
+    // back with the command that moves it on), and FSTEP tracks T/(T + P) = 0.917 of v.
+    let last = statuses.last().unwrap();
+    let moved = |j: usize| last.position[j] - q0()[0][j];
+    let expect = |v: f64| v * 0.11 / 0.12 * 1.98;
+    assert!(
+        (moved(1) - expect(v2)).abs() < 0.01 * v2.abs(),
+        "joint 2 moved {} rad, expected about {}",
+        moved(1),
+        expect(v2)
+    );
+    assert!(
+        (moved(3) - expect(v4)).abs() < 0.01 * v4.abs(),
+        "{}",
+        moved(3)
+    );
+    for j in [0, 2, 4, 5, 6] {
+        assert!(moved(j).abs() < 1e-6, "braked joint {} moved", j + 1);
+    }
+    // The status is what the module reports: joint 4 has sign −1.
+    assert!(
+        (r.module_position(0, 4) + last.position[3]).abs() < 1e-6,
+        "module 4 = −joint 4"
+    );
+    assert!((r.module_position(0, 2) - last.position[1]).abs() < 0.2 * 0.011);
+    // Measured over the last simulated second; the estimate counts the same frames.
+    let estimate =
+        r.h.module()
+            .driver(0)
+            .config()
+            .estimated_bus_load()
+            .unwrap();
+    assert!(
+        (last.bus_load - estimate).abs() < 0.005,
+        "{} vs {estimate}",
+        last.bus_load
+    );
+    assert!(estimate > 0.25 && estimate < 0.35, "{estimate}");
+}
+
+#[test]
+fn a_step_waits_for_both_arms_and_ignores_other_seqs() {
+    let mut r = Rig::lockstep();
+    r.send(0, 0, &v24(0.1, 0.1));
+    r.h.step();
+    assert_eq!(r.h.module().seq(), 0, "the right arm has not answered");
+    r.send(1, 5, &v24(0.1, 0.1));
+    r.h.step();
+    assert_eq!(r.h.module().seq(), 0);
+    assert_eq!(r.counter(counters::STALE_COMMANDS), 1);
+    r.send(1, 0, &v24(0.1, 0.1));
+    r.h.step();
+    assert_eq!(r.h.module().seq(), 1);
+}
+
+#[test]
+fn bad_commands_are_counted_and_never_applied() {
+    let mut r = Rig::lockstep();
+    let mut nan = command("left_arm", 0, &v24(0.1, f64::NAN));
+    r.send_command(0, nan.clone());
+    r.send(0, 0, &[0.1, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0]); // joint 1 is braked
+    r.send(0, 0, &v24(0.1, 0.1)[..6]);
+    r.send_command(0, command("right_arm", 0, &v24(0.1, 0.1)));
+    nan.velocity = v24(0.1, 0.1).to_vec();
+    nan.arm_seq = -1;
+    r.send_command(0, nan);
+    r.send(1, 0, &v24(0.1, 0.1));
+    r.h.step();
+    assert_eq!(r.bad_inputs(), 5);
+    assert_eq!(r.h.module().seq(), 0, "no valid left command yet");
+    r.send(0, 0, &v24(0.1, 0.1));
+    r.h.step();
+    assert_eq!(r.h.module().seq(), 1);
+    assert_eq!(r.last(0).flags & ArmStatus::FLAG_NON_FINITE_COMMAND, 0);
+}
+
+#[test]
+fn missing_commands_are_retried_then_every_arm_is_halted_until_reset() {
+    let mut r = Rig::lockstep();
+    r.answer(0, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    r.answer(1, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    r.take(0);
+    // Seq 2 is never answered: ten retries, then the fault.
+    for n in 1..=10 {
+        r.advance(RETRY);
+        let s = r.take(0);
+        assert_eq!(s.len(), 1);
+        assert_eq!((s[0].seq, s[0].retries), (2, n));
+        assert!(has(&s[0], ArmStatus::FLAG_RETRY));
+    }
+    r.advance(RETRY);
+    let s = r.last(0);
+    assert!(has(&s, ArmStatus::FLAG_FAULT), "{s:?}");
+    assert!(s.fault.contains("no command for seq 2"), "{}", s.fault);
+    assert_eq!(r.h.state(), State::Faulted);
+    for arm in 0..2 {
+        for module in 1..=7u8 {
+            let m = r.h.module().sim_chain(arm).unwrap().module(module).unwrap();
+            assert!(
+                m.state().contains(StateWord::HALTED),
+                "arm {arm} module {module}"
+            );
+        }
+    }
+    // Faulted: commands do nothing, standing statuses at 10 Hz.
+    let p = r.module_position(0, 2);
+    r.answer(2, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    r.take(0);
+    r.advance(std::time::Duration::from_millis(300));
+    let standing = r.take(0);
+    assert_eq!(standing.len(), 3);
+    assert!(
+        standing
+            .iter()
+            .all(|s| s.seq == 2 && has(s, ArmStatus::FLAG_FAULT))
+    );
+    assert_eq!(r.module_position(0, 2), p);
+
+    // Reset: a new run (new seq, utime 0) from where the arms are, holding until commanded.
+    r.h.control(StackControl::COMMAND_RESET, "", "test");
+    r.h.step();
+    assert_eq!(r.h.state(), State::Running);
+    let s = r.last(0);
+    assert_eq!((s.seq, s.utime), (3, 0));
+    assert!(has(&s, ArmStatus::FLAG_WAITING_FIRST_COMMAND));
+    assert!(!has(&s, ArmStatus::FLAG_FAULT));
+    assert_eq!(r.counter(counters::RESETS), 1);
+    r.answer(2, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    assert_eq!(r.h.module().seq(), 3, "a command of the old run is stale");
+    for k in 3..10 {
+        r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    }
+    assert!(
+        r.module_position(0, 2) > p + 0.005,
+        "moves again after the reset"
+    );
+}
+
+#[test]
+fn an_injected_module_fault_halts_both_arms_until_reset() {
+    let mut r = Rig::lockstep();
+    for k in 0..5 {
+        r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    }
+    r.h.module_mut()
+        .sim_chain_mut(0)
+        .unwrap()
+        .module_mut(4)
+        .unwrap()
+        .inject_error(StateWord::FOLLOWING_ERROR);
+    r.answer(5, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    let s = r.last(0);
+    assert!(has(&s, ArmStatus::FLAG_FAULT));
+    assert!(
+        s.fault.contains("left_arm") && s.fault.contains("module 4"),
+        "{}",
+        s.fault
+    );
+    assert!(
+        has(&r.last(1), ArmStatus::FLAG_FAULT),
+        "both arms report the fault"
+    );
+    assert_eq!(r.h.state(), State::Faulted);
+    let right = r.h.module().sim_chain(1).unwrap();
+    assert!(
+        right
+            .modules()
+            .iter()
+            .all(|m| m.state().contains(StateWord::HALTED))
+    );
+    let p = [r.module_position(0, 2), r.module_position(1, 2)];
+    for k in 6..20 {
+        r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    }
+    assert_eq!(
+        [r.module_position(0, 2), r.module_position(1, 2)],
+        p,
+        "nothing moves"
+    );
+
+    r.h.control(StackControl::COMMAND_RESET, "", "test");
+    r.h.step();
+    assert_eq!(r.h.state(), State::Running);
+    let seq = r.h.module().seq();
+    for k in seq..seq + 10 {
+        r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    }
+    assert!(r.module_position(0, 2) > p[0] + 0.005);
+    assert!(r.module_position(1, 2) > p[1] + 0.005);
+}
+
+#[test]
+fn a_mute_module_is_a_fault_at_the_reply_deadline() {
+    let mut r = Rig::lockstep();
+    r.answer(0, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    r.h.module_mut()
+        .sim_chain_mut(1)
+        .unwrap()
+        .module_mut(6)
+        .unwrap()
+        .set_mute(true);
+    r.answer(1, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    let s = r.last(1);
+    assert!(
+        s.fault.contains("right_arm") && s.fault.contains("no reply from module 6"),
+        "{}",
+        s.fault
+    );
+}
+
+#[test]
+fn hold_stands_and_resume_goes_on_from_the_same_status() {
+    let mut r = Rig::lockstep();
+    r.answer(0, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    r.h.control(StackControl::COMMAND_HOLD, "", "test");
+    r.h.step();
+    assert!(has(&r.last(0), ArmStatus::FLAG_HELD));
+    r.answer(1, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    assert_eq!(r.h.module().seq(), 1, "held: no step");
+    r.take(0);
+    r.advance(std::time::Duration::from_millis(200));
+    assert_eq!(r.take(0).len(), 2, "standing statuses at 10 Hz");
+    r.h.control(StackControl::COMMAND_RESUME, "", "test");
+    r.h.step();
+    let s = r.last(0);
+    assert_eq!(s.seq, 1);
+    assert!(!has(&s, ArmStatus::FLAG_HELD));
+    r.answer(1, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    assert_eq!(r.h.module().seq(), 2);
+}
+
+#[test]
+fn two_runs_with_the_same_commands_give_the_same_statuses_and_bus_traffic() {
+    let run = || {
+        let mut r = Rig::lockstep();
+        let mut out = Vec::new();
+        for k in 0..300 {
+            let v = 0.3 * ((k as f64) * 0.05).sin();
+            r.answer(k, &v24(v, -v), &v24(-v, v));
+            out.extend(r.take(0).into_iter().map(deterministic));
+            out.extend(r.take(1).into_iter().map(deterministic));
+        }
+        r.h.terminate();
+        let log: Vec<String> = r.candump().iter().map(|x| x.to_string()).collect();
+        (out, log)
+    };
+    let (a, log_a) = run();
+    let (b, log_b) = run();
+    assert_eq!(a.len(), 600);
+    assert_eq!(a, b);
+    assert!(log_a.len() > 300 * 28);
+    assert_eq!(log_a, log_b);
+}
+
+#[test]
+fn a_safety_zero_answering_no_status_is_stale_in_lockstep() {
+    let mut r = Rig::lockstep();
+    let mut c = command("left_arm", -1, &[0.0; 7]);
+    c.flags = ArmCommand::FLAG_SAFE_ZERO;
+    r.send_command(0, c);
+    r.h.step();
+    assert_eq!(r.counter(counters::STALE_COMMANDS), 1);
+    assert_eq!(r.bad_inputs(), 0);
+}
+
+#[test]
+fn every_cycle_sends_one_command_per_actuated_module_and_one_poll_per_braked_one() {
+    let mut r = Rig::lockstep();
+    for k in 0..50 {
+        r.answer(k, &v24(0.1, 0.1), &v24(0.1, 0.1));
+    }
+    r.h.terminate();
+    let log = r.candump();
+    for iface in ["can0", "can1"] {
+        let reqs = master_requests(&log, iface);
+        // Cycles at 10 ms steps from the end of start-up; the last one shares its time with
+        // the stop's halts.
+        let t_end = reqs.last().unwrap().0;
+        let t0 = t_end - PERIOD * 50;
+        for k in 0..=50u32 {
+            let t = t0 + PERIOD * k;
+            let mut cycle: Vec<String> = reqs
+                .iter()
+                .filter(|(time, q)| *time == t && !matches!(q, Request::Halt(_) | Request::HaltAll))
+                .map(|(_, q)| {
+                    let text = q.to_frame().to_string();
+                    text.get(..8).unwrap_or(&text).to_string()
+                })
+                .collect();
+            if k == 0 {
+                // Start-up ends at the time of the first cycle.
+                cycle = cycle[cycle.len() - 7..].to_vec();
+            }
+            assert_eq!(
+                cycle,
+                [
+                    "0C1#0A3C", "0E2#0B10", "0C3#0A3C", "0E4#0B10", "0C5#0A3C", "0C6#0A3C",
+                    "0C7#0A3C"
+                ],
+                "{iface} cycle {k}"
+            );
+        }
+        let polls = reqs
+            .iter()
+            .filter(|(_, q)| matches!(q, Request::GetParam(_, ParamId::ActualPosition)))
+            .count();
+        assert_eq!(polls, 7 + 51 * 5, "start-up reads 7, each cycle polls 5");
+    }
+}
