@@ -516,11 +516,27 @@ impl ArmIoConfig {
         }
         let mut seen: BTreeMap<&str, String> = BTreeMap::new();
         for (i, arm) in arms.iter().enumerate() {
+            let wiring = self.arms.iter().position(|w| w.name == arm.name);
+            let written = |what: &str| {
+                wiring.is_some_and(|w| {
+                    let a = &self.arms[w];
+                    match what {
+                        "status_channel" => a.status_channel.is_some(),
+                        _ => a.command_channel.is_some(),
+                    }
+                })
+            };
             for (what, ch) in [
                 ("status_channel", &arm.status_channel),
                 ("command_channel", &arm.command_channel),
             ] {
-                let key = format!("arms[{i}].{what}");
+                // A default channel is not in the file: locate the error at the arm's name.
+                let w = wiring.unwrap_or(i);
+                let key = if written(what) {
+                    format!("arms[{w}].{what}")
+                } else {
+                    format!("arms[{w}].name")
+                };
                 let reserved = [channels::MODULE_STATUS, channels::STACK_CONTROL];
                 if ch.trim().is_empty() {
                     v.error(key, "must not be empty");

@@ -56,6 +56,8 @@ use crate::{BusState, CanBus, ModuleId};
 pub const STANDING_STATUS_PERIOD: Duration = Duration::from_millis(100);
 /// Longest start-up of all arms (a healthy one takes tens of milliseconds).
 const STARTUP_TIMEOUT: Duration = Duration::from_secs(10);
+/// The candump log reaches the disk at least this often (and at stop).
+const LOG_FLUSH_PERIOD: Duration = Duration::from_secs(1);
 /// Simulated time per step of a lockstep start-up.
 const STARTUP_STEP: Duration = Duration::from_millis(1);
 
@@ -485,6 +487,8 @@ pub struct ArmIo {
     guard_until: Option<Instant>,
     /// Real time: the status of the latest cycle is out.
     cycle_published: bool,
+    /// When the candump log was last flushed (monotonic).
+    last_flush: Instant,
     stopped: bool,
 }
 
@@ -1129,6 +1133,10 @@ impl ArmIo {
             ctx.publish(&unit.setup.status_channel, &unit.status)?;
         }
         self.update_counters(ctx);
+        if now.saturating_duration_since(self.last_flush) >= LOG_FLUSH_PERIOD {
+            self.last_flush = now;
+            self.flush_log();
+        }
         Ok(())
     }
 
@@ -1237,6 +1245,7 @@ impl Module for ArmIo {
             control_ticker,
             guard_until: None,
             cycle_published: true,
+            last_flush: now,
             stopped: false,
         })
     }
@@ -1254,7 +1263,8 @@ impl Module for ArmIo {
         }
         self.open_log()?;
         self.open_arms()?;
-        if self.mode == RunMode::Realtime {
+        // A simulated chain answers inside the cycle; only sockets need the poll loop.
+        if self.args.bus == BusKind::Socketcan {
             for fd in self.arms.iter().filter_map(|a| a.fd) {
                 ctx.register_fd(fd);
             }

@@ -31,22 +31,19 @@ fn starts_at_the_initial_joints_holding_after_the_real_start_up() {
     let mut r = Rig::lockstep();
     assert_eq!(r.h.state(), State::Running);
     assert_eq!(r.h.module().seq(), 0);
-    for arm in 0..2 {
+    for (arm, serial) in [41261, 41253].into_iter().enumerate() {
         assert_eq!(r.h.module().driver(arm).state(), DriverState::Running);
-        assert_eq!(
-            r.h.module().driver(arm).info().serial,
-            Some([41261, 41253][arm])
-        );
+        assert_eq!(r.h.module().driver(arm).info().serial, Some(serial));
     }
     // Status 0 again at the retry timeout, unchanged.
     r.advance(RETRY - std::time::Duration::from_millis(1));
     assert!(r.take(0).is_empty());
     r.advance(std::time::Duration::from_millis(1));
-    for arm in 0..2 {
+    for (arm, name) in ARMS.iter().enumerate() {
         let s = r.take(arm);
         assert_eq!(s.len(), 1);
         let s = &s[0];
-        assert_eq!(s.arm_name, ARMS[arm]);
+        assert_eq!(s.arm_name, *name);
         assert_eq!((s.seq, s.utime, s.retries), (0, 0, 1));
         assert_eq!(s.mode, ArmStatus::MODE_LOCKSTEP);
         assert_eq!(

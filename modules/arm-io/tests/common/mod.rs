@@ -56,15 +56,15 @@ pub fn sim_args(dir: &Path) -> Args {
 /// process would (errors as text).
 pub fn try_setup(dir: &Path, edits: &[(&str, &str)], args: &Args) -> Result<Setup, String> {
     let mut text = std::fs::read_to_string(config_file()).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "the config has no {from:?}");
+        text = text.replacen(from, to, 1);
+    }
     let scenario = repo().join("config/scenarios/dumbo-exp1.ron");
     text = text.replace(
         "\"../scenarios/dumbo-exp1.ron\"",
         &format!("{:?}", scenario.display().to_string()),
     );
-    for (from, to) in edits {
-        assert!(text.contains(from), "the config has no {from:?}");
-        text = text.replacen(from, to, 1);
-    }
     let path = dir.join("arm-io.ron");
     std::fs::write(&path, text).unwrap();
     load_setup::<ArmIo>(&path, args)
