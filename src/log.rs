@@ -104,3 +104,71 @@ impl RunLog {
         by_seq
     }
 }
+
+/// One line of a candump log, `(seconds.microseconds) iface ID#HEX` (arm-io-can.md), read here
+/// without the arm-io crate so that the tests check the log against the spec, not against the
+/// code that wrote it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CanLine {
+    /// µs since the log's epoch.
+    pub time_us: u64,
+    pub iface: String,
+    /// 11-bit identifier.
+    pub id: u16,
+    pub data: Vec<u8>,
+}
+
+impl CanLine {
+    fn parse(line: &str) -> Result<CanLine, String> {
+        let mut fields = line.split_ascii_whitespace();
+        let (Some(ts), Some(iface), Some(frame), None) =
+            (fields.next(), fields.next(), fields.next(), fields.next())
+        else {
+            return Err("expected `(seconds.micros) iface ID#HEX`".into());
+        };
+        let ts = ts
+            .strip_prefix('(')
+            .and_then(|t| t.strip_suffix(')'))
+            .ok_or("timestamp not in parentheses")?;
+        let (secs, micros) = ts.split_once('.').ok_or("timestamp without '.'")?;
+        if micros.len() != 6 {
+            return Err("timestamp needs 6 digits of microseconds".into());
+        }
+        let secs: u64 = secs.parse().map_err(|_| "bad seconds")?;
+        let micros: u64 = micros.parse().map_err(|_| "bad microseconds")?;
+        let (id, hex) = frame.split_once('#').ok_or("no '#'")?;
+        if id.len() != 3 {
+            return Err(format!("id {id:?}: not a standard (3-digit) id"));
+        }
+        let upper = |s: &str| {
+            s.bytes()
+                .all(|b| b.is_ascii_digit() || (b'A'..=b'F').contains(&b))
+        };
+        if !upper(id) || !upper(hex) || hex.len() % 2 != 0 || hex.len() > 16 {
+            return Err(format!(
+                "frame {frame:?}: not upper-case hex of at most 8 bytes"
+            ));
+        }
+        let data = (0..hex.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&hex[i..i + 2], 16))
+            .collect::<Result<Vec<u8>, _>>()
+            .map_err(|e| e.to_string())?;
+        Ok(CanLine {
+            time_us: secs * 1_000_000 + micros,
+            iface: iface.to_string(),
+            id: u16::from_str_radix(id, 16).map_err(|e| e.to_string())?,
+            data,
+        })
+    }
+}
+
+/// Every line of a candump log; the first malformed line is an error naming it.
+pub fn read_candump(path: impl AsRef<Path>) -> Result<Vec<CanLine>, String> {
+    let text = std::fs::read_to_string(path.as_ref())
+        .map_err(|e| format!("{}: {e}", path.as_ref().display()))?;
+    text.lines()
+        .enumerate()
+        .map(|(i, l)| CanLine::parse(l).map_err(|e| format!("line {}: {e}: {l:?}", i + 1)))
+        .collect()
+}

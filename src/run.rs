@@ -84,14 +84,20 @@ impl Drop for Guard {
 
 /// Runs `dualarm <args>` in its own process group with a hard `deadline`; output captured.
 pub fn dualarm(args: &[&str], deadline: Duration) -> Finished {
-    let t0 = Instant::now();
     let dir = tempfile::tempdir().expect("temp dir");
-    let (out_path, err_path) = (dir.path().join("stdout"), dir.path().join("stderr"));
+    dualarm_in(dir.path(), args, deadline)
+}
+
+/// [`dualarm`] with `dir` as its working folder: what the run writes to relative paths stays
+/// there for the test to read (its output goes to `dir/stdout` and `dir/stderr`).
+pub fn dualarm_in(dir: &Path, args: &[&str], deadline: Duration) -> Finished {
+    let t0 = Instant::now();
+    let (out_path, err_path) = (dir.join("stdout"), dir.join("stderr"));
     let child = {
         use std::os::unix::process::CommandExt;
         Command::new(binary("dualarm"))
             .args(args)
-            .current_dir(dir.path())
+            .current_dir(dir)
             .stdin(Stdio::null())
             .stdout(std::fs::File::create(&out_path).expect("stdout file"))
             .stderr(std::fs::File::create(&err_path).expect("stderr file"))
