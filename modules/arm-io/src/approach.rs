@@ -168,14 +168,14 @@ impl Approach {
                 } else {
                     ""
                 };
-                let _ = writeln!(
-                    s,
+                let line = format!(
                     "  {:<10} joint {}: {:>8.2} deg -> {:>8.2} deg  {mark}",
                     a.arm,
                     j + 1,
                     q.to_degrees(),
                     t.to_degrees()
                 );
+                let _ = writeln!(s, "{}", line.trim_end());
             }
         }
         s
@@ -260,13 +260,16 @@ pub fn confirm_on_terminal(plan: &str) -> Result<Confirmation, NoTerminal> {
         };
         // SAFETY: one valid pollfd.
         let ready = unsafe { libc::poll(&mut p, 1, 100) };
-        if ready <= 0 {
+        if ready <= 0 || termination_pending() {
             continue;
         }
         let mut buf = [0u8; 64];
         // SAFETY: reads into a live buffer of the given size.
         let n = unsafe { libc::read(fd, buf.as_mut_ptr().cast(), buf.len()) };
         if n <= 0 {
+            if termination_pending() {
+                continue;
+            }
             return Ok(Confirmation::Declined("the terminal closed".into()));
         }
         line.extend_from_slice(&buf[..n as usize]);
