@@ -188,6 +188,41 @@ impl<'a> Validator<'a> {
         ok
     }
 
+    /// Checks a module's channel names, each at its key: a usable LCM channel name (not
+    /// empty, at most 63 bytes, no whitespace or control characters), not one the runtime
+    /// reserves, and every one distinct (an output on an input would feed a module its own
+    /// messages; one channel per arm is how a message is matched to its arm).
+    pub fn channel_names<K: Into<String> + Clone>(&mut self, channels: &[(K, &str)]) {
+        const RESERVED: [&str; 4] = [
+            "MODULE_STATUS",
+            "STACK_CONTROL",
+            "LAUNCH_STATUS",
+            "LAUNCH_CONFIG",
+        ];
+        for (i, (key, name)) in channels.iter().enumerate() {
+            let problem = if name.is_empty() {
+                Some("a channel name must not be empty".to_string())
+            } else if name.len() > 63 {
+                Some(format!("`{name}` is longer than 63 bytes (LCM's limit)"))
+            } else if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
+                Some(format!(
+                    "`{name}` contains whitespace or control characters"
+                ))
+            } else if RESERVED.contains(name) {
+                Some(format!("`{name}` is reserved for the runtime"))
+            } else if channels[..i].iter().any(|(_, other)| other == name) {
+                Some(format!(
+                    "channel `{name}` is used twice; every channel must be distinct"
+                ))
+            } else {
+                None
+            };
+            if let Some(problem) = problem {
+                self.error(key.clone(), problem);
+            }
+        }
+    }
+
     /// Adds errors found elsewhere (e.g. in a file this one names).
     pub fn extend(&mut self, errors: impl IntoIterator<Item = ConfigError>) {
         self.errors.extend(errors);
@@ -459,6 +494,25 @@ mod tests {
         assert!(errs[0].message.contains("1.5"));
         assert_eq!((errs[1].line, errs[1].column), (Some(4), Some(30)));
         assert_eq!((errs[2].line, errs[2].column), (Some(4), Some(14)));
+    }
+
+    #[test]
+    fn channel_names_are_checked_and_distinct() {
+        let file = LoadedFile {
+            path: "a.ron".into(),
+            text: "(a: \"X\", b: \"X\")".into(),
+        };
+        let mut v = file.validator();
+        v.channel_names(&[
+            ("a", "X"),
+            ("b", "X"),
+            ("c", ""),
+            ("d", "MODULE_STATUS"),
+            ("e", "A B"),
+            ("f", "OK"),
+        ]);
+        let keys: Vec<String> = v.into_errors().into_iter().map(|e| e.key).collect();
+        assert_eq!(keys, ["b", "c", "d", "e"]);
     }
 
     #[test]

@@ -63,3 +63,35 @@ impl Clock for ManualClock {
         self.base + self.offset.get()
     }
 }
+
+/// CLOCK_MONOTONIC in µs: the system-wide clock every process of the stack stamps its
+/// diagnostics-only `host_utime` fields with, so latencies compare across processes of one
+/// host. 0 if the clock cannot be read.
+pub fn monotonic_utime() -> i64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer.
+    if unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) } != 0 {
+        return 0;
+    }
+    // time_t and c_long are narrower than i64 on 32-bit targets.
+    #[allow(clippy::unnecessary_cast, clippy::useless_conversion)]
+    let us = i64::from(ts.tv_sec) * 1_000_000 + i64::from(ts.tv_nsec) / 1_000;
+    us
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_utime_matches_instant_differences() {
+        let (a, t0) = (monotonic_utime(), Instant::now());
+        std::thread::sleep(Duration::from_millis(5));
+        let (b, dt) = (monotonic_utime(), t0.elapsed());
+        let diff = (b - a) - dt.as_micros() as i64;
+        assert!(a > 0 && diff.abs() < 1000, "{a} {b} {dt:?}");
+    }
+}

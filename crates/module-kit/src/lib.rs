@@ -21,7 +21,7 @@ pub mod process;
 mod runtime;
 pub mod timing;
 
-pub use clock::{Clock, ManualClock, MonotonicClock};
+pub use clock::{Clock, ManualClock, MonotonicClock, monotonic_utime};
 pub use context::{Context, Counters, DEFAULT_QUEUE_CAPACITY};
 pub use harness::{Collected, Harness};
 pub use module::{Meta, Module};

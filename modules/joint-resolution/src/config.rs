@@ -120,24 +120,6 @@ pub const DEFAULT_HISTORY: usize = 64;
 pub const MAX_HISTORY: usize = 4096;
 /// s: a staleness limit beyond an hour protects nothing; a larger value is a typo.
 const MAX_STATE_AGE_LIMIT: f64 = 3600.0;
-/// liblcm's limit on channel names.
-const MAX_CHANNEL_LEN: usize = 63;
-
-fn channel_problem(name: &str) -> Option<String> {
-    if name.is_empty() {
-        Some("a channel name must not be empty".into())
-    } else if name.len() > MAX_CHANNEL_LEN {
-        Some(format!(
-            "`{name}` is longer than {MAX_CHANNEL_LEN} characters"
-        ))
-    } else if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
-        Some(format!(
-            "`{name}` contains whitespace or control characters"
-        ))
-    } else {
-        None
-    }
-}
 
 /// Angle in the unit the file wrote it in (for messages).
 fn written(list: &Angles, j: usize) -> String {
@@ -225,17 +207,7 @@ impl JointResolutionConfig {
             arms.iter()
                 .map(|a| ("channels.arm_command", a.command_channel.as_str())),
         );
-        for (i, (key, name)) in all.iter().enumerate() {
-            if let Some(problem) = channel_problem(name) {
-                v.error(*key, problem);
-            } else if all[..i].iter().any(|(_, other)| other == name) {
-                // An output on an input would feed the module its own messages.
-                v.error(
-                    *key,
-                    format!("channel `{name}` is used twice; every channel must be distinct"),
-                );
-            }
-        }
+        v.channel_names(&all);
         if !v.is_ok() {
             return Err(v.into_errors().remove(0));
         }

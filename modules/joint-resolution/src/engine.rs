@@ -240,21 +240,6 @@ fn entry_is_finite(a: &EeArmState) -> bool {
         && a.jacobian.iter().all(|row| all_finite(row))
 }
 
-/// CLOCK_MONOTONIC in µs (`host_utime`, diagnostics only): the system-wide clock every
-/// process of the stack reads, so latencies compare across processes.
-pub fn monotonic_utime() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec through a valid pointer.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    ts.tv_sec * 1_000_000 + ts.tv_nsec / 1_000
-}
-
 /// The joint-resolution logic of one robot.
 #[derive(Debug, Clone)]
 pub struct Engine {

@@ -102,7 +102,7 @@ impl JointResolution {
 
     /// Publishes every arm command, then the status when `with_status`.
     fn publish(&mut self, ctx: &mut Context<Msg>, with_status: bool) -> anyhow::Result<()> {
-        let host_utime = engine::monotonic_utime();
+        let host_utime = module_kit::monotonic_utime();
         for c in self.engine.commands_mut() {
             c.host_utime = host_utime;
         }

@@ -46,25 +46,6 @@ pub struct Setup {
 /// s: a staleness limit beyond an hour protects nothing; a larger value is a typo.
 const MAX_STATUS_AGE_LIMIT: f64 = 3600.0;
 
-/// liblcm's limit on channel names.
-const MAX_CHANNEL_LEN: usize = 63;
-
-fn channel_problem(name: &str) -> Option<String> {
-    if name.is_empty() {
-        Some("a channel name must not be empty".into())
-    } else if name.len() > MAX_CHANNEL_LEN {
-        Some(format!(
-            "`{name}` is longer than {MAX_CHANNEL_LEN} characters"
-        ))
-    } else if name.chars().any(|c| c.is_control() || c.is_whitespace()) {
-        Some(format!(
-            "`{name}` contains whitespace or control characters"
-        ))
-    } else {
-        None
-    }
-}
-
 impl KinematicsConfig {
     /// Loads the scenario through `files` and validates this file's values.
     pub fn resolve(self, file: &LoadedFile, files: &mut FileSet) -> Result<Setup, ConfigError> {
@@ -118,18 +99,7 @@ impl KinematicsConfig {
                 .iter()
                 .map(|c| ("channels.arm_status", c.as_str())),
         );
-        for (i, (key, name)) in all.iter().enumerate() {
-            if let Some(problem) = channel_problem(name) {
-                v.error(*key, problem);
-            } else if all[..i].iter().any(|(_, other)| other == name) {
-                // One arm per status channel is how a status is matched to its arm, and the
-                // output must not feed an input.
-                v.error(
-                    *key,
-                    format!("channel `{name}` is used twice; every channel must be distinct"),
-                );
-            }
-        }
+        v.channel_names(&all);
         v.finish()?;
         Ok(Setup {
             scenario,

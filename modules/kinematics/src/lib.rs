@@ -34,6 +34,7 @@ use std::time::{Duration, Instant};
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use dualarm_math::kinematics::{DynChain, KinematicsError};
 use lcmtypes::dualarm::{ArmStatus, EeArmState, EeState};
+use module_kit::monotonic_utime;
 use module_kit::{Context, Meta, Module, NoArgs, RunMode};
 use nalgebra::DMatrix;
 
@@ -232,22 +233,6 @@ pub struct Kinematics {
     out: EeState,
     next_seq: i64,
     set: LockstepSet,
-}
-
-/// CLOCK_MONOTONIC in µs (EE_STATE `host_utime`, diagnostics only): the system-wide clock
-/// every process of the stack reads, so latencies can be compared across processes.
-fn monotonic_utime() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec through a valid pointer.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    // time_t and c_long are i64 on the 64-bit Linux the stack runs on.
-    ts.tv_sec * 1_000_000 + ts.tv_nsec / 1_000
 }
 
 impl Kinematics {

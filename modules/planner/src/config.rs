@@ -57,24 +57,11 @@ impl Setup {
     ) -> Result<Setup, ConfigError> {
         let mut v = file.validator();
         let c = &config.channels;
-        for (key, name) in [
-            ("channels.ee_state", &c.ee_state),
-            ("channels.command", &c.command),
-            ("channels.status", &c.status),
-        ] {
-            v.check(!name.trim().is_empty(), key, || {
-                "a channel name cannot be empty".into()
-            });
-        }
-        v.check(c.command != c.ee_state, "channels.command", || {
-            format!("`{}` is also the input channel", c.command)
-        });
-        v.check(c.status != c.ee_state, "channels.status", || {
-            format!("`{}` is also the input channel", c.status)
-        });
-        v.check(c.status != c.command, "channels.status", || {
-            format!("`{}` is also the command channel", c.status)
-        });
+        v.channel_names(&[
+            ("channels.ee_state", c.ee_state.as_str()),
+            ("channels.command", c.command.as_str()),
+            ("channels.status", c.status.as_str()),
+        ]);
         v.finish()?;
         let scenario = Scenario::load(files, file.resolve(&config.scenario))?;
         Ok(Setup {

@@ -37,6 +37,7 @@ pub mod tools;
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use dualarm_math::nfppc::{Planner, flags};
 use lcmtypes::dualarm::{EeState, EeVelocityCommand, PlannerStatus};
+use module_kit::monotonic_utime;
 use module_kit::{Context, Meta, Module, NoArgs};
 
 use crate::config::{Channels, PlannerConfig, Setup};
@@ -108,22 +109,6 @@ pub struct PlannerModule {
     positions: Vec<f64>,
     command: EeVelocityCommand,
     status: PlannerStatus,
-}
-
-/// CLOCK_MONOTONIC in µs, for the diagnostics-only `host_utime` fields (comparable across the
-/// processes of one host, so latencies can be measured).
-// time_t and c_long are narrower than i64 on 32-bit targets: the casts are not no-ops there.
-#[allow(clippy::unnecessary_cast)]
-fn host_utime() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime only writes the timespec we own.
-    if unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) } != 0 {
-        return 0;
-    }
-    ts.tv_sec as i64 * 1_000_000 + ts.tv_nsec as i64 / 1_000
 }
 
 /// Replaces every non-finite value by 0; true if there was one.
@@ -498,7 +483,7 @@ impl PlannerModule {
         }
         s.flags = bits as i32;
 
-        let now = host_utime();
+        let now = monotonic_utime();
         self.command.host_utime = now;
         self.status.host_utime = now;
         ctx.publish(&self.channels.command, &self.command)?;
@@ -512,7 +497,7 @@ impl PlannerModule {
         let status = PlannerStatus {
             utime: 0,
             seq: -1,
-            host_utime: host_utime(),
+            host_utime: monotonic_utime(),
             state: PlannerStatus::STATE_WAITING,
             run: self.next_run,
             dim: self.dim as i32,
@@ -540,12 +525,5 @@ mod tests {
         assert!(sanitize(&mut v));
         assert_eq!(v, [1.5, 0.0, -2.0, 0.0, 0.0]);
         assert!(!sanitize(&mut v));
-    }
-
-    #[test]
-    fn host_utime_is_monotonic_microseconds() {
-        let a = host_utime();
-        let b = host_utime();
-        assert!(a > 0 && b >= a);
     }
 }

@@ -214,23 +214,22 @@ impl SimArmConfig {
                 actuated: scenario.actuated[i].clone(),
             });
         }
-        let mut seen: BTreeMap<&str, String> = BTreeMap::new();
-        for arm in &arms {
-            for (what, ch) in [
-                ("status", &arm.status_channel),
-                ("command", &arm.command_channel),
-            ] {
-                let key = format!("channels.arms.{}.{what}", arm.name);
-                let reserved = [channels::MODULE_STATUS, channels::STACK_CONTROL];
-                if ch.trim().is_empty() {
-                    v.error(key, "must not be empty");
-                } else if reserved.contains(&ch.as_str()) {
-                    v.error(key, format!("`{ch}` is reserved for the runtime"));
-                } else if let Some(other) = seen.insert(ch, format!("{}.{what}", arm.name)) {
-                    v.error(key, format!("`{ch}` is also the channel of {other}"));
-                }
-            }
-        }
+        let keyed: Vec<(String, &str)> = arms
+            .iter()
+            .flat_map(|arm| {
+                [
+                    (
+                        format!("channels.arms.{}.status", arm.name),
+                        arm.status_channel.as_str(),
+                    ),
+                    (
+                        format!("channels.arms.{}.command", arm.name),
+                        arm.command_channel.as_str(),
+                    ),
+                ]
+            })
+            .collect();
+        v.channel_names(&keyed);
         v.finish()?;
         Ok(Setup {
             arms,

@@ -146,29 +146,13 @@ impl MonotonicMicros {
     fn new(now: Instant) -> Self {
         MonotonicMicros {
             origin: now,
-            origin_us: clock_monotonic_us(),
+            origin_us: module_kit::monotonic_utime(),
         }
     }
 
     fn us(&self, t: Instant) -> i64 {
         self.origin_us + t.saturating_duration_since(self.origin).as_micros() as i64
     }
-}
-
-fn clock_monotonic_us() -> i64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec into a valid, owned struct.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    if rc != 0 {
-        return 0;
-    }
-    // time_t and c_long are i64 on 64-bit Linux, narrower elsewhere.
-    #[allow(clippy::useless_conversion)]
-    let us = i64::from(ts.tv_sec) * 1_000_000 + i64::from(ts.tv_nsec) / 1_000;
-    us
 }
 
 /// The sim-arm module (see the crate documentation).

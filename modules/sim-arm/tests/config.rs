@@ -166,7 +166,7 @@ fn channels_can_be_renamed_per_arm() {
         ),
         (
             "channels: (arms: {\"right_arm\": (status: \"LEFT_ARM_STATUS\")}),",
-            "also the channel",
+            "used twice",
         ),
         (
             "channels: (arms: {\"left_arm\": (command: \"\")}),",
