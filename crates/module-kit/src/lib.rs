@@ -19,6 +19,7 @@ mod harness;
 mod module;
 pub mod process;
 mod runtime;
+pub mod signals;
 pub mod timing;
 
 pub use clock::{Clock, ManualClock, MonotonicClock, monotonic_utime};

@@ -1,6 +1,6 @@
 //! The process side: command line, config loading, signals, and the `ppoll()` loop.
 
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd, RawFd};
+use std::os::fd::{AsRawFd, RawFd};
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Instant;
@@ -10,7 +10,8 @@ use dualarm_config::{ConfigError, FileSet};
 use lcm::Lcm;
 
 use crate::runtime::{Outcome, Runtime, fault_before_start};
-use crate::{Error, Module, MonotonicClock, NoTools};
+use crate::signals::{SignalFd, signal_name};
+use crate::{Module, MonotonicClock, NoTools};
 
 /// The flags every module takes (architecture.md "Module contract").
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -149,7 +150,10 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
     }
     // Before liblcm starts its receive thread, so that thread inherits the blocked mask
     // and the signals reach only our signalfd.
-    let signals = match SignalFd::install() {
+    // SIGPIPE ignored: a dead launcher pipe must not kill a driver before its safe state.
+    // SAFETY: setting a signal disposition to SIG_IGN.
+    unsafe { libc::signal(libc::SIGPIPE, libc::SIG_IGN) };
+    let signals = match SignalFd::install(&[libc::SIGINT, libc::SIGTERM, libc::SIGHUP]) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("error: {e}");
@@ -184,68 +188,9 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
     rt.shutdown(outcome).code
 }
 
-/// SIGINT/SIGTERM/SIGHUP delivered through a file descriptor; SIGPIPE ignored (a dead
-/// launcher pipe must not kill a driver before it reaches its safe state).
-struct SignalFd {
-    fd: OwnedFd,
-}
-
-impl SignalFd {
-    fn install() -> Result<SignalFd, Error> {
-        // SAFETY: plain libc signal-mask calls on a zeroed sigset.
-        unsafe {
-            let mut set: libc::sigset_t = std::mem::zeroed();
-            libc::sigemptyset(&mut set);
-            for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
-                libc::sigaddset(&mut set, sig);
-            }
-            if libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut()) != 0 {
-                return Err(Error::Io {
-                    what: "blocking signals",
-                    source: std::io::Error::last_os_error(),
-                });
-            }
-            libc::signal(libc::SIGPIPE, libc::SIG_IGN);
-            let fd = libc::signalfd(-1, &set, libc::SFD_NONBLOCK | libc::SFD_CLOEXEC);
-            if fd < 0 {
-                return Err(Error::Io {
-                    what: "signalfd",
-                    source: std::io::Error::last_os_error(),
-                });
-            }
-            Ok(SignalFd {
-                fd: OwnedFd::from_raw_fd(fd),
-            })
-        }
-    }
-
-    fn read(&self) -> Option<i32> {
-        let mut info: libc::signalfd_siginfo = unsafe { std::mem::zeroed() };
-        let size = std::mem::size_of::<libc::signalfd_siginfo>();
-        // SAFETY: reading one siginfo into a correctly sized buffer.
-        let n = unsafe {
-            libc::read(
-                self.fd.as_raw_fd(),
-                &mut info as *mut _ as *mut libc::c_void,
-                size,
-            )
-        };
-        (n as usize == size).then_some(info.ssi_signo as i32)
-    }
-}
-
-fn signal_name(sig: i32) -> &'static str {
-    match sig {
-        libc::SIGINT => "SIGINT",
-        libc::SIGTERM => "SIGTERM",
-        libc::SIGHUP => "SIGHUP",
-        _ => "signal",
-    }
-}
-
 fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
     let lcm_fd = rt.ctx.lcm.fileno();
-    let sig_fd = signals.fd.as_raw_fd();
+    let sig_fd = signals.as_raw_fd();
     let mut pollfds: Vec<libc::pollfd> = Vec::with_capacity(8);
     let mut extra: Vec<RawFd> = Vec::with_capacity(8);
     loop {
@@ -286,7 +231,7 @@ fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
         if pollfds[1].revents & libc::POLLIN != 0
             && let Some(sig) = signals.read()
         {
-            return Outcome::Stop(signal_name(sig).to_string());
+            return Outcome::Stop(signal_name(sig));
         }
         for (i, fd) in extra.iter().enumerate() {
             if pollfds[2 + i].revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP) != 0
