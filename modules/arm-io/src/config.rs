@@ -514,39 +514,36 @@ impl ArmIoConfig {
                 initial_q: scenario.initial_q[robot_index].clone(),
             });
         }
-        let mut seen: BTreeMap<&str, String> = BTreeMap::new();
-        for (i, arm) in arms.iter().enumerate() {
-            let wiring = self.arms.iter().position(|w| w.name == arm.name);
-            let written = |what: &str| {
-                wiring.is_some_and(|w| {
-                    let a = &self.arms[w];
-                    match what {
-                        "status_channel" => a.status_channel.is_some(),
-                        _ => a.command_channel.is_some(),
+        // A default channel is not in the file: its errors are located at the arm's name.
+        let keyed: Vec<(String, &str)> = arms
+            .iter()
+            .flat_map(|arm| {
+                let w = self
+                    .arms
+                    .iter()
+                    .position(|w| w.name == arm.name)
+                    .unwrap_or(0);
+                let wiring = &self.arms[w];
+                let key = |what: &str, written: bool| {
+                    if written {
+                        format!("arms[{w}].{what}")
+                    } else {
+                        format!("arms[{w}].name")
                     }
-                })
-            };
-            for (what, ch) in [
-                ("status_channel", &arm.status_channel),
-                ("command_channel", &arm.command_channel),
-            ] {
-                // A default channel is not in the file: locate the error at the arm's name.
-                let w = wiring.unwrap_or(i);
-                let key = if written(what) {
-                    format!("arms[{w}].{what}")
-                } else {
-                    format!("arms[{w}].name")
                 };
-                let reserved = [channels::MODULE_STATUS, channels::STACK_CONTROL];
-                if ch.trim().is_empty() {
-                    v.error(key, "must not be empty");
-                } else if reserved.contains(&ch.as_str()) {
-                    v.error(key, format!("`{ch}` is reserved for the runtime"));
-                } else if let Some(other) = seen.insert(ch, format!("{} {what}", arm.name)) {
-                    v.error(key, format!("`{ch}` is also the {other}"));
-                }
-            }
-        }
+                [
+                    (
+                        key("status_channel", wiring.status_channel.is_some()),
+                        arm.status_channel.as_str(),
+                    ),
+                    (
+                        key("command_channel", wiring.command_channel.is_some()),
+                        arm.command_channel.as_str(),
+                    ),
+                ]
+            })
+            .collect();
+        v.channel_names(&keyed);
         v.finish()?;
         Ok(Setup {
             arms,

@@ -410,22 +410,9 @@ struct MonotonicMicros {
 
 impl MonotonicMicros {
     fn new(now: Instant) -> Self {
-        let mut ts = libc::timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: clock_gettime writes one timespec into a valid, owned struct.
-        let rc = unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-        // time_t and c_long are i64 on 64-bit Linux, narrower elsewhere.
-        #[allow(clippy::useless_conversion)]
-        let origin_us = if rc == 0 {
-            i64::from(ts.tv_sec) * 1_000_000 + i64::from(ts.tv_nsec) / 1_000
-        } else {
-            0
-        };
         MonotonicMicros {
             origin: now,
-            origin_us,
+            origin_us: module_kit::monotonic_utime(),
         }
     }
 

@@ -172,7 +172,7 @@ fn each_bad_value_is_located() {
             "bitrate: 500000,",
             "bitrate: 500000, command_channel: \"RIGHT_ARM_COMMAND\",",
             "arms[1].name",
-            "also the left_arm command_channel",
+            "used twice",
         ),
         (
             "braked_poll: ActualPosition,",
