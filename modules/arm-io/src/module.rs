@@ -698,6 +698,8 @@ impl ArmIo {
             paused: Duration::ZERO,
             held_since: None,
         };
+        // The ticks of the move count from now, not from before the start-ups.
+        self.restart_ticker(ctx, self.control_ticker);
         if self.mode == RunMode::Lockstep {
             // Simulated time: the whole move now (no status is published during it).
             while self.approaching() {
