@@ -422,3 +422,26 @@ fn every_cycle_sends_one_command_per_actuated_module_and_one_poll_per_braked_one
         assert_eq!(polls, 7 + 51 * 5, "start-up reads 7, each cycle polls 5");
     }
 }
+
+#[test]
+fn one_process_per_arm_when_the_config_lists_one() {
+    let text = std::fs::read_to_string(config_file()).unwrap();
+    let start = text
+        .find("        (\n            name: \"right_arm\"")
+        .unwrap();
+    let end = text.find("    ],\n    approach").unwrap();
+    let right = &text[start..end];
+    let mut r = Rig::try_new(module_kit::RunMode::Lockstep, |_| {}, &[(right, "")]).unwrap();
+    for k in 0..10 {
+        r.send(0, k, &v24(0.2, 0.2));
+        r.h.step();
+    }
+    assert_eq!(
+        r.h.module().seq(),
+        10,
+        "the left arm's commands alone step it"
+    );
+    assert_eq!(r.take(0).len(), 10);
+    assert!(r.take(1).is_empty(), "the right arm is another process's");
+    assert!(r.module_position(0, 2) > q0()[0][1] + 0.01);
+}
