@@ -445,3 +445,61 @@ fn one_process_per_arm_when_the_config_lists_one() {
     assert!(r.take(1).is_empty(), "the right arm is another process's");
     assert!(r.module_position(0, 2) > q0()[0][1] + 0.01);
 }
+
+#[test]
+fn bus_off_halts_both_arms_and_a_reset_waits_for_the_halts_to_go_out() {
+    let mut r = Rig::lockstep();
+    for k in 0..3 {
+        r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    }
+    r.h.module().sim_chain(0).unwrap().inject_bus_off();
+    r.answer(3, &v24(0.2, 0.2), &v24(0.2, 0.2));
+    let s = r.last(0);
+    assert!(
+        s.fault.contains("left_arm") && s.fault.contains("bus off"),
+        "{}",
+        s.fault
+    );
+    assert_eq!(r.h.state(), State::Faulted);
+    assert_eq!(
+        r.h.module().driver(0).pending_halts(),
+        8,
+        "kept for when the bus is back"
+    );
+    // The right arm's bus is fine: halted at once.
+    let right = r.h.module().sim_chain(1).unwrap();
+    assert!(
+        right
+            .modules()
+            .iter()
+            .all(|m| m.state().contains(StateWord::HALTED))
+    );
+    // No reset while the halts have not gone out.
+    r.h.control(StackControl::COMMAND_RESET, "", "test");
+    r.h.step();
+    assert_eq!(r.h.state(), State::Faulted);
+    let status = r.module_status.last().unwrap();
+    assert!(
+        status.last_error.contains("reset refused"),
+        "{}",
+        status.last_error
+    );
+    // restart-ms brings the bus back: the halts go out first, then the reset runs.
+    r.h.module().sim_chain(0).unwrap().restart_bus();
+    r.h.control(StackControl::COMMAND_RESET, "", "test");
+    r.h.step();
+    assert_eq!(r.h.state(), State::Running);
+    assert_eq!(r.h.module().driver(0).pending_halts(), 0);
+    r.h.terminate();
+    let log = r.candump();
+    let reqs = master_requests(&log, "can0");
+    let halt_all = reqs
+        .iter()
+        .position(|(_, q)| matches!(q, Request::HaltAll))
+        .expect("halted");
+    assert!(
+        matches!(reqs[halt_all + 8].1, Request::GetParam(_, ParamId::Serial)),
+        "after the 8 halts, the reset's start-up: {:?}",
+        &reqs[halt_all..halt_all + 9]
+    );
+}
