@@ -82,40 +82,73 @@ impl Drop for Guard {
     }
 }
 
+/// A `dualarm` child started by [`Running::spawn`]: in its own process group, output
+/// captured, killed (with its whole tree) when dropped before it exited.
+pub struct Running {
+    guard: Guard,
+    started: Instant,
+    out_path: PathBuf,
+    err_path: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Running {
+    /// Starts `dualarm <args>` and returns at once.
+    pub fn spawn(args: &[&str]) -> Running {
+        let started = Instant::now();
+        let dir = tempfile::tempdir().expect("temp dir");
+        let (out_path, err_path) = (dir.path().join("stdout"), dir.path().join("stderr"));
+        let child = {
+            use std::os::unix::process::CommandExt;
+            Command::new(binary("dualarm"))
+                .args(args)
+                .current_dir(dir.path())
+                .stdin(Stdio::null())
+                .stdout(std::fs::File::create(&out_path).expect("stdout file"))
+                .stderr(std::fs::File::create(&err_path).expect("stderr file"))
+                .process_group(0)
+                .spawn()
+                .expect("start dualarm")
+        };
+        Running {
+            guard: Guard(Some(child)),
+            started,
+            out_path,
+            err_path,
+            _dir: dir,
+        }
+    }
+
+    /// Whether it is still running.
+    pub fn running(&mut self) -> bool {
+        let child = self.guard.0.as_mut().expect("child");
+        child.try_wait().expect("wait").is_none()
+    }
+
+    /// Waits until it exits, or kills it at `deadline` (from its start).
+    pub fn wait(mut self, deadline: Duration) -> Finished {
+        let mut code = None;
+        while self.started.elapsed() < deadline {
+            let child = self.guard.0.as_mut().expect("child");
+            if let Some(status) = child.try_wait().expect("wait") {
+                code = Some(status.code().unwrap_or_else(|| {
+                    128 + std::os::unix::process::ExitStatusExt::signal(&status).unwrap_or(0)
+                }));
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        drop(self.guard);
+        Finished {
+            code,
+            stdout: std::fs::read_to_string(&self.out_path).unwrap_or_default(),
+            stderr: std::fs::read_to_string(&self.err_path).unwrap_or_default(),
+            elapsed: self.started.elapsed(),
+        }
+    }
+}
+
 /// Runs `dualarm <args>` in its own process group with a hard `deadline`; output captured.
 pub fn dualarm(args: &[&str], deadline: Duration) -> Finished {
-    let t0 = Instant::now();
-    let dir = tempfile::tempdir().expect("temp dir");
-    let (out_path, err_path) = (dir.path().join("stdout"), dir.path().join("stderr"));
-    let child = {
-        use std::os::unix::process::CommandExt;
-        Command::new(binary("dualarm"))
-            .args(args)
-            .current_dir(dir.path())
-            .stdin(Stdio::null())
-            .stdout(std::fs::File::create(&out_path).expect("stdout file"))
-            .stderr(std::fs::File::create(&err_path).expect("stderr file"))
-            .process_group(0)
-            .spawn()
-            .expect("start dualarm")
-    };
-    let mut guard = Guard(Some(child));
-    let mut code = None;
-    while t0.elapsed() < deadline {
-        let child = guard.0.as_mut().expect("child");
-        if let Some(status) = child.try_wait().expect("wait") {
-            code = Some(status.code().unwrap_or_else(|| {
-                128 + std::os::unix::process::ExitStatusExt::signal(&status).unwrap_or(0)
-            }));
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    drop(guard);
-    Finished {
-        code,
-        stdout: std::fs::read_to_string(&out_path).unwrap_or_default(),
-        stderr: std::fs::read_to_string(&err_path).unwrap_or_default(),
-        elapsed: t0.elapsed(),
-    }
+    Running::spawn(args).wait(deadline)
 }
