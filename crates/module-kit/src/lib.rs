@@ -11,11 +11,13 @@
 //! `ppoll()` loop over the LCM fd, the signal fd and any fd the module registers. The
 //! [`Harness`] drives the same runtime on `memq://` with a [`ManualClock`] and an injected
 //! shutdown, so module tests need no processes and no sleeps. [`timing`] has the
-//! fixed-rate [`Ticker`] (overrun counting) and the [`Watchdog`] (monotonic, safety only).
+//! fixed-rate [`Ticker`] (overrun counting) and the [`Watchdog`] (monotonic, safety only);
+//! [`latency`] measures status → command round trips (sim-arm, the benchmark relay).
 
 pub mod clock;
 mod context;
 mod harness;
+pub mod latency;
 mod module;
 pub mod process;
 mod runtime;

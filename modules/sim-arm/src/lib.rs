@@ -20,6 +20,12 @@
 //!   is CLOCK_MONOTONIC in µs. An arm whose last valid command is older than
 //!   `command_timeout` stands (FLAG_WATCHDOG, one watchdog trip per expiry).
 //!
+//! In both modes sim-arm measures, on its monotonic clock, the time from publishing status k to
+//! receiving each arm's first command answering k (module_kit::latency): MODULE_STATUS
+//! counters `rt_p50_us`, `rt_p99_us`, `rt_p999_us`, `rt_max_us`, `rt_samples`, `rt_lost`
+//! (statuses an arm's command did not answer within 1 s), refreshed every 100 seqs and at the
+//! stop, and `seq` (the latest status seq); `dualarm bench` reads them.
+//!
 //! In both modes an arm stands until its first valid command of the run
 //! (FLAG_WAITING_FIRST_COMMAND). Reset (STACK_CONTROL): fault cleared, initial joints, a new
 //! run. The seq goes on counting (a status after a reset always has a new seq, so no seq is
@@ -37,6 +43,7 @@ use std::time::{Duration, Instant};
 use anyhow::bail;
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use lcmtypes::dualarm::{ArmCommand, ArmStatus};
+use module_kit::latency::RoundTrips;
 use module_kit::{Context, Meta, Module, NoArgs, RunMode, Tick, TickerId, Watchdog, WatchdogState};
 
 use arm::{ArmModel, CommandError};
@@ -58,7 +65,15 @@ pub mod counters {
     pub const RESETS: &str = "resets";
     /// Safety zeros (joint-resolution had no usable state) applied at once in real time.
     pub const SAFE_ZEROS: &str = "safe_zeros";
+    /// Seq of the latest status (one per step: the benchmark's tick count).
+    pub const SEQ: &str = "seq";
+    // Round trips (status published → first command answering it received, per arm, on
+    // the monotonic clock): `rt_samples`, `rt_p50_us`, `rt_p99_us`, `rt_p999_us`,
+    // `rt_max_us`, `rt_lost`; see module_kit::latency.
 }
+
+/// The round-trip counters are refreshed every this many seqs (and at the stop).
+const ROUND_TRIP_REPORT_EVERY: i64 = 100;
 
 /// sim-arm's input.
 #[derive(Debug)]
@@ -195,6 +210,8 @@ pub struct SimArm {
     control_ticker: Option<TickerId>,
     /// Real time: when the previous step ended.
     last_step_at: Instant,
+    /// Status → command latency (diagnostics, monotonic clock).
+    round_trips: RoundTrips,
     stopped: bool,
 }
 
@@ -270,6 +287,11 @@ impl SimArm {
                 );
             }
             ctx.publish(&arm.model.setup().status_channel, &arm.status)?;
+        }
+        self.round_trips.published(self.seq, now);
+        ctx.set_counter(counters::SEQ, self.seq);
+        if self.seq % ROUND_TRIP_REPORT_EVERY == 0 {
+            self.round_trips.report(ctx);
         }
         Ok(())
     }
@@ -477,6 +499,7 @@ impl Module for SimArm {
             ),
         };
         let now = ctx.now();
+        let arm_count = setup.arms.len();
         let arms = setup
             .arms
             .into_iter()
@@ -499,6 +522,7 @@ impl Module for SimArm {
             standing_ticker,
             control_ticker,
             last_step_at: now,
+            round_trips: RoundTrips::new(arm_count),
             stopped: false,
         })
     }
@@ -540,6 +564,7 @@ impl Module for SimArm {
             tracing::debug!(arm_seq = command.arm_seq, "injected: command dropped");
             return Ok(());
         }
+        self.round_trips.answered(i, command.arm_seq, meta.received);
         let arm = &mut self.arms[i];
         if let Err(e) = arm
             .model
@@ -658,6 +683,8 @@ impl Module for SimArm {
             self.seq += 1;
             self.utime = self.clock.us(ctx.now());
         }
-        self.publish_all(ctx, 0)
+        self.publish_all(ctx, 0)?;
+        self.round_trips.report(ctx);
+        Ok(())
     }
 }
