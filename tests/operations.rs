@@ -511,3 +511,117 @@ fn hold_and_resume_keep_the_run_and_its_bounds() {
         finished.elapsed.as_secs_f64()
     );
 }
+
+/// launch/exp1.ron with absolute config paths and, when given, `lcm_routes` putting each
+/// link of the pipeline on a URL of its own.
+fn exp1_with_routes(dir: &Path, routes: Option<[&str; 5]>) -> std::path::PathBuf {
+    let root = repo_root();
+    let mut text = std::fs::read_to_string(root.join("launch/exp1.ron"))
+        .unwrap()
+        .replace("\"../config/", &format!("\"{}/config/", root.display()));
+    if let Some([arms, ee_state, ee_command, commands, statuses]) = routes {
+        let map = format!(
+            "lcm_routes: {{\"LEFT_ARM_STATUS\": \"{arms}\", \"RIGHT_ARM_STATUS\": \"{arms}\", \
+             \"EE_STATE\": \"{ee_state}\", \"EE_VELOCITY_COMMAND\": \"{ee_command}\", \
+             \"LEFT_ARM_COMMAND\": \"{commands}\", \"RIGHT_ARM_COMMAND\": \"{commands}\", \
+             \"PLANNER_STATUS\": \"{statuses}\", \"RESOLUTION_STATUS\": \"{statuses}\"}},\n    mode:"
+        );
+        text = text.replacen("mode:", &map, 1);
+    }
+    let path = dir.join(if routes.is_some() {
+        "routed.ron"
+    } else {
+        "plain.ron"
+    });
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn record_lockstep(launch: &Path, dir: &Path, url: &str) -> (RunLog, Finished) {
+    let log = dir.join(format!(
+        "{}.lcmlog",
+        launch.file_stem().unwrap().to_str().unwrap()
+    ));
+    let finished = dualarm(
+        &[
+            "launch",
+            launch.to_str().unwrap(),
+            "--lcm-url",
+            url,
+            "--record",
+            log.to_str().unwrap(),
+            "--quiet",
+            "--log-dir",
+            dir.to_str().unwrap(),
+        ],
+        Duration::from_secs(180),
+    );
+    assert_eq!(
+        finished.code,
+        Some(0),
+        "{}\n{}",
+        launch.display(),
+        finished.output()
+    );
+    (RunLog::read(&log).unwrap(), finished)
+}
+
+#[test]
+fn per_link_routes_change_the_transport_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let urls: Vec<String> = (0..6).map(|_| unique_lcm_url()).collect();
+    let plain = exp1_with_routes(dir.path(), None);
+    let routed = exp1_with_routes(
+        dir.path(),
+        Some([&urls[1], &urls[2], &urls[3], &urls[4], &urls[5]]),
+    );
+    let (a, _) = record_lockstep(&plain, dir.path(), &urls[0]);
+    let (b, finished) = record_lockstep(&routed, dir.path(), &urls[0]);
+    assert!(
+        finished
+            .output()
+            .contains("lcm_routes: 8 channels on 5 URLs"),
+        "{}",
+        finished.output()
+    );
+    // The launcher heard the goal (PLANNER_STATUS on its own URL) and the recorder every link.
+    assert!(
+        finished.output().contains("goal reached"),
+        "{}",
+        finished.output()
+    );
+    assert!(b.ee_command.len() > 5000 && b.resolution.len() > 5000 && b.planner.len() > 5000);
+    assert_eq!(b.decode_errors, 0);
+    // The same control: arm positions and commanded velocities seq by seq.
+    for arm in ["left_arm", "right_arm"] {
+        // The first message of each seq (the stop at the end re-publishes, with zeros).
+        let by_seq = |run: &RunLog| -> BTreeMap<i64, Vec<f64>> {
+            let mut m = BTreeMap::new();
+            for s in &run.arm_status[arm] {
+                m.entry(s.seq).or_insert_with(|| s.position.clone());
+            }
+            m
+        };
+        let (pa, pb) = (by_seq(&a), by_seq(&b));
+        let common: Vec<&i64> = pa.keys().filter(|s| pb.contains_key(s)).collect();
+        assert!(common.len() > 5000, "{arm}: {} common seqs", common.len());
+        for seq in common {
+            assert_eq!(pa[seq], pb[seq], "{arm} position at seq {seq}");
+        }
+        let commands = |run: &RunLog| -> BTreeMap<i64, Vec<f64>> {
+            let mut m = BTreeMap::new();
+            for c in &run.arm_command[arm] {
+                m.entry(c.arm_seq).or_insert_with(|| c.velocity.clone());
+            }
+            m
+        };
+        let (ca, cb) = (commands(&a), commands(&b));
+        for (seq, v) in &ca {
+            if let Some(w) = cb.get(seq) {
+                assert_eq!(v, w, "{arm} command answering seq {seq}");
+            }
+        }
+    }
+    let scenario = b.scenario().unwrap();
+    assert!(checks::formation(&b, &scenario).violation.is_none());
+}

@@ -15,6 +15,19 @@ use crate::gaps::{GapTracker, peek_seq};
 pub const MONITOR_CHANNELS: &str =
     "(MODULE_STATUS|PLANNER_STATUS|EE_STATE|STACK_CONTROL|.*_STATUS)";
 
+/// Whether `channel` is one of [`MONITOR_CHANNELS`] (the launcher listens on a routed URL
+/// only if it carries one).
+pub fn monitored(channel: &str) -> bool {
+    [
+        channels::MODULE_STATUS,
+        channels::PLANNER_STATUS,
+        channels::EE_STATE,
+        channels::STACK_CONTROL,
+    ]
+    .contains(&channel)
+        || channel.ends_with("_STATUS")
+}
+
 /// The latest status of one module.
 #[derive(Debug, Clone)]
 pub struct ModuleSeen {

@@ -15,6 +15,7 @@ use anyhow::{Context as _, anyhow};
 use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use lcm::{EventLog, Lcm, Message};
 use lcmtypes::dualarm::*;
+use module_kit::bus::Routes;
 use module_kit::channels;
 
 use crate::gaps::{GapTracker, peek_seq};
@@ -174,16 +175,22 @@ const MAX_DRAIN: Duration = Duration::from_secs(2);
 const QUIET: Duration = Duration::from_millis(30);
 
 impl Recorder {
-    /// Opens `path`, subscribes to every channel on `url` (with a large receive buffer) and
-    /// returns once the subscription is in place.
-    pub fn start(url: &str, path: &Path) -> anyhow::Result<Recorder> {
+    /// Opens `path`, subscribes to every channel on `url` and on every URL of `routes`
+    /// (each with a large receive buffer) and returns once the subscriptions are in place.
+    pub fn start(url: &str, routes: &Routes, path: &Path) -> anyhow::Result<Recorder> {
+        let routed: Vec<String> = routes
+            .urls()
+            .into_iter()
+            .filter(|u| *u != url)
+            .map(with_receive_buffer)
+            .collect();
         let url = with_receive_buffer(url);
         let path = path.to_path_buf();
         let (ready_tx, ready_rx) = crossbeam_channel::bounded::<anyhow::Result<()>>(1);
         let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
         let join = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record(&url, &path, &ready_tx, &stop_rx))
+            .spawn(move || record(&url, &routed, &path, &ready_tx, &stop_rx))
             .context("starting the recorder thread")?;
         match ready_rx.recv_timeout(Duration::from_secs(10)) {
             Ok(Ok(())) => Ok(Recorder {
@@ -207,8 +214,24 @@ impl Recorder {
     }
 }
 
+/// Waits until one of `fds` is readable or `timeout` passes.
+fn wait_readable(fds: &[i32], timeout: Duration) {
+    let mut pollfds: Vec<libc::pollfd> = fds
+        .iter()
+        .map(|&fd| libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+    let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
+    // SAFETY: a valid array of pollfds.len() pollfds; an EINTR is a short wait.
+    unsafe { libc::poll(pollfds.as_mut_ptr(), pollfds.len() as libc::nfds_t, ms) };
+}
+
 fn record(
     url: &str,
+    routed: &[String],
     path: &Path,
     ready: &Sender<anyhow::Result<()>>,
     stop: &Receiver<()>,
@@ -226,22 +249,30 @@ fn record(
             ..Default::default()
         }));
         let log = Rc::new(RefCell::new(log));
-        let (r, l) = (report.clone(), log.clone());
-        let sub = lcm.subscribe_raw(".*", move |m| {
-            let mut report = r.borrow_mut();
-            if let Err(e) = l.borrow_mut().write(m.recv_utime, m.channel, m.data) {
-                report.write_errors += 1;
-                if report.first_write_error.is_none() {
-                    report.first_write_error = Some(e.to_string());
+        let mut instances = vec![lcm];
+        for u in routed {
+            instances.push(Lcm::new(Some(u)).with_context(|| format!("recorder LCM on {u}"))?);
+        }
+        let mut subs = Vec::new();
+        for lcm in &instances {
+            let (r, l) = (report.clone(), log.clone());
+            let sub = lcm.subscribe_raw(".*", move |m| {
+                let mut report = r.borrow_mut();
+                if let Err(e) = l.borrow_mut().write(m.recv_utime, m.channel, m.data) {
+                    report.write_errors += 1;
+                    if report.first_write_error.is_none() {
+                        report.first_write_error = Some(e.to_string());
+                    }
                 }
-            }
-            report.observe(m.channel, m.data);
-        })?;
-        // Unlimited: a slow disk must delay the log, not drop messages.
-        sub.set_queue_capacity(0)?;
-        Ok((lcm, sub, report, log))
+                report.observe(m.channel, m.data);
+            })?;
+            // Unlimited: a slow disk must delay the log, not drop messages.
+            sub.set_queue_capacity(0)?;
+            subs.push(sub);
+        }
+        Ok((instances, subs, report, log))
     };
-    let (lcm, sub, report, log) = match setup() {
+    let (instances, subs, report, log) = match setup() {
         Ok(s) => {
             let _ = ready.send(Ok(()));
             s
@@ -253,12 +284,26 @@ fn record(
     };
     let started = Instant::now();
     // Until asked to stop, or until the launcher side is gone (the sender dropped).
+    let fds: Vec<i32> = instances.iter().map(|l| l.fileno()).collect();
+    let drain_all = || -> anyhow::Result<usize> {
+        let mut n = 0;
+        for l in &instances {
+            n += l.drain()?;
+        }
+        Ok(n)
+    };
     while matches!(stop.try_recv(), Err(TryRecvError::Empty)) {
-        lcm.handle_timeout(Duration::from_millis(50))?;
+        wait_readable(&fds, Duration::from_millis(50));
+        drain_all()?;
     }
     let drain_end = Instant::now() + MAX_DRAIN;
-    while Instant::now() < drain_end && lcm.handle_timeout(QUIET)? {}
-    drop(sub);
+    while Instant::now() < drain_end {
+        wait_readable(&fds, QUIET);
+        if drain_all()? == 0 {
+            break;
+        }
+    }
+    drop(subs);
     log.borrow_mut().flush()?;
     let mut out = report.borrow().clone();
     out.duration = started.elapsed();

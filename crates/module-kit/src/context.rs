@@ -8,6 +8,8 @@ use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use lcm::{Lcm, Message, RawMessage, Subscription};
+
+use crate::bus::Bus;
 use lcmtypes::dualarm::StackControl;
 
 use crate::clock::Clock;
@@ -40,7 +42,7 @@ pub struct Counters {
 pub struct Context<Msg> {
     pub(crate) name: String,
     pub(crate) mode: RunMode,
-    pub(crate) lcm: Rc<Lcm>,
+    pub(crate) bus: Bus,
     pub(crate) clock: Rc<dyn Clock>,
     pub(crate) inbox: Inbox<Msg>,
     pub(crate) subscriptions: Vec<Subscription>,
@@ -59,11 +61,11 @@ pub struct Context<Msg> {
 }
 
 impl<Msg: 'static> Context<Msg> {
-    pub(crate) fn new(name: String, mode: RunMode, lcm: Rc<Lcm>, clock: Rc<dyn Clock>) -> Self {
+    pub(crate) fn new(name: String, mode: RunMode, bus: Bus, clock: Rc<dyn Clock>) -> Self {
         Context {
             name,
             mode,
-            lcm,
+            bus,
             clock,
             inbox: Rc::new(RefCell::new(VecDeque::new())),
             subscriptions: Vec::new(),
@@ -97,9 +99,10 @@ impl<Msg: 'static> Context<Msg> {
         self.clock.now()
     }
 
-    /// The LCM instance (publish through [`Context::publish`] so messages are counted).
+    /// The default LCM instance (publish through [`Context::publish`] so messages are
+    /// counted and routed).
     pub fn lcm(&self) -> &Lcm {
-        &self.lcm
+        self.bus.default_instance()
     }
 
     /// Queue capacity for subscriptions made after this call.
@@ -114,53 +117,63 @@ impl<Msg: 'static> Context<Msg> {
         T: Message + 'static,
         F: Fn(T) -> Msg + 'static,
     {
-        let inbox = self.inbox.clone();
-        let clock = self.clock.clone();
-        let sub = self.lcm.subscribe(channel, move |ch: &str, msg: T| {
-            let meta = Meta {
-                channel: ch.to_string(),
-                received: clock.now(),
-            };
-            inbox
-                .borrow_mut()
-                .push_back(Incoming::Module(map(msg), meta));
-        })?;
-        sub.set_queue_capacity(self.queue_capacity)?;
-        self.subscriptions.push(sub);
+        let map = Rc::new(map);
+        for lcm in self.bus.for_subscription(channel)? {
+            let inbox = self.inbox.clone();
+            let clock = self.clock.clone();
+            let map = map.clone();
+            let sub = lcm.subscribe(channel, move |ch: &str, msg: T| {
+                let meta = Meta {
+                    channel: ch.to_string(),
+                    received: clock.now(),
+                };
+                inbox
+                    .borrow_mut()
+                    .push_back(Incoming::Module(map(msg), meta));
+            })?;
+            sub.set_queue_capacity(self.queue_capacity)?;
+            self.subscriptions.push(sub);
+        }
         Ok(())
     }
 
     /// Subscribes raw bytes; `map` may drop a message by returning `None`.
-    pub fn subscribe_raw<F>(&mut self, channel: &str, mut map: F) -> Result<(), Error>
+    pub fn subscribe_raw<F>(&mut self, channel: &str, map: F) -> Result<(), Error>
     where
         F: FnMut(&RawMessage<'_>) -> Option<Msg> + 'static,
     {
-        let inbox = self.inbox.clone();
-        let clock = self.clock.clone();
-        let sub = self.lcm.subscribe_raw(channel, move |m| {
-            if let Some(msg) = map(m) {
-                let meta = Meta {
-                    channel: m.channel.to_string(),
-                    received: clock.now(),
-                };
-                inbox.borrow_mut().push_back(Incoming::Module(msg, meta));
-            }
-        })?;
-        sub.set_queue_capacity(self.queue_capacity)?;
-        self.subscriptions.push(sub);
+        let map = Rc::new(RefCell::new(map));
+        for lcm in self.bus.for_subscription(channel)? {
+            let inbox = self.inbox.clone();
+            let clock = self.clock.clone();
+            let map = map.clone();
+            let sub = lcm.subscribe_raw(channel, move |m| {
+                // Not re-entered: liblcm dispatches one message at a time on this thread.
+                let msg = (map.borrow_mut())(m);
+                if let Some(msg) = msg {
+                    let meta = Meta {
+                        channel: m.channel.to_string(),
+                        received: clock.now(),
+                    };
+                    inbox.borrow_mut().push_back(Incoming::Module(msg, meta));
+                }
+            })?;
+            sub.set_queue_capacity(self.queue_capacity)?;
+            self.subscriptions.push(sub);
+        }
         Ok(())
     }
 
     /// Publishes and counts a typed message.
     pub fn publish<T: Message>(&mut self, channel: &str, msg: &T) -> Result<(), Error> {
-        self.lcm.publish(channel, msg)?;
+        self.bus.for_channel(channel)?.publish(channel, msg)?;
         self.counters.messages_out += 1;
         Ok(())
     }
 
     /// Publishes and counts raw bytes.
     pub fn publish_raw(&mut self, channel: &str, data: &[u8]) -> Result<(), Error> {
-        self.lcm.publish_raw(channel, data)?;
+        self.bus.for_channel(channel)?.publish_raw(channel, data)?;
         self.counters.messages_out += 1;
         Ok(())
     }

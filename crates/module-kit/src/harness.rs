@@ -81,7 +81,7 @@ impl<M: Module> Harness<M> {
             setup,
             name.to_string(),
             mode,
-            lcm.clone(),
+            crate::bus::Bus::single(lcm.clone()),
             Rc::new(clock.clone()),
         ) {
             Ok(rt) => rt,

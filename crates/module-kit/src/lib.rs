@@ -12,8 +12,10 @@
 //! [`Harness`] drives the same runtime on `memq://` with a [`ManualClock`] and an injected
 //! shutdown, so module tests need no processes and no sleeps. [`timing`] has the
 //! fixed-rate [`Ticker`] (overrun counting) and the [`Watchdog`] (monotonic, safety only);
-//! [`latency`] measures status → command round trips (sim-arm, the benchmark relay).
+//! [`bus`] routes chosen channels to LCM URLs of their own (`DUALARM_LCM_ROUTES`) so a
+//! message wakes only the processes that listen to it; [`latency`] measures status → command round trips (sim-arm, the benchmark relay).
 
+pub mod bus;
 pub mod clock;
 mod context;
 mod harness;

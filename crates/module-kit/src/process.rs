@@ -9,6 +9,7 @@ use clap::{CommandFactory, FromArgMatches, Parser};
 use dualarm_config::{ConfigError, FileSet};
 use lcm::Lcm;
 
+use crate::bus::{Bus, Routes};
 use crate::runtime::{Outcome, Runtime, fault_before_start};
 use crate::{Error, Module, MonotonicClock, NoTools};
 
@@ -165,18 +166,35 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
             return 1;
         }
     };
+    let routes = match Routes::from_env() {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::error!("{e}");
+            return 2;
+        }
+    };
+    let bus = Bus::new(lcm.clone(), &routes);
     let mut rt = match Runtime::<M>::create(
         setup,
         name.clone(),
         common.mode,
-        lcm.clone(),
+        bus,
         Rc::new(MonotonicClock),
     ) {
         Ok(rt) => rt,
         Err(Outcome::Fault(e)) => return fault_before_start(&lcm, &name, &e).code,
         Err(Outcome::Stop(_)) => return 0,
     };
-    tracing::info!(lcm_url = lcm.url(), mode = common.mode.as_str(), "started");
+    if routes.is_empty() {
+        tracing::info!(lcm_url = lcm.url(), mode = common.mode.as_str(), "started");
+    } else {
+        tracing::info!(
+            lcm_url = lcm.url(),
+            routes = %routes.to_env(),
+            mode = common.mode.as_str(),
+            "started"
+        );
+    }
     if let Err(outcome) = rt.start() {
         return rt.shutdown(outcome).code;
     }
@@ -244,8 +262,8 @@ fn signal_name(sig: i32) -> &'static str {
 }
 
 fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
-    let lcm_fd = rt.ctx.lcm.fileno();
     let sig_fd = signals.fd.as_raw_fd();
+    let mut lcm_fds: Vec<RawFd> = Vec::with_capacity(8);
     let mut pollfds: Vec<libc::pollfd> = Vec::with_capacity(8);
     let mut extra: Vec<RawFd> = Vec::with_capacity(8);
     loop {
@@ -254,8 +272,16 @@ fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
         }
         extra.clear();
         extra.extend_from_slice(&rt.ctx.fds);
+        // A subscription may open an instance of the routes at any time.
+        lcm_fds.clear();
+        rt.ctx.bus.extend_fds(&mut lcm_fds);
+        // pollfds: the signal fd, the LCM fds, then the module's own.
+        let first_extra = 1 + lcm_fds.len();
         pollfds.clear();
-        for fd in [lcm_fd, sig_fd].iter().chain(extra.iter()) {
+        for fd in std::iter::once(&sig_fd)
+            .chain(lcm_fds.iter())
+            .chain(extra.iter())
+        {
             pollfds.push(libc::pollfd {
                 fd: *fd,
                 events: libc::POLLIN,
@@ -283,13 +309,14 @@ fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
             }
             return Outcome::Fault(anyhow::anyhow!("ppoll: {err}"));
         }
-        if pollfds[1].revents & libc::POLLIN != 0
+        if pollfds[0].revents & libc::POLLIN != 0
             && let Some(sig) = signals.read()
         {
             return Outcome::Stop(signal_name(sig).to_string());
         }
         for (i, fd) in extra.iter().enumerate() {
-            if pollfds[2 + i].revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP) != 0
+            if pollfds[first_extra + i].revents & (libc::POLLIN | libc::POLLERR | libc::POLLHUP)
+                != 0
                 && let Err(e) = rt.module.on_fd(&mut rt.ctx, *fd)
             {
                 return Outcome::Fault(e);

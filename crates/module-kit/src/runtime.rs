@@ -6,6 +6,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use lcm::Lcm;
 use lcmtypes::dualarm::{ModuleStatus, StackControl};
 
+use crate::bus::Bus;
 use crate::clock::Clock;
 use crate::context::{Context, Incoming};
 use crate::timing::{Tick, TickerId};
@@ -110,14 +111,16 @@ impl<M: Module> Runtime<M> {
         setup: M::Setup,
         name: String,
         mode: RunMode,
-        lcm: Rc<Lcm>,
+        bus: Bus,
         clock: Rc<dyn Clock>,
     ) -> Result<Self, Outcome> {
-        publish_starting(&lcm, &name).map_err(|e| Outcome::Fault(e.into()))?;
-        let mut ctx = Context::new(name, mode, lcm, clock);
+        publish_starting(bus.default_instance(), &name).map_err(|e| Outcome::Fault(e.into()))?;
+        let mut ctx = Context::new(name, mode, bus, clock);
         let inbox = ctx.inbox.clone();
         let sub = ctx
-            .lcm
+            .bus
+            .for_subscription(channels::STACK_CONTROL)
+            .map_err(|e| Outcome::Fault(e.into()))?[0]
             .subscribe(channels::STACK_CONTROL, move |_: &str, c: StackControl| {
                 inbox.borrow_mut().push_back(Incoming::Control(c))
             })
@@ -162,7 +165,7 @@ impl<M: Module> Runtime<M> {
     }
 
     fn service_inner(&mut self) -> anyhow::Result<(Option<String>, usize)> {
-        let mut handled = self.ctx.lcm.drain_at_most(MAX_DRAIN)?;
+        let mut handled = self.ctx.bus.drain_at_most(MAX_DRAIN)?;
         loop {
             let next = self.ctx.inbox.borrow_mut().pop_front();
             let Some(item) = next else { break };
@@ -265,7 +268,7 @@ impl<M: Module> Runtime<M> {
             uptime: now.saturating_duration_since(self.started).as_secs_f64(),
             messages_in: c.messages_in,
             messages_out: c.messages_out,
-            decode_errors: self.ctx.lcm.decode_errors() as i64,
+            decode_errors: self.ctx.bus.decode_errors() as i64,
             bad_inputs: c.bad_inputs,
             overruns: c.overruns,
             watchdog_trips: c.watchdog_trips,
@@ -278,7 +281,10 @@ impl<M: Module> Runtime<M> {
 
     pub(crate) fn publish_status(&mut self) -> Result<(), Error> {
         let msg = self.status_message();
-        self.ctx.lcm.publish(channels::MODULE_STATUS, &msg)?;
+        self.ctx
+            .bus
+            .for_channel(channels::MODULE_STATUS)?
+            .publish(channels::MODULE_STATUS, &msg)?;
         self.published = Some((self.state(), self.ctx.held, self.ctx.last_error.clone()));
         self.ctx.status_dirty = false;
         self.next_status = self.ctx.now() + STATUS_PERIOD;

@@ -7,7 +7,16 @@ use std::time::Duration;
 
 use dualarm_config::{ConfigError, LoadedFile, Validator};
 use module_kit::RunMode;
+use module_kit::bus::Routes;
 use serde::Deserialize;
+
+/// The control plane: never routed away from the launch URL.
+const CONTROL_CHANNELS: [&str; 4] = [
+    module_kit::channels::MODULE_STATUS,
+    module_kit::channels::STACK_CONTROL,
+    module_kit::channels::LAUNCH_STATUS,
+    module_kit::channels::LAUNCH_CONFIG,
+];
 
 use crate::paths::{absolute, normalize};
 
@@ -22,6 +31,10 @@ pub struct LaunchFile {
     /// `--mode` overrides it; children get `--mode` and `DUALARM_MODE`.
     #[serde(default)]
     pub mode: Option<Mode>,
+    /// Channel → LCM URL: these channels travel on their own URL (module_kit::bus); children
+    /// get `DUALARM_LCM_ROUTES`. Empty: `$DUALARM_LCM_ROUTES`, else everything on `lcm_url`.
+    #[serde(default)]
+    pub lcm_routes: BTreeMap<String, String>,
     #[serde(default)]
     pub defaults: Defaults,
     pub processes: Vec<ProcessEntry>,
@@ -173,6 +186,8 @@ pub struct Launch {
     pub name: String,
     /// From the file, if it sets one (the command line and the environment come after).
     pub lcm_url: Option<String>,
+    /// From the file, if it routes channels (else the environment's).
+    pub lcm_routes: Option<Routes>,
     pub mode: Option<RunMode>,
     pub processes: Vec<Process>,
     /// Topological order, stable with respect to the file order.
@@ -274,6 +289,28 @@ fn validate(
             "must not be empty".into()
         });
     }
+    let lcm_routes = match Routes::new(file.lcm_routes.clone()) {
+        Ok(r) if r.is_empty() => None,
+        Ok(r) => {
+            for (channel, _) in r.pairs() {
+                v.check(
+                    !CONTROL_CHANNELS.contains(&channel.as_str()),
+                    format!("lcm_routes.{channel}"),
+                    || {
+                        format!(
+                            "`{channel}` stays on lcm_url: the operator commands and `dualarm \
+                             status` listen there"
+                        )
+                    },
+                );
+            }
+            Some(r)
+        }
+        Err(e) => {
+            v.error("lcm_routes", e);
+            None
+        }
+    };
     let d = &file.defaults;
     let default_ready = positive_seconds(
         &mut v,
@@ -468,6 +505,7 @@ fn validate(
         text: loaded.text.clone(),
         name: file.name,
         lcm_url: file.lcm_url,
+        lcm_routes,
         mode: file.mode.map(RunMode::from),
         processes,
         start_order,
@@ -539,6 +577,52 @@ mod tests {
 
     fn entry(name: &str, after: &str) -> String {
         format!("(name: \"{name}\", binary: \"mod\", config: \"c.ron\", after: [{after}]),\n")
+    }
+
+    #[test]
+    fn lcm_routes_are_read_and_the_control_plane_is_never_routed() {
+        let text = format!(
+            "(name: \"t\", lcm_routes: {{\"EE_STATE\": \"udpm://239.255.76.67:7701?ttl=0\"}}, \
+             processes: [\n{}])",
+            entry("a", "")
+        );
+        let (dir, path) = setup(&text);
+        let l = load(&path, &search_in(dir.path())).unwrap();
+        let routes = l.lcm_routes.expect("routes");
+        assert_eq!(
+            routes.url_for("EE_STATE"),
+            Some("udpm://239.255.76.67:7701?ttl=0")
+        );
+        let text = format!(
+            "(name: \"t\", lcm_routes: {{\"MODULE_STATUS\": \"udpm://239.255.76.67:7701\"}}, \
+             processes: [\n{}])",
+            entry("a", "")
+        );
+        let (dir, path) = setup(&text);
+        let errors = load(&path, &search_in(dir.path())).unwrap_err();
+        assert!(
+            errors[0].to_string().contains("lcm_routes.MODULE_STATUS"),
+            "{}",
+            errors[0]
+        );
+        let text = format!(
+            "(name: \"t\", lcm_routes: {{\".*\": \"udpm://239.255.76.67:7701\"}}, processes: [\n{}])",
+            entry("a", "")
+        );
+        let (dir, path) = setup(&text);
+        let errors = load(&path, &search_in(dir.path())).unwrap_err();
+        assert!(
+            errors[0].to_string().contains("one channel name"),
+            "{}",
+            errors[0]
+        );
+        let (dir, path) = setup(&format!("(name: \"t\", processes: [\n{}])", entry("a", "")));
+        assert!(
+            load(&path, &search_in(dir.path()))
+                .unwrap()
+                .lcm_routes
+                .is_none()
+        );
     }
 
     #[test]

@@ -17,6 +17,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
 use module_kit::RunMode;
+use module_kit::bus::Routes;
 
 use crate::console::Console;
 use crate::exit_codes;
@@ -86,9 +87,17 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
             return Ok(exit_codes::INVALID);
         }
     };
+    let routes = match launch.lcm_routes.clone().map_or_else(Routes::from_env, Ok) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return Ok(exit_codes::INVALID);
+        }
+    };
     let env = RunEnv {
         lcm_url: lcm_url(opts, &launch),
         mode: mode(opts, &launch),
+        routes,
     };
     if opts.check {
         return check_only(&launch, &env);
@@ -128,6 +137,13 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         env.mode.as_str(),
         run_dir.display()
     ));
+    if !env.routes.is_empty() {
+        console.line(&format!(
+            "[dualarm] lcm_routes: {} channels on {} URLs of their own",
+            env.routes.pairs().len(),
+            env.routes.urls().len()
+        ));
+    }
     let speed_limits = speed_limits(&files);
     if speed_limits.is_none() {
         tracing::debug!("no robot description among the config files: joint speeds without limits");

@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use crossbeam_channel::Sender;
 use module_kit::RunMode;
+use module_kit::bus::{ROUTES_ENV, Routes};
 
 use crate::console::Console;
 use crate::launch::file::Process;
@@ -22,6 +23,8 @@ use crate::launch::file::Process;
 pub struct RunEnv {
     pub lcm_url: String,
     pub mode: RunMode,
+    /// Channels on URLs of their own (`DUALARM_LCM_ROUTES`); empty: none.
+    pub routes: Routes,
 }
 
 /// The command for `p`: `--config <path> --lcm-url <url> --name <name> --mode <mode>`, then
@@ -41,9 +44,13 @@ pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
     }
     cmd.args(&p.args)
         .env("LCM_DEFAULT_URL", &run.lcm_url)
-        .env("DUALARM_MODE", run.mode.as_str())
-        .envs(&p.env)
-        .stdin(Stdio::null());
+        .env("DUALARM_MODE", run.mode.as_str());
+    if run.routes.is_empty() {
+        cmd.env_remove(ROUTES_ENV);
+    } else {
+        cmd.env(ROUTES_ENV, run.routes.to_env());
+    }
+    cmd.envs(&p.env).stdin(Stdio::null());
     cmd
 }
 

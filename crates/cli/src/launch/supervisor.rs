@@ -21,7 +21,7 @@ use crate::console::Console;
 use crate::launch::file::{ExitCondition, Launch, Restart};
 use crate::launch::signals::SignalFd;
 use crate::launch::spawn::{RunEnv, Started, signal_group, spawn};
-use crate::monitor::{BusStats, MONITOR_CHANNELS};
+use crate::monitor::{BusStats, MONITOR_CHANNELS, monitored};
 use crate::record::{RecordReport, Recorder};
 use crate::summary::{
     self, Clock, ProcessOutcome, RunRecord, SpeedLimits, StopReason, Summary, describe_exit,
@@ -141,6 +141,8 @@ pub struct Supervisor<'a> {
     bus: Rc<RefCell<BusStats>>,
     lcm: Lcm,
     _sub: lcm::Subscription,
+    /// The routes' instances that carry a channel the launcher monitors.
+    routed: Vec<(Lcm, lcm::Subscription)>,
     signals: &'a SignalFd,
     readers: Vec<JoinHandle<()>>,
     reader_tx: Sender<i32>,
@@ -182,6 +184,20 @@ impl<'a> Supervisor<'a> {
             b.borrow_mut().observe(m.channel, m.data, Instant::now())
         })?;
         sub.set_queue_capacity(0)?;
+        let mut routed = Vec::new();
+        for url in setup.env.routes.urls() {
+            let carries = setup.env.routes.channels_on(url);
+            if !carries.iter().any(|c| monitored(c)) || url == setup.env.lcm_url {
+                continue;
+            }
+            let l = Lcm::new(Some(url)).with_context(|| format!("LCM on {url} (lcm_routes)"))?;
+            let b = bus.clone();
+            let s = l.subscribe_raw(MONITOR_CHANNELS, move |m| {
+                b.borrow_mut().observe(m.channel, m.data, Instant::now())
+            })?;
+            s.set_queue_capacity(0)?;
+            routed.push((l, s));
+        }
         let procs = launch
             .processes
             .iter()
@@ -220,6 +236,7 @@ impl<'a> Supervisor<'a> {
             bus,
             lcm,
             _sub: sub,
+            routed,
             signals,
             readers: Vec::new(),
             reader_tx,
@@ -243,7 +260,7 @@ impl<'a> Supervisor<'a> {
     pub fn run(mut self) -> anyhow::Result<Summary> {
         let recorder = match &self.setup.record {
             Some(path) => {
-                let r = Recorder::start(&self.setup.env.lcm_url, path)
+                let r = Recorder::start(&self.setup.env.lcm_url, &self.setup.env.routes, path)
                     .with_context(|| format!("starting the recorder on {}", path.display()))?;
                 tracing::info!("recording every channel to {}", path.display());
                 if self.setup.env.lcm_url.starts_with("udpm://")
@@ -326,30 +343,38 @@ impl<'a> Supervisor<'a> {
     fn event_loop(&mut self) -> anyhow::Result<()> {
         let lcm_fd = self.lcm.fileno();
         let sig_fd = self.signals.as_raw_fd();
+        let routed_fds: Vec<i32> = self.routed.iter().map(|(l, _)| l.fileno()).collect();
+        let mut pollfds: Vec<libc::pollfd> = Vec::with_capacity(2 + routed_fds.len());
         loop {
             let now = Instant::now();
             let wait = self
                 .next_wakeup(now)
                 .saturating_duration_since(now)
                 .min(MAX_WAIT);
-            let mut pollfds = [
-                libc::pollfd {
-                    fd: lcm_fd,
+            pollfds.clear();
+            for fd in [lcm_fd, sig_fd]
+                .into_iter()
+                .chain(routed_fds.iter().copied())
+            {
+                pollfds.push(libc::pollfd {
+                    fd,
                     events: libc::POLLIN,
                     revents: 0,
-                },
-                libc::pollfd {
-                    fd: sig_fd,
-                    events: libc::POLLIN,
-                    revents: 0,
-                },
-            ];
+                });
+            }
             let ts = libc::timespec {
                 tv_sec: wait.as_secs() as libc::time_t,
                 tv_nsec: wait.subsec_nanos() as libc::c_long,
             };
-            // SAFETY: a valid array of two pollfds.
-            let rc = unsafe { libc::ppoll(pollfds.as_mut_ptr(), 2, &ts, std::ptr::null()) };
+            // SAFETY: a valid array of pollfds.len() pollfds.
+            let rc = unsafe {
+                libc::ppoll(
+                    pollfds.as_mut_ptr(),
+                    pollfds.len() as libc::nfds_t,
+                    &ts,
+                    std::ptr::null(),
+                )
+            };
             if rc < 0 {
                 let err = std::io::Error::last_os_error();
                 if err.kind() != std::io::ErrorKind::Interrupted {
@@ -358,6 +383,9 @@ impl<'a> Supervisor<'a> {
             }
             // Messages first: a STACK_CONTROL stop must be known before the exits it causes.
             self.lcm.drain()?;
+            for (l, _) in &self.routed {
+                l.drain()?;
+            }
             while let Some(sig) = self.signals.read() {
                 if sig != libc::SIGCHLD {
                     self.on_signal(sig);
