@@ -34,6 +34,10 @@ const RESTART_DELAY: Duration = Duration::from_millis(200);
 const KILL_WAIT: Duration = Duration::from_secs(2);
 /// Longest ppoll wait (deadlines are computed, this bounds clock surprises).
 const MAX_WAIT: Duration = Duration::from_millis(100);
+/// The launcher reads the bus at most this often (liblcm queues meanwhile, unbounded): its
+/// decisions (goal, faults, operator commands) need no finer grain, and waking for every
+/// message of a pipeline at thousands of ticks per second cost it a third of a core.
+const BUS_BATCH: Duration = Duration::from_millis(10);
 const STATUS_PERIOD: Duration = Duration::from_secs(1);
 const PROGRESS_TTY: Duration = Duration::from_millis(250);
 const PROGRESS_PLAIN: Duration = Duration::from_secs(5);
@@ -345,16 +349,23 @@ impl<'a> Supervisor<'a> {
         let sig_fd = self.signals.as_raw_fd();
         let routed_fds: Vec<i32> = self.routed.iter().map(|(l, _)| l.fileno()).collect();
         let mut pollfds: Vec<libc::pollfd> = Vec::with_capacity(2 + routed_fds.len());
+        let mut next_bus_read = Instant::now();
         loop {
             let now = Instant::now();
-            let wait = self
+            let bus_due = now >= next_bus_read;
+            let mut wait = self
                 .next_wakeup(now)
                 .saturating_duration_since(now)
                 .min(MAX_WAIT);
+            if !bus_due {
+                wait = wait.min(next_bus_read - now);
+            }
             pollfds.clear();
-            for fd in [lcm_fd, sig_fd]
+            // The signal fd always; the bus fds once a batch is due.
+            for fd in [sig_fd, lcm_fd]
                 .into_iter()
                 .chain(routed_fds.iter().copied())
+                .take(if bus_due { 2 + routed_fds.len() } else { 1 })
             {
                 pollfds.push(libc::pollfd {
                     fd,
@@ -382,9 +393,16 @@ impl<'a> Supervisor<'a> {
                 }
             }
             // Messages first: a STACK_CONTROL stop must be known before the exits it causes.
-            self.lcm.drain()?;
-            for (l, _) in &self.routed {
-                l.drain()?;
+            // An exit may be the answer to a STACK_CONTROL still queued: read it first.
+            let signalled = pollfds[0].revents & libc::POLLIN != 0;
+            if bus_due || signalled {
+                let mut n = self.lcm.drain()?;
+                for (l, _) in &self.routed {
+                    n += l.drain()?;
+                }
+                if n > 0 {
+                    next_bus_read = Instant::now() + BUS_BATCH;
+                }
             }
             while let Some(sig) = self.signals.read() {
                 if sig != libc::SIGCHLD {
