@@ -513,16 +513,17 @@ fn hold_and_resume_keep_the_run_and_its_bounds() {
 }
 
 /// launch/exp1.ron with absolute config paths and, when given, `lcm_routes` putting each
-/// link of the pipeline on a URL of its own.
-fn exp1_with_routes(dir: &Path, routes: Option<[&str; 5]>) -> std::path::PathBuf {
+/// link of the pipeline on a URL of its own (EE_STATE and EE_VELOCITY_COMMAND on one: joint-
+/// resolution pairs them by seq, and order is kept per URL only).
+fn exp1_with_routes(dir: &Path, routes: Option<[&str; 4]>) -> std::path::PathBuf {
     let root = repo_root();
     let mut text = std::fs::read_to_string(root.join("launch/exp1.ron"))
         .unwrap()
         .replace("\"../config/", &format!("\"{}/config/", root.display()));
-    if let Some([arms, ee_state, ee_command, commands, statuses]) = routes {
+    if let Some([arms, ee, commands, statuses]) = routes {
         let map = format!(
             "lcm_routes: {{\"LEFT_ARM_STATUS\": \"{arms}\", \"RIGHT_ARM_STATUS\": \"{arms}\", \
-             \"EE_STATE\": \"{ee_state}\", \"EE_VELOCITY_COMMAND\": \"{ee_command}\", \
+             \"EE_STATE\": \"{ee}\", \"EE_VELOCITY_COMMAND\": \"{ee}\", \
              \"LEFT_ARM_COMMAND\": \"{commands}\", \"RIGHT_ARM_COMMAND\": \"{commands}\", \
              \"PLANNER_STATUS\": \"{statuses}\", \"RESOLUTION_STATUS\": \"{statuses}\"}},\n    mode:"
         );
@@ -569,18 +570,21 @@ fn record_lockstep(launch: &Path, dir: &Path, url: &str) -> (RunLog, Finished) {
 #[test]
 fn per_link_routes_change_the_transport_only() {
     let dir = tempfile::tempdir().unwrap();
-    let urls: Vec<String> = (0..6).map(|_| unique_lcm_url()).collect();
+    let urls: Vec<String> = (0..5).map(|_| unique_lcm_url()).collect();
     let plain = exp1_with_routes(dir.path(), None);
-    let routed = exp1_with_routes(
-        dir.path(),
-        Some([&urls[1], &urls[2], &urls[3], &urls[4], &urls[5]]),
-    );
+    let routed = exp1_with_routes(dir.path(), Some([&urls[1], &urls[2], &urls[3], &urls[4]]));
     let (a, _) = record_lockstep(&plain, dir.path(), &urls[0]);
     let (b, finished) = record_lockstep(&routed, dir.path(), &urls[0]);
     assert!(
         finished
             .output()
-            .contains("lcm_routes: 8 channels on 5 URLs"),
+            .contains("lcm_routes: 8 channels on 4 URLs"),
+        "{}",
+        finished.output()
+    );
+    // Every command found its state: no lockstep retry (order across URLs is not kept).
+    assert!(
+        finished.output().contains("lockstep retries 0"),
         "{}",
         finished.output()
     );

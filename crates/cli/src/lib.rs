@@ -9,8 +9,10 @@
 //! the exit code (a pure function); [`console`] is the terminal (prefixed child lines, the
 //! progress line, tracing); [`control`] is `dualarm stop|hold|resume|reset`; [`status`] is
 //! `dualarm status`; [`demo`] checks an installation (every message type over LCM and back);
-//! [`paths`] has the lexical path helpers.
+//! [`paths`] has the lexical path helpers; [`bench`] is `dualarm bench` (the pipeline
+//! benchmarks against bare relay graphs).
 
+pub mod bench;
 pub mod console;
 pub mod control;
 pub mod demo;

@@ -97,6 +97,9 @@ enum Command {
         #[arg(long, value_name = "URL")]
         lcm_url: Option<String>,
     },
+    /// Pipeline benchmarks: lockstep throughput and real-time latency of the stack next to a
+    /// bare relay graph (launch/bench/), medians over the runs.
+    Bench(BenchArgs),
     /// Publish one message of every stack type over LCM and decode it back (installation check).
     Demo {
         /// LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default].
@@ -119,6 +122,55 @@ struct ControlArgs {
     /// stop: how long to wait for the launcher to finish, in seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     timeout: f64,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Runs of each graph (alternating stack and relay); medians over them.
+    #[arg(long, default_value_t = 3)]
+    runs: usize,
+    /// Throughput window per run, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    seconds: f64,
+    /// Length of each real-time latency run, seconds.
+    #[arg(long, default_value_t = 60.0)]
+    latency_seconds: f64,
+    /// Seconds from every process Running to the throughput window.
+    #[arg(long, default_value_t = 1.0)]
+    warmup: f64,
+    /// Only one of the two benchmarks.
+    #[arg(long, value_enum)]
+    only: Option<BenchKind>,
+    /// Folder of the bench launch files.
+    #[arg(long, value_name = "DIR", default_value = "launch/bench")]
+    launch_dir: PathBuf,
+    /// Transports: everything on --lcm-url, each pipeline link on a port of its own
+    /// (lcm_routes, ports URL+1..URL+4), or both.
+    #[arg(long, value_enum, default_value = "both")]
+    transport: BenchTransport,
+    /// LCM URL of the runs (a port of their own by default).
+    #[arg(
+        long,
+        value_name = "URL",
+        default_value = "udpm://239.255.76.67:7690?ttl=0"
+    )]
+    lcm_url: String,
+    /// Folder of the runs' log folders.
+    #[arg(long, value_name = "DIR", default_value = "runs/bench")]
+    log_dir: PathBuf,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum BenchTransport {
+    OneUrl,
+    PerLink,
+    Both,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum BenchKind {
+    Throughput,
+    Latency,
 }
 
 fn control(command: ControlCommand, a: ControlArgs) -> anyhow::Result<i32> {
@@ -160,6 +212,22 @@ fn main() -> std::process::ExitCode {
         Command::Resume(a) => control(ControlCommand::Resume, a),
         Command::Reset(a) => control(ControlCommand::Reset, a),
         Command::Status { watch, lcm_url } => dualarm_cli::status::run(lcm_url.as_deref(), watch),
+        Command::Bench(a) => dualarm_cli::bench::run(&dualarm_cli::bench::BenchOptions {
+            runs: a.runs,
+            seconds: a.seconds,
+            latency_seconds: a.latency_seconds,
+            warmup: a.warmup,
+            throughput: a.only != Some(BenchKind::Latency),
+            latency: a.only != Some(BenchKind::Throughput),
+            launch_dir: a.launch_dir,
+            lcm_url: a.lcm_url,
+            transports: match a.transport {
+                BenchTransport::OneUrl => vec![false],
+                BenchTransport::PerLink => vec![true],
+                BenchTransport::Both => vec![false, true],
+            },
+            log_dir: a.log_dir,
+        }),
         Command::Demo { lcm_url } => dualarm_cli::demo::run(lcm_url.as_deref()).map(|()| 0),
     };
     match result {

@@ -149,3 +149,109 @@ fn relay_process_stops_on_sigterm() {
     let last = status.borrow().last().cloned().unwrap();
     assert_eq!(last.state, ModuleStatus::STATE_STOPPED);
 }
+
+fn spawn_relay(url: &str, cfg: &std::path::Path, name: &str, text: &str) -> Guard {
+    std::fs::write(cfg, text).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_dualarm-relay"))
+        .args([
+            "--config",
+            cfg.to_str().unwrap(),
+            "--lcm-url",
+            url,
+            "--name",
+            name,
+        ])
+        .spawn()
+        .unwrap();
+    Guard(child)
+}
+
+fn counter(s: &ModuleStatus, name: &str) -> Option<i64> {
+    let i = s.counter_name.iter().position(|n| n == name)?;
+    Some(s.counter_value[i])
+}
+
+#[test]
+fn a_relay_group_answers_a_relay_source_seq_by_seq_in_lockstep() {
+    let url = unique_url();
+    let dir = tempfile::tempdir().unwrap();
+    let lcm = Lcm::new(Some(&url)).unwrap();
+    let (status, _s) = statuses(&lcm);
+    let answers = Rc::new(RefCell::new(Vec::new()));
+    let a = answers.clone();
+    let _c = lcm
+        .subscribe_raw("C", move |m| a.borrow_mut().push(m.data.to_vec()))
+        .unwrap();
+    // The group: one A and one B of the same tag in, C (the tag, zero-padded to 32 bytes) out.
+    let _group = spawn_relay(
+        &url,
+        &dir.path().join("group.ron"),
+        "group",
+        "(groups: [(inputs: [\"A\", \"B\"], outputs: [(channel: \"C\", size: 32)])])",
+    );
+    let running = |name: &str| {
+        let name = name.to_string();
+        let status = status.clone();
+        move || {
+            status
+                .borrow()
+                .iter()
+                .any(|s| s.name == name && s.state == ModuleStatus::STATE_RUNNING)
+        }
+    };
+    assert!(wait_for(&lcm, Duration::from_secs(10), running("group")));
+    let mut source = spawn_relay(
+        &url,
+        &dir.path().join("source.ron"),
+        "source",
+        "(source: (outputs: [(channel: \"A\", size: 16), (channel: \"B\", size: 24)], \
+         inputs: [\"C\"], rate: 1000, retry_timeout: 0.2))",
+    );
+    // The source's counters: 200 seqs answered, every one measured.
+    let done = || {
+        status.borrow().iter().any(|s| {
+            s.name == "source"
+                && counter(s, "seq").is_some_and(|q| q >= 200)
+                && counter(s, "rt_samples").is_some_and(|n| n >= 100)
+        })
+    };
+    assert!(
+        wait_for(&lcm, Duration::from_secs(20), done),
+        "the source never reached seq 200"
+    );
+    let stop = StackControl {
+        command: StackControl::COMMAND_STOP,
+        ..Default::default()
+    };
+    lcm.publish("STACK_CONTROL", &stop).unwrap();
+    assert_eq!(wait_exit(&mut source.0, Duration::from_secs(5)), Some(0));
+    let got = answers.borrow();
+    assert!(got.len() >= 200, "{} answers", got.len());
+    let tags: Vec<i64> = got
+        .iter()
+        .map(|d| {
+            assert_eq!(d.len(), 32, "C is padded to its size");
+            assert!(d[8..].iter().all(|b| *b == 0));
+            i64::from_be_bytes(d[..8].try_into().unwrap())
+        })
+        .collect();
+    // One C per seq, in order (the source re-publishes only when an answer is missing).
+    for w in tags.windows(2) {
+        assert!(
+            w[1] == w[0] + 1 || w[1] == w[0],
+            "tags {} then {}",
+            w[0],
+            w[1]
+        );
+    }
+    let last = status
+        .borrow()
+        .iter()
+        .rev()
+        .find(|s| s.name == "source")
+        .cloned()
+        .unwrap();
+    let p50 = counter(&last, "rt_p50_us").unwrap();
+    let max = counter(&last, "rt_max_us").unwrap();
+    assert!(p50 > 0 && p50 <= max, "p50 {p50} µs, max {max} µs");
+}

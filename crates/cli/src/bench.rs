@@ -1,0 +1,557 @@
+//! `dualarm bench`: the pipeline benchmarks. Each measurement is a real `dualarm launch` of a
+//! launch file in `launch/bench/`; the full stack and a bare relay graph with the same
+//! processes, channels and message sizes (`dualarm-relay`, no computation) alternate in the
+//! same invocation, and medians are taken over the runs.
+//!
+//! - Lockstep throughput: ticks per second of sim-arm (or its relay stand-in), from two of its
+//!   MODULE_STATUS (counter `seq` and `uptime`, the module's own monotonic clock) `--warmup`
+//!   apart from the start and `--seconds` apart from each other.
+//! - Real-time latency: sim-arm's round-trip figures (status published → each arm's command
+//!   answering it received, module_kit::latency) from its final MODULE_STATUS, over the
+//!   whole run of `--latency-seconds`.
+//!
+//! The bench itself listens only to MODULE_STATUS and LAUNCH_STATUS, and not at all during a
+//! measured window (on one URL its socket would be woken by every message of the pipeline);
+//! it ends each run with STACK_CONTROL stop (the launcher then exits 4).
+//!
+//! Transports (`--transport`): everything on `--lcm-url`, or each link of the pipeline on a
+//! port of its own ([`per_link_routes`], passed as `DUALARM_LCM_ROUTES`), or both in turn.
+
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::rc::Rc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context as _, bail};
+use lcm::{Lcm, Subscription};
+use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus, StackControl};
+use module_kit::bus::{ROUTES_ENV, Routes};
+use module_kit::channels;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    pub runs: usize,
+    /// s of the throughput window per run.
+    pub seconds: f64,
+    /// s per real-time latency run.
+    pub latency_seconds: f64,
+    /// s from every process Running to the start of a throughput window.
+    pub warmup: f64,
+    pub throughput: bool,
+    pub latency: bool,
+    pub launch_dir: PathBuf,
+    pub lcm_url: String,
+    /// Transports to measure each graph on: `false` one URL for everything, `true` the
+    /// per-link routes of [`per_link_routes`].
+    pub transports: Vec<bool>,
+    /// Per-run logs of the launcher and the processes.
+    pub log_dir: PathBuf,
+}
+
+/// The process whose statuses are measured (sim-arm, or its stand-in of the same name).
+const DRIVER: &str = "sim-arm";
+
+/// What one run measured.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Measured {
+    pub ticks_per_s: f64,
+    pub samples: i64,
+    pub p50_us: i64,
+    pub p99_us: i64,
+    pub p999_us: i64,
+    pub max_us: i64,
+    pub lost: i64,
+}
+
+#[derive(Default)]
+struct Heard {
+    launch: Option<LaunchStatus>,
+    /// sim-arm's statuses with the time the bench received them.
+    driver: Vec<(Instant, ModuleStatus)>,
+}
+
+fn counter(s: &ModuleStatus, name: &str) -> Option<i64> {
+    s.counter_name
+        .iter()
+        .position(|n| n == name)
+        .map(|i| s.counter_value[i])
+}
+
+/// Ticks per second between two statuses of the driver (its `seq` counter over its uptime).
+pub fn ticks_per_second(a: &ModuleStatus, b: &ModuleStatus) -> Option<f64> {
+    let (sa, sb) = (counter(a, "seq")?, counter(b, "seq")?);
+    let dt = b.uptime - a.uptime;
+    (dt > 0.0 && sb >= sa).then(|| (sb - sa) as f64 / dt)
+}
+
+fn round_trips(s: &ModuleStatus, m: &mut Measured) -> anyhow::Result<()> {
+    let get = |name: &str| {
+        counter(s, name).with_context(|| format!("{DRIVER}'s MODULE_STATUS has no counter {name}"))
+    };
+    m.samples = get("rt_samples")?;
+    m.p50_us = get("rt_p50_us")?;
+    m.p99_us = get("rt_p99_us")?;
+    m.p999_us = get("rt_p999_us")?;
+    m.max_us = get("rt_max_us")?;
+    m.lost = get("rt_lost")?;
+    Ok(())
+}
+
+/// The launcher child; killed with its process group unless it exited.
+struct Launcher(Child);
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            // SAFETY: signalling the process group this bench created.
+            unsafe { libc::kill(-(self.0.id() as i32), libc::SIGKILL) };
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn wall_utime() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as i64)
+}
+
+struct Bus {
+    lcm: Lcm,
+    heard: Rc<RefCell<Heard>>,
+    _subs: Vec<Subscription>,
+}
+
+impl Bus {
+    fn new(url: &str) -> anyhow::Result<Bus> {
+        let lcm = Lcm::new(Some(url)).with_context(|| format!("LCM on {url}"))?;
+        let heard = Rc::new(RefCell::new(Heard::default()));
+        let h = heard.clone();
+        let launch = lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, s: LaunchStatus| {
+            h.borrow_mut().launch = Some(s)
+        })?;
+        let h = heard.clone();
+        let modules = lcm.subscribe(channels::MODULE_STATUS, move |_: &str, s: ModuleStatus| {
+            if s.name == DRIVER {
+                h.borrow_mut().driver.push((Instant::now(), s))
+            }
+        })?;
+        Ok(Bus {
+            lcm,
+            heard,
+            _subs: vec![launch, modules],
+        })
+    }
+
+    /// Dispatches until `done` or `deadline`; fails if the launcher exits first.
+    fn until(
+        &self,
+        launcher: &mut Launcher,
+        deadline: Instant,
+        what: &str,
+        done: impl Fn(&Heard) -> bool,
+    ) -> anyhow::Result<()> {
+        while !done(&self.heard.borrow()) {
+            if Instant::now() >= deadline {
+                bail!("timed out waiting for {what}");
+            }
+            if let Some(status) = launcher.0.try_wait()? {
+                bail!("the launcher exited ({status}) while waiting for {what}");
+            }
+            self.lcm.handle_timeout(Duration::from_millis(20))?;
+        }
+        Ok(())
+    }
+}
+
+/// Waits `d` without listening; fails if the launcher exits meanwhile.
+fn pause(launcher: &mut Launcher, d: Duration) -> anyhow::Result<()> {
+    let end = Instant::now() + d;
+    while Instant::now() < end {
+        if let Some(status) = launcher.0.try_wait()? {
+            bail!("the launcher exited ({status}) during the measurement");
+        }
+        std::thread::sleep(Duration::from_millis(100).min(end - Instant::now()));
+    }
+    Ok(())
+}
+
+fn all_running(h: &Heard) -> bool {
+    h.launch.as_ref().is_some_and(|l| {
+        l.state == LaunchStatus::STATE_RUNNING
+            && l.processes
+                .iter()
+                .all(|p| p.state == ProcessStatus::STATE_RUNNING)
+    })
+}
+
+/// Each link of the pipeline on a port of its own next to `url`'s: the arm statuses
+/// (sim-arm → kinematics), EE_STATE and EE_VELOCITY_COMMAND (→ planner, joint-resolution: one
+/// URL, because joint-resolution pairs them by seq and two URLs do not keep their order), the
+/// arm commands (→ sim-arm), and the planner's and resolution's statuses (→ the launcher).
+/// MODULE_STATUS and STACK_CONTROL stay on `url`.
+pub fn per_link_routes(url: &str) -> anyhow::Result<Routes> {
+    let rest = url
+        .strip_prefix("udpm://")
+        .with_context(|| format!("per-link routes need a udpm:// URL, not {url}"))?;
+    let (address, query) = rest.split_once('?').unwrap_or((rest, ""));
+    let (group, port) = address
+        .rsplit_once(':')
+        .with_context(|| format!("{url}: no port"))?;
+    let port: u16 = port.parse().with_context(|| format!("{url}: port"))?;
+    let link = |k: u16| -> anyhow::Result<String> {
+        let p = port
+            .checked_add(k)
+            .with_context(|| format!("{url}: port {port} + {k}"))?;
+        Ok(if query.is_empty() {
+            format!("udpm://{group}:{p}")
+        } else {
+            format!("udpm://{group}:{p}?{query}")
+        })
+    };
+    let mut pairs = Vec::new();
+    for (k, chans) in [
+        (1, ["LEFT_ARM_STATUS", "RIGHT_ARM_STATUS"].as_slice()),
+        (2, &["EE_STATE", "EE_VELOCITY_COMMAND"]),
+        (3, &["LEFT_ARM_COMMAND", "RIGHT_ARM_COMMAND"]),
+        (4, &["PLANNER_STATUS", "RESOLUTION_STATUS"]),
+    ] {
+        for c in chans {
+            pairs.push((c.to_string(), link(k)?));
+        }
+    }
+    Routes::new(pairs).map_err(|e| anyhow::anyhow!(e))
+}
+
+fn transport_name(routed: bool) -> &'static str {
+    if routed { "per-link" } else { "one URL" }
+}
+
+/// One launch of `file`: throughput over a window, or the round trips of the whole run.
+fn measure(
+    opts: &BenchOptions,
+    file: &Path,
+    latency: bool,
+    routed: bool,
+) -> anyhow::Result<Measured> {
+    let bus = Bus::new(&opts.lcm_url)?;
+    let exe = std::env::current_exe().context("locating the dualarm binary")?;
+    std::fs::create_dir_all(&opts.log_dir)
+        .with_context(|| format!("creating {}", opts.log_dir.display()))?;
+    let output = opts.log_dir.join(format!(
+        "bench-{}.out",
+        file.file_stem().unwrap_or_default().to_string_lossy()
+    ));
+    let out =
+        std::fs::File::create(&output).with_context(|| format!("creating {}", output.display()))?;
+    let mut command = Command::new(exe);
+    command
+        .arg("launch")
+        .arg(file)
+        .args(["--lcm-url", &opts.lcm_url, "--quiet", "--log-dir"])
+        .arg(&opts.log_dir)
+        .stdin(Stdio::null())
+        .stdout(out.try_clone()?)
+        .stderr(out);
+    if routed {
+        command.env(ROUTES_ENV, per_link_routes(&opts.lcm_url)?.to_env());
+    } else {
+        command.env_remove(ROUTES_ENV);
+    }
+    std::os::unix::process::CommandExt::process_group(&mut command, 0);
+    let mut launcher = Launcher(
+        command
+            .spawn()
+            .with_context(|| format!("starting dualarm launch {}", file.display()))?,
+    );
+    let start_deadline = Instant::now() + Duration::from_secs(60);
+    bus.until(
+        &mut launcher,
+        start_deadline,
+        "every process Running",
+        all_running,
+    )?;
+    let mut m = Measured::default();
+    let window = |s: f64| Duration::from_secs_f64(s.max(0.0));
+    // The bench does not listen while it measures: on one URL its socket would wake it for
+    // every message of the pipeline, one more process than the run has.
+    let bus = if latency {
+        drop(bus);
+        pause(&mut launcher, window(opts.latency_seconds))?;
+        Bus::new(&opts.lcm_url)?
+    } else {
+        let from = Instant::now() + window(opts.warmup);
+        bus.until(
+            &mut launcher,
+            from + Duration::from_secs(30),
+            "a status after the warm-up",
+            |h| h.driver.last().is_some_and(|(at, _)| *at >= from),
+        )?;
+        let first = bus.heard.borrow().driver.last().map(|d| d.1.clone());
+        drop(bus);
+        pause(&mut launcher, window(opts.seconds))?;
+        let bus = Bus::new(&opts.lcm_url)?;
+        bus.until(
+            &mut launcher,
+            Instant::now() + Duration::from_secs(30),
+            "a status after the window",
+            |h| !h.driver.is_empty(),
+        )?;
+        let last = bus.heard.borrow().driver.last().map(|d| d.1.clone());
+        m.ticks_per_s = first
+            .zip(last)
+            .and_then(|(a, b)| ticks_per_second(&a, &b))
+            .with_context(|| format!("{DRIVER}'s MODULE_STATUS has no counter seq"))?;
+        bus
+    };
+    let stop = StackControl {
+        utime: wall_utime(),
+        command: StackControl::COMMAND_STOP,
+        target: String::new(),
+        reason: "bench run done".into(),
+        sender: format!("dualarm bench (pid {})", std::process::id()),
+    };
+    for _ in 0..3 {
+        bus.lcm.publish(channels::STACK_CONTROL, &stop)?;
+        bus.lcm.handle_timeout(Duration::from_millis(50))?;
+    }
+    let stop_deadline = Instant::now() + Duration::from_secs(30);
+    let stopped = |h: &Heard| {
+        h.driver
+            .last()
+            .is_some_and(|(_, s)| s.state == ModuleStatus::STATE_STOPPED)
+    };
+    bus.until(
+        &mut launcher,
+        stop_deadline,
+        "sim-arm's final status",
+        stopped,
+    )
+    .or_else(|e| {
+        // It may have been heard just before the launcher exited.
+        if stopped(&bus.heard.borrow()) {
+            Ok(())
+        } else {
+            Err(e)
+        }
+    })?;
+    if latency {
+        let h = bus.heard.borrow();
+        let (_, last) = h.driver.last().context("no status of sim-arm")?;
+        round_trips(last, &mut m)?;
+        // Statuses per second of the whole run (seq over uptime).
+        m.ticks_per_s = counter(last, "seq").map_or(0.0, |seq| seq as f64 / last.uptime.max(1e-9));
+    }
+    while Instant::now() < stop_deadline {
+        if let Some(status) = launcher.0.try_wait()? {
+            if status.code() != Some(crate::exit_codes::OPERATOR_STOP) {
+                bail!(
+                    "dualarm launch {} ended with {status}, not the operator stop (see {})",
+                    file.display(),
+                    output.display()
+                );
+            }
+            return Ok(m);
+        }
+        bus.lcm.handle_timeout(Duration::from_millis(20))?;
+    }
+    bail!("dualarm launch {} did not stop", file.display())
+}
+
+pub fn median(values: &mut [f64]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        (values[n / 2 - 1] + values[n / 2]) / 2.0
+    }
+}
+
+fn launch_file(opts: &BenchOptions, name: &str) -> anyhow::Result<PathBuf> {
+    let path = opts.launch_dir.join(name);
+    if !path.is_file() {
+        bail!(
+            "{} not found (run from the repository root or pass --launch-dir)",
+            path.display()
+        );
+    }
+    Ok(path)
+}
+
+fn med(runs: &[Measured], f: impl Fn(&Measured) -> f64) -> f64 {
+    let mut v: Vec<f64> = runs.iter().map(f).collect();
+    median(&mut v)
+}
+
+fn throughput(opts: &BenchOptions) -> anyhow::Result<()> {
+    let stack_file = launch_file(opts, "stack-lockstep.ron")?;
+    let relay_file = launch_file(opts, "relay-lockstep.ron")?;
+    println!(
+        "lockstep throughput: sim-arm -> kinematics -> planner -> joint-resolution -> sim-arm, \
+         thesis-sim (2 x 7 joints); {} runs of {} s after {} s of warm-up",
+        opts.runs, opts.seconds, opts.warmup
+    );
+    println!("  run  transport   stack ticks/s   relay ticks/s   stack/relay");
+    let n = opts.transports.len();
+    let (mut stack, mut relay) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    for run in 1..=opts.runs {
+        for (k, &routed) in opts.transports.iter().enumerate() {
+            let s = measure(opts, &stack_file, false, routed)?;
+            let r = measure(opts, &relay_file, false, routed)?;
+            println!(
+                "  {run:>3}  {:<9}   {:>13.0}   {:>13.0}   {:>11.3}",
+                transport_name(routed),
+                s.ticks_per_s,
+                r.ticks_per_s,
+                s.ticks_per_s / r.ticks_per_s
+            );
+            stack[k].push(s);
+            relay[k].push(r);
+        }
+    }
+    let mut stack_medians = Vec::new();
+    for (k, &routed) in opts.transports.iter().enumerate() {
+        let (ms, mr) = (
+            med(&stack[k], |m| m.ticks_per_s),
+            med(&relay[k], |m| m.ticks_per_s),
+        );
+        let mut ratios: Vec<f64> = stack[k]
+            .iter()
+            .zip(&relay[k])
+            .map(|(s, r)| s.ticks_per_s / r.ticks_per_s)
+            .collect();
+        println!(
+            "  med  {:<9}   {ms:>13.0}   {mr:>13.0}   {:>11.3}   (median of the per-run ratios {:.3}; goal >= 0.8)",
+            transport_name(routed),
+            ms / mr,
+            median(&mut ratios)
+        );
+        stack_medians.push(ms);
+    }
+    if n == 2 {
+        println!(
+            "  stack {} / {}: {:.3}",
+            transport_name(opts.transports[1]),
+            transport_name(opts.transports[0]),
+            stack_medians[1] / stack_medians[0]
+        );
+    }
+    Ok(())
+}
+
+fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
+    let stack_file = launch_file(opts, "stack-realtime.ron")?;
+    let relay_file = launch_file(opts, "relay-realtime.ron")?;
+    println!(
+        "real-time latency at 1 kHz (sim-arm: command received - status published, per arm): \
+         dumbo-exp1 at 1 kHz; {} runs of {} s",
+        opts.runs, opts.latency_seconds
+    );
+    println!("  graph  transport  run   p50 µs   p99 µs  p99.9 µs   max µs   samples  lost (%)");
+    let line = |graph: &str, routed: bool, run: &str, m: &Measured| {
+        let expected = m.samples + m.lost;
+        let pct = if expected > 0 {
+            100.0 * m.lost as f64 / expected as f64
+        } else {
+            0.0
+        };
+        println!(
+            "  {graph:<5}  {:<9}  {run:>3}  {:>7}  {:>7}  {:>8}  {:>7}  {:>8}  {:>5} ({pct:.2} %)",
+            transport_name(routed),
+            m.p50_us,
+            m.p99_us,
+            m.p999_us,
+            m.max_us,
+            m.samples,
+            m.lost
+        );
+    };
+    let n = opts.transports.len();
+    let (mut stack, mut relay) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    for run in 1..=opts.runs {
+        for (k, &routed) in opts.transports.iter().enumerate() {
+            let s = measure(opts, &stack_file, true, routed)?;
+            line("stack", routed, &run.to_string(), &s);
+            let r = measure(opts, &relay_file, true, routed)?;
+            line("relay", routed, &run.to_string(), &r);
+            stack[k].push(s);
+            relay[k].push(r);
+        }
+    }
+    let median_of = |runs: &[Measured]| Measured {
+        ticks_per_s: med(runs, |m| m.ticks_per_s),
+        samples: med(runs, |m| m.samples as f64) as i64,
+        p50_us: med(runs, |m| m.p50_us as f64) as i64,
+        p99_us: med(runs, |m| m.p99_us as f64) as i64,
+        p999_us: med(runs, |m| m.p999_us as f64) as i64,
+        max_us: med(runs, |m| m.max_us as f64) as i64,
+        lost: med(runs, |m| m.lost as f64) as i64,
+    };
+    for (k, &routed) in opts.transports.iter().enumerate() {
+        let (ms, mr) = (median_of(&stack[k]), median_of(&relay[k]));
+        line("stack", routed, "med", &ms);
+        line("relay", routed, "med", &mr);
+        println!(
+            "  {}: median p50 stack/relay {:.3} (goal <= 1.25); p99 stack/relay {:.3}",
+            transport_name(routed),
+            ms.p50_us as f64 / mr.p50_us.max(1) as f64,
+            ms.p99_us as f64 / mr.p99_us.max(1) as f64
+        );
+    }
+    Ok(())
+}
+
+/// Runs the benchmarks; prints the tables on stdout.
+pub fn run(opts: &BenchOptions) -> anyhow::Result<i32> {
+    if opts.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    if opts.throughput {
+        throughput(opts)?;
+    }
+    if opts.latency {
+        latency(opts)?;
+    }
+    Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn status(seq: i64, uptime: f64) -> ModuleStatus {
+        ModuleStatus {
+            uptime,
+            num_counters: 1,
+            counter_name: vec!["seq".into()],
+            counter_value: vec![seq],
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn ticks_per_second_from_two_statuses() {
+        assert_eq!(
+            ticks_per_second(&status(100, 1.0), &status(3100, 2.5)),
+            Some(2000.0)
+        );
+        assert_eq!(ticks_per_second(&status(100, 1.0), &status(200, 1.0)), None);
+        assert_eq!(
+            ticks_per_second(&ModuleStatus::default(), &status(1, 2.0)),
+            None
+        );
+    }
+
+    #[test]
+    fn medians() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(&mut []).is_nan());
+    }
+}
