@@ -14,9 +14,16 @@ fn launch_with_drops(dir: &Path, drops: &[i64]) -> PathBuf {
     let root = repo_root();
     let sim_config = std::fs::read_to_string(root.join("config/sim-arm/dumbo-exp1.ron")).unwrap();
     let scenario = root.join("config/scenarios/dumbo-exp1.ron");
-    let list = drops.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ");
+    let list = drops
+        .iter()
+        .map(|d| d.to_string())
+        .collect::<Vec<_>>()
+        .join(", ");
     let inject = format!("inject: (ignore_first_command_for_seqs: [{list}]),");
-    let mut text = sim_config.replace("\"../scenarios/dumbo-exp1.ron\"", &format!("{:?}", scenario.to_str().unwrap()));
+    let mut text = sim_config.replace(
+        "\"../scenarios/dumbo-exp1.ron\"",
+        &format!("{:?}", scenario.to_str().unwrap()),
+    );
     text = match text.find("inject:") {
         // Replace an existing inject entry (up to its closing "),").
         Some(start) => {
@@ -33,7 +40,10 @@ fn launch_with_drops(dir: &Path, drops: &[i64]) -> PathBuf {
     let launch = std::fs::read_to_string(root.join("launch/exp1.ron")).unwrap();
     let launch = launch
         .replace("\"../config/", &format!("\"{}/config/", root.display()))
-        .replace(&format!("\"{}/config/sim-arm/dumbo-exp1.ron\"", root.display()), &format!("{:?}", sim_path.to_str().unwrap()));
+        .replace(
+            &format!("\"{}/config/sim-arm/dumbo-exp1.ron\"", root.display()),
+            &format!("{:?}", sim_path.to_str().unwrap()),
+        );
     let path = dir.join("exp1.ron");
     std::fs::write(&path, launch).unwrap();
     path
@@ -43,7 +53,17 @@ fn record(launch: &Path, dir: &Path, name: &str) -> RunLog {
     let log = dir.join(format!("{name}.lcmlog"));
     let url = unique_lcm_url();
     let finished = dualarm(
-        &["launch", launch.to_str().unwrap(), "--lcm-url", &url, "--record", log.to_str().unwrap(), "--quiet", "--log-dir", dir.to_str().unwrap()],
+        &[
+            "launch",
+            launch.to_str().unwrap(),
+            "--lcm-url",
+            &url,
+            "--record",
+            log.to_str().unwrap(),
+            "--quiet",
+            "--log-dir",
+            dir.to_str().unwrap(),
+        ],
         Duration::from_secs(180),
     );
     assert_eq!(finished.code, Some(0), "{name}\n{}", finished.output());
@@ -55,7 +75,10 @@ fn record(launch: &Path, dir: &Path, name: &str) -> RunLog {
 fn content(run: &RunLog) -> BTreeMap<String, BTreeMap<i64, Vec<u8>>> {
     let mut out: BTreeMap<String, BTreeMap<i64, Vec<u8>>> = BTreeMap::new();
     let mut put = |ch: &str, seq: i64, bytes: Vec<u8>| {
-        out.entry(ch.to_string()).or_default().entry(seq).or_insert(bytes);
+        out.entry(ch.to_string())
+            .or_default()
+            .entry(seq)
+            .or_insert(bytes);
     };
     for (arm, list) in &run.arm_status {
         for s in list {
@@ -102,14 +125,25 @@ fn content(run: &RunLog) -> BTreeMap<String, BTreeMap<i64, Vec<u8>>> {
 
 fn assert_same(a: &RunLog, b: &RunLog, what: &str) {
     let (ca, cb) = (content(a), content(b));
-    assert_eq!(ca.keys().collect::<Vec<_>>(), cb.keys().collect::<Vec<_>>(), "{what}: channels");
+    assert_eq!(
+        ca.keys().collect::<Vec<_>>(),
+        cb.keys().collect::<Vec<_>>(),
+        "{what}: channels"
+    );
     for (channel, seqs) in &ca {
         let other = &cb[channel];
         // Both runs stop at the goal, a few messages apart at most: compare the common seqs.
         let common: Vec<&i64> = seqs.keys().filter(|s| other.contains_key(s)).collect();
-        assert!(common.len() > 5000, "{what}: {channel}: {} common seqs", common.len());
+        assert!(
+            common.len() > 5000,
+            "{what}: {channel}: {} common seqs",
+            common.len()
+        );
         for seq in common {
-            assert!(seqs[seq] == other[seq], "{what}: {channel} differs at seq {seq}");
+            assert!(
+                seqs[seq] == other[seq],
+                "{what}: {channel} differs at seq {seq}"
+            );
         }
     }
 }
@@ -131,6 +165,9 @@ fn two_lockstep_runs_give_the_same_messages_also_with_a_lost_command() {
         .filter(|s| s.flags & lcmtypes::dualarm::ArmStatus::FLAG_RETRY != 0)
         .map(|s| s.seq)
         .collect();
-    assert!(retried.contains(&100) && retried.contains(&5000), "the dropped commands were re-requested: {retried:?}");
+    assert!(
+        retried.contains(&100) && retried.contains(&5000),
+        "the dropped commands were re-requested: {retried:?}"
+    );
     assert_same(&first, &dropped, "a run with two lost commands");
 }

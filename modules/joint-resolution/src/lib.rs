@@ -11,7 +11,9 @@
 //! binary (`src/main.rs`) only hands the command line to module-kit.
 //!
 //! Publishing happens only when a command arrives, with the EE_STATE of the command's seq, so
-//! a dead planner means no commands and the arm's own watchdog acts. Lockstep and real time
+//! a dead planner means no commands and the arm's own watchdog acts. A command newer than
+//! every kept state (it overtook its state: they come from two processes) waits for that
+//! state, until the next command at most, which then first answers it as below. Lockstep and real time
 //! differ in one check only: in real time a state received longer ago than `max_state_age`
 //! (monotonic clock) is answered with zero; lockstep never reads a clock, so a run is
 //! deterministic, and a repeated seq (a sim-arm retry) is answered again with the same result.
@@ -64,8 +66,11 @@ pub mod counters {
     pub const NON_FINITE: &str = "zero_non_finite";
     /// Commands carrying the planner's FLAG_FAULT_ZERO (resolved as given, FLAG_SAFE_ZERO).
     pub const PLANNER_FAULT_ZERO: &str = "planner_fault_zero";
+    /// Commands that arrived before their EE_STATE and waited for it.
+    pub const AWAITED_STATE: &str = "awaited_state";
 
-    pub const ALL: [&str; 11] = [
+    pub const ALL: [&str; 12] = [
+        AWAITED_STATE,
         RESOLVED,
         SCALED,
         POSITION_LIMITED,
@@ -92,6 +97,13 @@ pub struct JointResolution {
     engine: Engine,
     channels: Channels,
     command_channels: Vec<String>,
+    /// A command that overtook its EE_STATE (they come from different processes, and
+    /// udpm keeps order per sender only): answered when that state arrives, or as before
+    /// (a safety zero if its state is still missing) when the next command comes first.
+    pending: Option<EeVelocityCommand>,
+    /// The newest EE_STATE seq received (kept or refused; not forgotten by a reset): a
+    /// command up to it will find its state or never will.
+    newest_state_seen: Option<i64>,
     stopped: bool,
 }
 
@@ -207,6 +219,8 @@ impl Module for JointResolution {
             engine,
             channels,
             command_channels,
+            pending: None,
+            newest_state_seen: None,
             stopped: false,
         })
     }
@@ -226,20 +240,43 @@ impl Module for JointResolution {
         match msg {
             Msg::State(state) => {
                 let seq = state.seq;
+                if seq >= 0 {
+                    self.newest_state_seen =
+                        Some(self.newest_state_seen.map_or(seq, |n| n.max(seq)));
+                }
                 match self.engine.store_state(state, meta.received) {
                     Ok(engine::Stored::New) => {}
                     Ok(engine::Stored::Repeat) => ctx.add_counter(counters::STATE_REPEATS, 1),
                     Err(e) => ctx.bad_input(format_args!("EE_STATE seq {seq}: {e}")),
                 }
-                Ok(())
+                match self.pending.take() {
+                    Some(command) if command.seq == seq => self.on_command(ctx, &command),
+                    other => {
+                        self.pending = other;
+                        Ok(())
+                    }
+                }
             }
-            Msg::Command(command) => self.on_command(ctx, &command),
+            Msg::Command(command) => {
+                if let Some(earlier) = self.pending.take() {
+                    self.on_command(ctx, &earlier)?;
+                }
+                // Held, the answer is zero anyway: no waiting.
+                let ahead = self.newest_state_seen.is_none_or(|n| command.seq > n);
+                if command.seq >= 0 && ahead && !ctx.is_held() {
+                    ctx.add_counter(counters::AWAITED_STATE, 1);
+                    self.pending = Some(command);
+                    return Ok(());
+                }
+                self.on_command(ctx, &command)
+            }
         }
     }
 
     /// A new run: forget every state and answered seq.
     fn on_reset(&mut self, ctx: &mut Context<Msg>, _reason: &str) -> anyhow::Result<()> {
         self.engine.reset();
+        self.pending = None;
         ctx.clear_fault();
         Ok(())
     }
@@ -250,6 +287,7 @@ impl Module for JointResolution {
         if std::mem::replace(&mut self.stopped, true) {
             return Ok(());
         }
+        self.pending = None;
         if self.engine.safe_stop() {
             self.publish(ctx, false)?;
         }

@@ -303,10 +303,21 @@ fn a_command_without_its_state_gets_zero_with_arm_seq_minus_one() {
     let mut h = harness("dumbo-exp1", RunMode::Lockstep);
     let out = Outputs::new(&h, &s);
     let state = initial_state(&s, 5);
-    // The command arrives, its state does not (or not yet).
+    // The command arrives before its state: it waits for it.
     h.publish(
         "EE_VELOCITY_COMMAND",
         &command(&state, &[[0.01, 0.0, 0.0]; 2]),
+    );
+    h.step();
+    assert!(
+        out.is_empty(),
+        "nothing published while the state may be on its way"
+    );
+    assert_eq!(h.context().counter(counters::AWAITED_STATE), 1);
+    // Its state never comes; the next command does: the first is answered with zero.
+    h.publish(
+        "EE_VELOCITY_COMMAND",
+        &command(&initial_state(&s, 6), &[[0.01, 0.0, 0.0]; 2]),
     );
     h.step();
     let (commands, status) = out.one();
@@ -329,14 +340,10 @@ fn a_command_without_its_state_gets_zero_with_arm_seq_minus_one() {
     assert_eq!(h.context().counters().bad_inputs, 1);
     assert_eq!(h.context().counter(counters::NO_STATE), 1);
 
-    // A state of that seq but another utime (another run) does not match either.
+    // The state the waiting command 6 finds has another utime (another run): no match.
     let mut other = initial_state(&s, 6);
     other.utime += 1;
     h.publish("EE_STATE", &other);
-    h.publish(
-        "EE_VELOCITY_COMMAND",
-        &command(&initial_state(&s, 6), &[[0.01, 0.0, 0.0]; 2]),
-    );
     h.step();
     let (commands, status) = out.one();
     assert_zero(
@@ -360,6 +367,30 @@ fn a_command_without_its_state_gets_zero_with_arm_seq_minus_one() {
         "{}",
         m.last_error
     );
+}
+
+#[test]
+fn a_command_that_overtook_its_state_is_resolved_when_the_state_arrives() {
+    let s = scenario("dumbo-exp1");
+    for mode in [RunMode::Lockstep, RunMode::Realtime] {
+        let mut h = harness("dumbo-exp1", mode);
+        let out = Outputs::new(&h, &s);
+        let first = initial_state(&s, 1);
+        send(&mut h, &first, &[[0.01, 0.0, 0.0]; 2]);
+        out.one();
+        // Command 2 before state 2 (they come from two processes).
+        let state = initial_state(&s, 2);
+        let v = [[0.0, 0.01, 0.0]; 2];
+        h.publish("EE_VELOCITY_COMMAND", &command(&state, &v));
+        h.step();
+        assert!(out.is_empty(), "{mode:?}: waits for its state");
+        h.publish("EE_STATE", &state);
+        h.step();
+        let (commands, status) = out.one();
+        assert_matches_reference(&s, &state, &v, &commands, &status);
+        assert_eq!(h.context().counters().bad_inputs, 0, "{mode:?}");
+        assert_eq!(h.context().counter(counters::AWAITED_STATE), 1);
+    }
 }
 
 #[test]

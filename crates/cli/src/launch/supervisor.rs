@@ -22,7 +22,7 @@ use crate::launch::file::{ExitCondition, Launch, Restart};
 use crate::launch::signals::SignalFd;
 use crate::launch::spawn::{RunEnv, Started, signal_group, spawn};
 use crate::monitor::{BusStats, MONITOR_CHANNELS, monitored};
-use crate::record::{RecordReport, Recorder};
+use crate::record::{RecordReport, Recorder, with_receive_buffer};
 use crate::summary::{
     self, Clock, ProcessOutcome, RunRecord, SpeedLimits, StopReason, Summary, describe_exit,
     signal_name,
@@ -180,7 +180,9 @@ fn exit_code_of(status: std::process::ExitStatus) -> i32 {
 
 impl<'a> Supervisor<'a> {
     pub fn new(launch: &'a Launch, setup: RunSetup, signals: &'a SignalFd) -> anyhow::Result<Self> {
-        let lcm = Lcm::new(Some(&setup.env.lcm_url))
+        // A large receive buffer, like the recorder's: at thousands of ticks per second a
+        // scheduler stall of this machine overflowed the default one (missing seqs).
+        let lcm = Lcm::new(Some(&with_receive_buffer(&setup.env.lcm_url)))
             .with_context(|| format!("LCM on {}", setup.env.lcm_url))?;
         let bus = Rc::new(RefCell::new(BusStats::default()));
         let b = bus.clone();
@@ -194,7 +196,8 @@ impl<'a> Supervisor<'a> {
             if !carries.iter().any(|c| monitored(c)) || url == setup.env.lcm_url {
                 continue;
             }
-            let l = Lcm::new(Some(url)).with_context(|| format!("LCM on {url} (lcm_routes)"))?;
+            let l = Lcm::new(Some(&with_receive_buffer(url)))
+                .with_context(|| format!("LCM on {url} (lcm_routes)"))?;
             let b = bus.clone();
             let s = l.subscribe_raw(MONITOR_CHANNELS, move |m| {
                 b.borrow_mut().observe(m.channel, m.data, Instant::now())

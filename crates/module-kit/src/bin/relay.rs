@@ -5,10 +5,11 @@
 //! Three kinds of work, any mix in one process:
 //! - `routes`: each message on `from` is republished unchanged on `to`.
 //! - `groups`: a message's first 8 bytes are its tag (big-endian i64: the seq of the status
-//!   it derives from). Once one message with the same tag has arrived on every input of a
-//!   group, the group publishes each of its outputs: the tag, zero-padded to `size` bytes.
-//!   A stack module's fan-in (kinematics waits for both arm statuses of a seq) without its
-//!   computation.
+//!   it derives from). Once a message with the same tag has arrived on every input of a
+//!   group (in any order, among the last 64 tags), the group publishes each of its outputs:
+//!   the tag, zero-padded to `size` bytes; a complete set sent again (a lockstep retry) is
+//!   answered again. A stack module's fan-in (kinematics waits for both arm statuses of a
+//!   seq, joint-resolution pairs a command with its kept state) without its computation.
 //! - `source`: the stand-in for sim-arm. Publishes its outputs tagged with seq k; lockstep
 //!   (`--mode lockstep`): the next seq once every input answered k (a re-publication after
 //!   `retry_timeout`); real time: a new seq at `rate` Hz whatever came back. Round trips are
@@ -111,10 +112,31 @@ fn publish_tagged(ctx: &mut Context<Msg>, outputs: &mut [Padded], tag: i64) -> a
     Ok(())
 }
 
+/// Tags a group remembers (joint-resolution keeps 64 states).
+const GROUP_HISTORY: usize = 64;
+
 struct GroupState {
-    /// Latest tag per input since the group last fired.
-    latest: Vec<Option<i64>>,
+    /// Per recent tag: arrivals per input, and how often the group fired for it.
+    tags: BTreeMap<i64, (Vec<u32>, u32)>,
+    inputs: usize,
     outputs: Vec<Padded>,
+}
+
+impl GroupState {
+    /// Counts an arrival; true when it completes one more set of `tag`.
+    fn arrived(&mut self, input: usize, tag: i64) -> bool {
+        let n = self.inputs;
+        let (counts, fired) = self.tags.entry(tag).or_insert_with(|| (vec![0; n], 0));
+        counts[input] += 1;
+        let complete = counts.iter().all(|c| *c > *fired);
+        if complete {
+            *fired += 1;
+        }
+        while self.tags.len() > GROUP_HISTORY {
+            self.tags.pop_first();
+        }
+        complete
+    }
 }
 
 struct SourceState {
@@ -285,7 +307,8 @@ impl Module for Relay {
             .groups
             .iter()
             .map(|g| GroupState {
-                latest: vec![None; g.inputs.len()],
+                tags: BTreeMap::new(),
+                inputs: g.inputs.len(),
                 outputs: g.outputs.iter().map(Padded::new).collect(),
             })
             .collect();
@@ -339,9 +362,7 @@ impl Module for Relay {
         };
         for &(g, k) in &self.fan_out[ch].0 {
             let group = &mut self.groups[g];
-            group.latest[k] = Some(tag);
-            if group.latest.iter().all(|t| *t == Some(tag)) {
-                group.latest.fill(None);
+            if group.arrived(k, tag) {
                 publish_tagged(ctx, &mut group.outputs, tag)?;
             }
         }
@@ -375,4 +396,43 @@ impl Module for Relay {
 
 fn main() {
     module_kit::run::<Relay>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn group(inputs: usize) -> GroupState {
+        GroupState {
+            tags: BTreeMap::new(),
+            inputs,
+            outputs: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_group_fires_once_per_complete_set_in_any_order() {
+        let mut g = group(2);
+        // Tag 2 overtakes tag 1 on input 1.
+        assert!(!g.arrived(1, 2));
+        assert!(!g.arrived(0, 1));
+        assert!(g.arrived(0, 2));
+        assert!(g.arrived(1, 1));
+        // A retry of a complete set is answered again, a lone repeat is not.
+        assert!(!g.arrived(0, 1));
+        assert!(g.arrived(1, 1));
+        assert!(!g.arrived(0, 2));
+    }
+
+    #[test]
+    fn a_group_forgets_tags_beyond_its_history() {
+        let mut g = group(2);
+        g.arrived(0, 0);
+        for tag in 1..=GROUP_HISTORY as i64 {
+            assert!(!g.arrived(0, tag));
+        }
+        assert_eq!(g.tags.len(), GROUP_HISTORY);
+        // Tag 0 was forgotten: its late partner starts a new set.
+        assert!(!g.arrived(1, 0));
+    }
 }
