@@ -21,8 +21,8 @@ use crate::console::Console;
 use crate::launch::file::{ExitCondition, Launch, Restart};
 use crate::launch::signals::SignalFd;
 use crate::launch::spawn::{RunEnv, Started, signal_group, spawn};
-use crate::monitor::{BusStats, MONITOR_CHANNELS};
-use crate::record::{RecordReport, Recorder};
+use crate::monitor::{BusStats, MONITOR_CHANNELS, monitored};
+use crate::record::{RecordReport, Recorder, with_receive_buffer};
 use crate::summary::{
     self, Clock, ProcessOutcome, RunRecord, SpeedLimits, StopReason, Summary, describe_exit,
     signal_name,
@@ -34,6 +34,10 @@ const RESTART_DELAY: Duration = Duration::from_millis(200);
 const KILL_WAIT: Duration = Duration::from_secs(2);
 /// Longest ppoll wait (deadlines are computed, this bounds clock surprises).
 const MAX_WAIT: Duration = Duration::from_millis(100);
+/// The launcher reads the bus at most this often (liblcm queues meanwhile, unbounded): its
+/// decisions (goal, faults, operator commands) need no finer grain, and waking for every
+/// message of a pipeline at thousands of ticks per second cost it a third of a core.
+const BUS_BATCH: Duration = Duration::from_millis(10);
 const STATUS_PERIOD: Duration = Duration::from_secs(1);
 const PROGRESS_TTY: Duration = Duration::from_millis(250);
 const PROGRESS_PLAIN: Duration = Duration::from_secs(5);
@@ -141,6 +145,8 @@ pub struct Supervisor<'a> {
     bus: Rc<RefCell<BusStats>>,
     lcm: Lcm,
     _sub: lcm::Subscription,
+    /// The routes' instances that carry a channel the launcher monitors.
+    routed: Vec<(Lcm, lcm::Subscription)>,
     signals: &'a SignalFd,
     readers: Vec<JoinHandle<()>>,
     reader_tx: Sender<i32>,
@@ -174,7 +180,9 @@ fn exit_code_of(status: std::process::ExitStatus) -> i32 {
 
 impl<'a> Supervisor<'a> {
     pub fn new(launch: &'a Launch, setup: RunSetup, signals: &'a SignalFd) -> anyhow::Result<Self> {
-        let lcm = Lcm::new(Some(&setup.env.lcm_url))
+        // A large receive buffer, like the recorder's: at thousands of ticks per second a
+        // scheduler stall of this machine overflowed the default one (missing seqs).
+        let lcm = Lcm::new(Some(&with_receive_buffer(&setup.env.lcm_url)))
             .with_context(|| format!("LCM on {}", setup.env.lcm_url))?;
         let bus = Rc::new(RefCell::new(BusStats::default()));
         let b = bus.clone();
@@ -182,6 +190,21 @@ impl<'a> Supervisor<'a> {
             b.borrow_mut().observe(m.channel, m.data, Instant::now())
         })?;
         sub.set_queue_capacity(0)?;
+        let mut routed = Vec::new();
+        for url in setup.env.routes.urls() {
+            let carries = setup.env.routes.channels_on(url);
+            if !carries.iter().any(|c| monitored(c)) || url == setup.env.lcm_url {
+                continue;
+            }
+            let l = Lcm::new(Some(&with_receive_buffer(url)))
+                .with_context(|| format!("LCM on {url} (lcm_routes)"))?;
+            let b = bus.clone();
+            let s = l.subscribe_raw(MONITOR_CHANNELS, move |m| {
+                b.borrow_mut().observe(m.channel, m.data, Instant::now())
+            })?;
+            s.set_queue_capacity(0)?;
+            routed.push((l, s));
+        }
         let procs = launch
             .processes
             .iter()
@@ -220,6 +243,7 @@ impl<'a> Supervisor<'a> {
             bus,
             lcm,
             _sub: sub,
+            routed,
             signals,
             readers: Vec::new(),
             reader_tx,
@@ -243,7 +267,7 @@ impl<'a> Supervisor<'a> {
     pub fn run(mut self) -> anyhow::Result<Summary> {
         let recorder = match &self.setup.record {
             Some(path) => {
-                let r = Recorder::start(&self.setup.env.lcm_url, path)
+                let r = Recorder::start(&self.setup.env.lcm_url, &self.setup.env.routes, path)
                     .with_context(|| format!("starting the recorder on {}", path.display()))?;
                 tracing::info!("recording every channel to {}", path.display());
                 if self.setup.env.lcm_url.starts_with("udpm://")
@@ -326,30 +350,45 @@ impl<'a> Supervisor<'a> {
     fn event_loop(&mut self) -> anyhow::Result<()> {
         let lcm_fd = self.lcm.fileno();
         let sig_fd = self.signals.as_raw_fd();
+        let routed_fds: Vec<i32> = self.routed.iter().map(|(l, _)| l.fileno()).collect();
+        let mut pollfds: Vec<libc::pollfd> = Vec::with_capacity(2 + routed_fds.len());
+        let mut next_bus_read = Instant::now();
         loop {
             let now = Instant::now();
-            let wait = self
+            let bus_due = now >= next_bus_read;
+            let mut wait = self
                 .next_wakeup(now)
                 .saturating_duration_since(now)
                 .min(MAX_WAIT);
-            let mut pollfds = [
-                libc::pollfd {
-                    fd: lcm_fd,
+            if !bus_due {
+                wait = wait.min(next_bus_read - now);
+            }
+            pollfds.clear();
+            // The signal fd always; the bus fds once a batch is due.
+            for fd in [sig_fd, lcm_fd]
+                .into_iter()
+                .chain(routed_fds.iter().copied())
+                .take(if bus_due { 2 + routed_fds.len() } else { 1 })
+            {
+                pollfds.push(libc::pollfd {
+                    fd,
                     events: libc::POLLIN,
                     revents: 0,
-                },
-                libc::pollfd {
-                    fd: sig_fd,
-                    events: libc::POLLIN,
-                    revents: 0,
-                },
-            ];
+                });
+            }
             let ts = libc::timespec {
                 tv_sec: wait.as_secs() as libc::time_t,
                 tv_nsec: wait.subsec_nanos() as libc::c_long,
             };
-            // SAFETY: a valid array of two pollfds.
-            let rc = unsafe { libc::ppoll(pollfds.as_mut_ptr(), 2, &ts, std::ptr::null()) };
+            // SAFETY: a valid array of pollfds.len() pollfds.
+            let rc = unsafe {
+                libc::ppoll(
+                    pollfds.as_mut_ptr(),
+                    pollfds.len() as libc::nfds_t,
+                    &ts,
+                    std::ptr::null(),
+                )
+            };
             if rc < 0 {
                 let err = std::io::Error::last_os_error();
                 if err.kind() != std::io::ErrorKind::Interrupted {
@@ -357,7 +396,17 @@ impl<'a> Supervisor<'a> {
                 }
             }
             // Messages first: a STACK_CONTROL stop must be known before the exits it causes.
-            self.lcm.drain()?;
+            // An exit may be the answer to a STACK_CONTROL still queued: read it first.
+            let signalled = pollfds[0].revents & libc::POLLIN != 0;
+            if bus_due || signalled {
+                let mut n = self.lcm.drain()?;
+                for (l, _) in &self.routed {
+                    n += l.drain()?;
+                }
+                if n > 0 {
+                    next_bus_read = Instant::now() + BUS_BATCH;
+                }
+            }
             while let Some(sig) = self.signals.read() {
                 if sig != libc::SIGCHLD {
                     self.on_signal(sig);

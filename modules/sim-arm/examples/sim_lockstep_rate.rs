@@ -1,7 +1,7 @@
 //! Lockstep cost of sim-arm itself: a thesis-sim run (50 000 steps at 5 kHz, 10 s simulated)
 //! in-process on the memq harness, both arms answered at once after every status.
 //!
-//! `cargo run --release -p dualarm-sim-arm --example lockstep_rate [-- STEPS]`
+//! `cargo run --release -p dualarm-sim-arm --example sim_lockstep_rate [-- STEPS]`
 
 use std::path::Path;
 use std::time::Instant;
