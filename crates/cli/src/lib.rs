@@ -10,15 +10,27 @@
 //! progress line, tracing); [`control`] is `dualarm stop|hold|resume|reset`; [`status`] is
 //! `dualarm status`; [`demo`] checks an installation (every message type over LCM and back);
 //! [`paths`] has the lexical path helpers.
+//!
+//! The debugging tools read recorded logs: [`recorded`] opens a log and the configuration its
+//! LAUNCH_CONFIG carries; [`dynamic`] decodes any stack message by fingerprint into named
+//! fields (from the `.lcm` sources embedded at build time); [`plot`] draws the thesis's
+//! figures; [`replay`] runs the recorded states through the planner and joint-resolution and
+//! compares; [`export`] writes CSV; [`spy`] is lcm-spy with the stack's types.
 
 pub mod console;
 pub mod control;
 pub mod demo;
+pub mod dynamic;
+pub mod export;
 pub mod gaps;
 pub mod launch;
 pub mod monitor;
 pub mod paths;
+pub mod plot;
 pub mod record;
+pub mod recorded;
+pub mod replay;
+pub mod spy;
 pub mod status;
 pub mod summary;
 

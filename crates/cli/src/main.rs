@@ -103,7 +103,82 @@ enum Command {
         #[arg(long)]
         lcm_url: Option<String>,
     },
+    /// lcm-spy with the stack's types on its classpath (or --check: headless decode report).
+    #[command(long_about = SPY_HELP)]
+    Spy {
+        /// LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default].
+        #[arg(long, value_name = "URL")]
+        lcm_url: Option<String>,
+        /// No window: listen for --seconds, then report every channel with its type and how
+        /// many messages failed to decode; exit 1 if any did or a type was not found.
+        #[arg(long)]
+        check: bool,
+        /// How long --check listens.
+        #[arg(long, value_name = "N", default_value_t = 3.0, requires = "check")]
+        seconds: f64,
+        /// Print the classpath (lcm.jar, the stack's types, jchart2d) and exit.
+        #[arg(long, conflicts_with = "check")]
+        classpath: bool,
+    },
+    /// Figures of a recorded run as PNG and SVG: paths, formation error in its bounds,
+    /// joints with limits, planner, loop timing.
+    Plot {
+        /// A log written by `dualarm launch --record`.
+        #[arg(value_name = "FILE.lcmlog")]
+        log: PathBuf,
+        /// Output folder [default: <log stem>-plots beside the log].
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+    },
+    /// Feed a log's EE_STATEs through the planner and joint-resolution with the recorded
+    /// configuration and compare with the recorded commands (exit 1 on a mismatch).
+    #[command(long_about = REPLAY_HELP)]
+    Replay {
+        /// A log written by `dualarm launch --record`.
+        #[arg(value_name = "FILE.lcmlog")]
+        log: PathBuf,
+        /// Largest |difference| of a number that still matches (0: bit-identical, lockstep).
+        #[arg(long, value_name = "X", default_value_t = 0.0)]
+        tolerance: f64,
+        /// Compare with the answers recorded in this log (e.g. launch/replay.ron fed by
+        /// lcm-logplayer) instead of running the modules in process.
+        #[arg(long, value_name = "OTHER.lcmlog")]
+        against: Option<PathBuf>,
+    },
+    /// One CSV file per channel (flattened field names, full precision).
+    Export {
+        /// An LCM log.
+        #[arg(value_name = "FILE.lcmlog")]
+        log: PathBuf,
+        /// Output folder (created).
+        #[arg(long, value_name = "DIR")]
+        csv: PathBuf,
+    },
 }
+
+const SPY_HELP: &str = "\
+Generates the Java classes of lcmtypes/*.lcm with lcm-gen, compiles them against
+/usr/share/java/lcm.jar, caches the jar under the target folder (target/dualarm-spy/<hash>,
+rebuilt when an .lcm file changes) and starts lcm.spy.Spy with it on the classpath (plus
+/usr/share/java/jchart2d.jar when installed, for the field viewer's charts).
+
+--check does the same headless: it decodes every message heard for --seconds with the class
+lcm-spy's LCMTypeDatabase finds for its fingerprint and prints, per channel, the type, the
+message count and the undecodable count. Exit 0 when every message decoded, 1 otherwise or
+when nothing was heard.";
+
+const REPLAY_HELP: &str = "\
+Runs the planner's and joint-resolution's module code (in process, memq://, manual clock)
+with the configuration recorded in the log's LAUNCH_CONFIG, feeds them the recorded EE_STATE
+messages in order (and STACK_CONTROL at its place, so holds and resets replay too), and
+compares their EE_VELOCITY_COMMAND, PLANNER_STATUS, <ARM>_COMMAND and RESOLUTION_STATUS with
+the recorded ones, matched by seq. host_utime (a wall clock) is ignored. Prints per channel
+the number compared, missing, extra and differing, and the largest difference with its seq
+and field.
+
+Exit codes: 0 every answer reproduced within --tolerance (0 by default: a lockstep log must
+replay bit-identically), 1 a mismatch, 2 the log cannot be replayed (no LAUNCH_CONFIG, no
+planner, a recorded config that does not load).";
 
 #[derive(Args)]
 struct ControlArgs {
@@ -161,6 +236,35 @@ fn main() -> std::process::ExitCode {
         Command::Reset(a) => control(ControlCommand::Reset, a),
         Command::Status { watch, lcm_url } => dualarm_cli::status::run(lcm_url.as_deref(), watch),
         Command::Demo { lcm_url } => dualarm_cli::demo::run(lcm_url.as_deref()).map(|()| 0),
+        Command::Spy {
+            lcm_url,
+            check,
+            seconds,
+            classpath,
+        } => dualarm_cli::spy::run(&dualarm_cli::spy::SpyOptions {
+            lcm_url,
+            check,
+            seconds,
+            classpath,
+        }),
+        Command::Plot { log, out } => dualarm_cli::plot::run(&log, out.as_deref()),
+        Command::Replay {
+            log,
+            tolerance,
+            against,
+        } => {
+            let opts = dualarm_cli::replay::ReplayOptions {
+                log,
+                tolerance,
+                against,
+            };
+            // A log that cannot be replayed is not a mismatch: exit 2.
+            Ok(dualarm_cli::replay::run(&opts).unwrap_or_else(|e| {
+                eprintln!("error: {e:#}");
+                2
+            }))
+        }
+        Command::Export { log, csv } => dualarm_cli::export::run(&log, &csv),
     };
     match result {
         Ok(code) => std::process::ExitCode::from(code.clamp(0, 255) as u8),

@@ -25,7 +25,9 @@ pub use clock::{Clock, ManualClock, MonotonicClock};
 pub use context::{Context, Counters, DEFAULT_QUEUE_CAPACITY};
 pub use harness::{Collected, Harness};
 pub use module::{Meta, Module};
-pub use process::{CommonArgs, RunMode, init_tracing, load_setup, run, run_with_tools};
+pub use process::{
+    CommonArgs, RunMode, init_tracing, load_setup, load_setup_from, run, run_with_tools,
+};
 pub use runtime::{Exit, Outcome, State};
 pub use timing::{Tick, Ticker, TickerId, Watchdog, WatchdogState};
 

@@ -119,9 +119,19 @@ pub fn load_setup<M: Module>(
     args: &M::Args,
 ) -> Result<(M::Setup, FileSet), ConfigError> {
     let mut files = FileSet::new();
-    let (parsed, file) = files.load::<M::Config>(config)?;
-    let setup = M::configure(parsed, args, &file, &mut files)?;
+    let setup = load_setup_from::<M>(&mut files, config, args)?;
     Ok((setup, files))
+}
+
+/// [`load_setup`] through a given file set: with [`FileSet::from_texts`] a module is set up
+/// from the texts a run recorded (LAUNCH_CONFIG) instead of the disk (`dualarm replay`).
+pub fn load_setup_from<M: Module>(
+    files: &mut FileSet,
+    config: &Path,
+    args: &M::Args,
+) -> Result<M::Setup, ConfigError> {
+    let (parsed, file) = files.load::<M::Config>(config)?;
+    M::configure(parsed, args, &file, files)
 }
 
 fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {

@@ -1,0 +1,202 @@
+//! What the figures need from a recorded run, read once from the log: the scenario (from
+//! LAUNCH_CONFIG), the end-effector states, the planner's statuses, the arms' statuses and
+//! commands, and the diagnostics-only `host_utime` stamps for the latency histograms.
+//!
+//! A lockstep retry repeats a seq: states, statuses and commands are kept once per seq (the
+//! first), receive times of every EE_STATE are kept for the period histogram.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context as _, anyhow};
+use dualarm_config::Scenario;
+use lcmtypes::Message;
+use lcmtypes::dualarm::{
+    ArmCommand, ArmStatus, EeState, EeVelocityCommand, PlannerStatus, ResolutionStatus,
+};
+use module_kit::{RunMode, channels};
+
+use crate::recorded::{self, RunConfig};
+
+/// One EE_STATE.
+#[derive(Debug, Clone)]
+pub struct StateSample {
+    pub seq: i64,
+    pub utime: i64,
+    pub host_utime: i64,
+    /// World positions per agent (robot arm order).
+    pub positions: Vec<[f64; 3]>,
+    /// Per agent: the arm status seq it was computed from.
+    pub arm_seqs: Vec<i64>,
+}
+
+/// One arm's statuses and commands.
+#[derive(Debug, Clone, Default)]
+pub struct ArmData {
+    pub name: String,
+    /// (utime, seq, host_utime, joint positions)
+    pub statuses: Vec<(i64, i64, i64, Vec<f64>)>,
+    /// (utime, seq, arm_seq, host_utime, joint velocities)
+    pub commands: Vec<(i64, i64, i64, i64, Vec<f64>)>,
+}
+
+/// A recorded run, decoded for plotting.
+pub struct RunData {
+    pub config: RunConfig,
+    pub scenario: Scenario,
+    pub states: Vec<StateSample>,
+    /// Receive timestamp (µs, the recorder's clock) of every EE_STATE, retries included.
+    pub state_receipts: Vec<i64>,
+    /// PLANNER_STATUS of a state (seq ≥ 0), once per (run, seq).
+    pub planner: Vec<PlannerStatus>,
+    /// EE_VELOCITY_COMMAND host_utime by seq.
+    pub ee_command_host: BTreeMap<i64, i64>,
+    pub resolution_statuses: usize,
+    /// In robot arm order.
+    pub arms: Vec<ArmData>,
+    /// Messages on the stack's channels that did not decode.
+    pub decode_errors: usize,
+}
+
+impl RunData {
+    pub fn read(path: &Path) -> anyhow::Result<RunData> {
+        let config = RunConfig::from_log(path)?;
+        let scenario = config.scenario()?;
+        let arm_index: BTreeMap<String, usize> = scenario
+            .robot
+            .arms()
+            .iter()
+            .enumerate()
+            .map(|(i, a)| (a.name().to_string(), i))
+            .collect();
+        let mut arms: Vec<ArmData> = scenario
+            .robot
+            .arms()
+            .iter()
+            .map(|a| ArmData {
+                name: a.name().to_string(),
+                ..Default::default()
+            })
+            .collect();
+        let status_channels: Vec<String> = scenario
+            .robot
+            .arms()
+            .iter()
+            .map(|a| a.status_channel())
+            .collect();
+        let command_channels: Vec<String> = scenario
+            .robot
+            .arms()
+            .iter()
+            .map(|a| a.command_channel())
+            .collect();
+        let mut data = RunData {
+            config,
+            scenario,
+            states: Vec::new(),
+            state_receipts: Vec::new(),
+            planner: Vec::new(),
+            ee_command_host: BTreeMap::new(),
+            resolution_statuses: 0,
+            arms: Vec::new(),
+            decode_errors: 0,
+        };
+        let mut last_state_seq = i64::MIN;
+        let mut seen_planner: BTreeMap<(i32, i64), ()> = BTreeMap::new();
+        let mut last_status_seq = vec![i64::MIN; arms.len()];
+        let mut last_command_seq = vec![i64::MIN; arms.len()];
+        let mut errors = 0usize;
+        let mut count = |r: bool| {
+            if !r {
+                errors += 1;
+            }
+        };
+        for ev in recorded::events(path)? {
+            let ch = ev.channel.as_str();
+            match ch {
+                channels::EE_STATE => {
+                    data.state_receipts.push(ev.timestamp);
+                    match EeState::decode(&ev.data) {
+                        Ok(s) => {
+                            if s.seq != last_state_seq {
+                                last_state_seq = s.seq;
+                                data.states.push(StateSample {
+                                    seq: s.seq,
+                                    utime: s.utime,
+                                    host_utime: s.host_utime,
+                                    positions: s.arms.iter().map(|a| a.position).collect(),
+                                    arm_seqs: s.arms.iter().map(|a| a.arm_seq).collect(),
+                                });
+                            }
+                        }
+                        Err(_) => count(false),
+                    }
+                }
+                channels::PLANNER_STATUS => match PlannerStatus::decode(&ev.data) {
+                    Ok(p) => {
+                        if p.seq >= 0 && seen_planner.insert((p.run, p.seq), ()).is_none() {
+                            data.planner.push(p);
+                        }
+                    }
+                    Err(_) => count(false),
+                },
+                channels::EE_VELOCITY_COMMAND => match EeVelocityCommand::decode(&ev.data) {
+                    Ok(c) => {
+                        data.ee_command_host.entry(c.seq).or_insert(c.host_utime);
+                    }
+                    Err(_) => count(false),
+                },
+                channels::RESOLUTION_STATUS => {
+                    count(ResolutionStatus::decode(&ev.data).is_ok());
+                    data.resolution_statuses += 1;
+                }
+                _ => {
+                    if let Some(i) = status_channels.iter().position(|c| c == ch) {
+                        match ArmStatus::decode(&ev.data) {
+                            Ok(s) if s.seq != last_status_seq[i] => {
+                                last_status_seq[i] = s.seq;
+                                let k = arm_index.get(&s.arm_name).copied().unwrap_or(i);
+                                arms[k]
+                                    .statuses
+                                    .push((s.utime, s.seq, s.host_utime, s.position));
+                            }
+                            Ok(_) => {}
+                            Err(_) => count(false),
+                        }
+                    } else if let Some(i) = command_channels.iter().position(|c| c == ch) {
+                        match ArmCommand::decode(&ev.data) {
+                            Ok(c) if c.seq != last_command_seq[i] => {
+                                last_command_seq[i] = c.seq;
+                                arms[i].commands.push((
+                                    c.utime,
+                                    c.seq,
+                                    c.arm_seq,
+                                    c.host_utime,
+                                    c.velocity,
+                                ));
+                            }
+                            Ok(_) => {}
+                            Err(_) => count(false),
+                        }
+                    }
+                }
+            }
+        }
+        data.decode_errors = errors;
+        data.arms = arms;
+        if data.states.is_empty() {
+            return Err(anyhow!("{}: no EE_STATE in the log", path.display()))
+                .context("nothing to plot");
+        }
+        Ok(data)
+    }
+
+    pub fn mode(&self) -> RunMode {
+        self.config.mode
+    }
+
+    /// The state of a seq (states are in seq order within a run).
+    pub fn state(&self, seq: i64) -> Option<&StateSample> {
+        self.states.iter().find(|s| s.seq == seq)
+    }
+}

@@ -1,0 +1,170 @@
+//! A log written by `dualarm launch --record` and the configuration it carries: LAUNCH_CONFIG
+//! holds the launch file's text and the text of every config file the modules read, keyed by
+//! its path relative to the launch file's folder. [`RunConfig`] serves those texts back
+//! ([`FileSet::from_texts`]), so plot and replay use exactly what the run used, not what is
+//! on the disk now.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, anyhow};
+use dualarm_config::{FileSet, Scenario, ScenarioFile};
+use lcm::{Event, EventLog};
+use lcmtypes::Message;
+use lcmtypes::dualarm::{ArmStatus, LaunchConfig};
+use module_kit::{RunMode, channels};
+
+use crate::launch::file::{LaunchFile, Mode};
+
+/// Every event of a log, in file order.
+pub fn events(path: &Path) -> anyhow::Result<EventLog> {
+    EventLog::open(path).with_context(|| format!("opening {}", path.display()))
+}
+
+/// The first LAUNCH_CONFIG that decodes, and the run mode seen in the arm statuses (the
+/// launch file's mode can be overridden on the command line, so the arms' word counts).
+pub fn scan(path: &Path) -> anyhow::Result<(Option<LaunchConfig>, Option<RunMode>)> {
+    let mut config = None;
+    let mut mode = None;
+    for ev in events(path)? {
+        if config.is_none() && ev.channel == channels::LAUNCH_CONFIG {
+            config = LaunchConfig::decode(&ev.data).ok();
+        } else if mode.is_none() && ev.channel.ends_with("_STATUS") && is_arm_status(&ev) {
+            mode = ArmStatus::decode(&ev.data).ok().map(|s| {
+                if s.mode == ArmStatus::MODE_LOCKSTEP {
+                    RunMode::Lockstep
+                } else {
+                    RunMode::Realtime
+                }
+            });
+        }
+        if config.is_some() && mode.is_some() {
+            break;
+        }
+    }
+    Ok((config, mode))
+}
+
+fn is_arm_status(ev: &Event) -> bool {
+    ev.data.get(..8) == Some(&ArmStatus::FINGERPRINT.to_be_bytes()[..])
+}
+
+/// One process of the recorded launch file.
+#[derive(Debug, Clone)]
+pub struct RecordedProcess {
+    /// Its launch name (`--name`, the STACK_CONTROL target).
+    pub name: String,
+    pub binary: String,
+    /// Its config path as a LAUNCH_CONFIG key (relative to the launch file's folder).
+    pub config: Option<PathBuf>,
+}
+
+/// The configuration of a recorded run.
+#[derive(Debug, Clone)]
+pub struct RunConfig {
+    pub launch_name: String,
+    pub launch_path: String,
+    pub processes: Vec<RecordedProcess>,
+    pub mode: RunMode,
+    texts: Vec<(PathBuf, String)>,
+}
+
+impl RunConfig {
+    /// Reads the configuration recorded in the log at `path`.
+    pub fn from_log(path: &Path) -> anyhow::Result<RunConfig> {
+        let (config, mode) = scan(path)?;
+        let config = config.ok_or_else(|| {
+            anyhow!(
+                "{}: no LAUNCH_CONFIG in the log (record with `dualarm launch --record`)",
+                path.display()
+            )
+        })?;
+        RunConfig::from_message(&config, mode)
+    }
+
+    pub fn from_message(config: &LaunchConfig, mode: Option<RunMode>) -> anyhow::Result<Self> {
+        let launch: LaunchFile = dualarm_config::load_str(&config.launch_path, &config.launch_text)
+            .context("the recorded launch file")?;
+        let processes = launch
+            .processes
+            .iter()
+            .map(|p| RecordedProcess {
+                name: p.name.clone(),
+                binary: p.binary.clone(),
+                config: p.config.as_ref().map(PathBuf::from),
+            })
+            .collect();
+        let file_mode = launch.mode.map(|m| match m {
+            Mode::Lockstep => RunMode::Lockstep,
+            Mode::Realtime => RunMode::Realtime,
+        });
+        Ok(RunConfig {
+            launch_name: config.launch_name.clone(),
+            launch_path: config.launch_path.clone(),
+            processes,
+            mode: mode.or(file_mode).unwrap_or(RunMode::Lockstep),
+            texts: config
+                .files
+                .iter()
+                .map(|f| (PathBuf::from(&f.path), f.text.clone()))
+                .collect(),
+        })
+    }
+
+    /// The recorded texts as a file set: loading through it never reads the disk.
+    pub fn files(&self) -> FileSet {
+        FileSet::from_texts(self.texts.clone())
+    }
+
+    /// The recorded texts, (path, text).
+    pub fn texts(&self) -> &[(PathBuf, String)] {
+        &self.texts
+    }
+
+    /// The process running `binary` (by file name: `dualarm-planner` also matches
+    /// `../target/release/dualarm-planner`).
+    pub fn process(&self, binary: &str) -> Option<&RecordedProcess> {
+        self.processes.iter().find(|p| {
+            Path::new(&p.binary)
+                .file_name()
+                .is_some_and(|f| f == binary)
+        })
+    }
+
+    /// The run's scenario: the one the planner's config names when there is a planner, else
+    /// the first recorded file that is a scenario.
+    pub fn scenario(&self) -> anyhow::Result<Scenario> {
+        let from_planner = self
+            .process("dualarm-planner")
+            .and_then(|p| p.config.clone())
+            .and_then(|config| {
+                let text = self.text(&config)?;
+                let parsed: dualarm_planner::config::PlannerConfig =
+                    dualarm_config::load_str(&config, text).ok()?;
+                Some(dualarm_config::resolve_path(&config, &parsed.scenario))
+            });
+        let path = match from_planner {
+            Some(p) => p,
+            None => self
+                .texts
+                .iter()
+                .find(|(p, text)| dualarm_config::load_str::<ScenarioFile>(p, text).is_ok())
+                .map(|(p, _)| p.clone())
+                .ok_or_else(|| anyhow!("no scenario among the recorded config files"))?,
+        };
+        let mut files = self.files();
+        Scenario::load(&mut files, &path).map_err(|e| anyhow!("the recorded scenario: {e}"))
+    }
+
+    fn text(&self, path: &Path) -> Option<&str> {
+        let path = dualarm_config::normalize_path(path);
+        self.texts
+            .iter()
+            .find(|(p, _)| dualarm_config::normalize_path(p) == path)
+            .map(|(_, t)| t.as_str())
+    }
+}
+
+/// Seconds from microseconds.
+pub fn seconds(us: i64) -> f64 {
+    us as f64 * 1e-6
+}

@@ -1,0 +1,605 @@
+//! `dualarm replay FILE.lcmlog`: the recorded EE_STATEs through the real planner and
+//! joint-resolution code, with the configuration the run recorded, compared with the
+//! recorded answers.
+//!
+//! The planner's and joint-resolution's [`Module`] implementations run in
+//! [`module_kit::Harness`]es (`memq://`, manual clock) set up from the LAUNCH_CONFIG texts
+//! ([`module_kit::load_setup_from`] over [`RunConfig::files`]), with the launch names and the
+//! run mode of the recording. The log is read in order: each EE_STATE goes to both modules
+//! (the planner first; its EE_VELOCITY_COMMAND then goes to joint-resolution, as on the bus),
+//! each STACK_CONTROL to both at its place, so holds, resumes and resets replay too. At the
+//! end both modules are stopped as the launcher stops them (joint-resolution's safe zero).
+//!
+//! Answers are matched by seq (the k-th answer of a seq with the k-th: lockstep retries answer
+//! a seq again) on every output channel: EE_VELOCITY_COMMAND, PLANNER_STATUS, every
+//! `<ARM>_COMMAND`, RESOLUTION_STATUS. `host_utime` (a wall clock, diagnostics only) is not
+//! compared, nor are messages of no state (seq < 0: the planner's Waiting status). A pair that
+//! differs is compared field by field ([`crate::dynamic`]): the largest |difference| per
+//! channel is printed with its seq and field. An answer missing on either side, a text field
+//! that differs, or a number beyond the tolerance is a mismatch (exit 1). In lockstep the
+//! tolerance is 0: the replay must be bit-identical.
+//!
+//! `--against OTHER.lcmlog` compares the answers recorded in another log (the stack of
+//! `launch/replay.ron` fed by `lcm-logplayer`) instead of running the modules here.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context as _, anyhow, bail};
+use dualarm_joint_resolution::JointResolution;
+use dualarm_planner::PlannerModule;
+use lcmtypes::Message;
+use lcmtypes::dualarm::{ArmCommand, EeVelocityCommand, PlannerStatus, ResolutionStatus};
+use module_kit::{Collected, Harness, Module, NoArgs, RunMode, channels, load_setup_from};
+
+use crate::dynamic::{Scalar, Types};
+use crate::recorded::{self, RecordedProcess, RunConfig};
+
+/// `dualarm replay` as parsed from the command line.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions {
+    pub log: PathBuf,
+    /// Largest |difference| of a number that still matches.
+    pub tolerance: f64,
+    /// Compare with the answers recorded in this log instead of running the modules.
+    pub against: Option<PathBuf>,
+}
+
+/// An answer message: its seq and its wall-clock field.
+trait Answer: Message + Clone + 'static {
+    fn seq(&self) -> i64;
+    fn clear_host_utime(&mut self);
+}
+
+macro_rules! answer {
+    ($($t:ty),*) => {$(
+        impl Answer for $t {
+            fn seq(&self) -> i64 {
+                self.seq
+            }
+            fn clear_host_utime(&mut self) {
+                self.host_utime = 0;
+            }
+        }
+    )*};
+}
+answer!(
+    EeVelocityCommand,
+    PlannerStatus,
+    ResolutionStatus,
+    ArmCommand
+);
+
+/// The encoding without the wall-clock field: equal bytes, equal answers.
+fn normalized<T: Answer>(msg: &T) -> anyhow::Result<(i64, Vec<u8>)> {
+    let mut m = msg.clone();
+    m.clear_host_utime();
+    Ok((m.seq(), m.encode().context("re-encoding an answer")?))
+}
+
+/// What one output channel carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    EeCommand,
+    PlannerStatus,
+    ArmCommand,
+    ResolutionStatus,
+}
+
+fn normalize_bytes(kind: Kind, data: &[u8]) -> anyhow::Result<(i64, Vec<u8>)> {
+    match kind {
+        Kind::EeCommand => normalized(&EeVelocityCommand::decode(data)?),
+        Kind::PlannerStatus => normalized(&PlannerStatus::decode(data)?),
+        Kind::ArmCommand => normalized(&ArmCommand::decode(data)?),
+        Kind::ResolutionStatus => normalized(&ResolutionStatus::decode(data)?),
+    }
+}
+
+/// Answers by seq, in arrival order within a seq.
+type BySeq = BTreeMap<i64, Vec<Vec<u8>>>;
+
+/// One compared channel.
+struct Channel {
+    name: String,
+    kind: Kind,
+    recorded: BySeq,
+    replayed: BySeq,
+    /// Recorded messages that did not decode (a damaged log: a mismatch).
+    undecodable: usize,
+}
+
+impl Channel {
+    fn new(name: &str, kind: Kind) -> Channel {
+        Channel {
+            name: name.to_string(),
+            kind,
+            recorded: BySeq::new(),
+            replayed: BySeq::new(),
+            undecodable: 0,
+        }
+    }
+}
+
+fn push(map: &mut BySeq, (seq, bytes): (i64, Vec<u8>)) {
+    if seq >= 0 {
+        map.entry(seq).or_default().push(bytes);
+    }
+}
+
+/// The comparison of one channel.
+#[derive(Debug, Clone, Default)]
+pub struct ChannelReport {
+    pub channel: String,
+    pub compared: usize,
+    /// Recorded answers the replay did not give.
+    pub missing: usize,
+    /// Replayed answers the log does not have.
+    pub extra: usize,
+    /// Recorded answers to a state that is not in the log (the recorder lost it): not replayable.
+    pub unreplayable: usize,
+    /// Pairs that differ beyond the tolerance.
+    pub differing: usize,
+    pub undecodable: usize,
+    /// Largest difference: |a − b| (∞ for a text or a shape that differs), seq, field.
+    pub largest: Option<(f64, i64, String)>,
+}
+
+impl ChannelReport {
+    pub fn matches(&self) -> bool {
+        self.missing == 0 && self.extra == 0 && self.differing == 0 && self.undecodable == 0
+    }
+}
+
+/// Largest field difference between two encodings of the same type.
+fn largest_difference(types: &Types, a: &[u8], b: &[u8]) -> anyhow::Result<(f64, String)> {
+    let da = types.decode(a).map_err(|e| anyhow!("{e}"))?;
+    let db = types.decode(b).map_err(|e| anyhow!("{e}"))?;
+    let fields_b: BTreeMap<&str, &Scalar> = db
+        .fields
+        .iter()
+        .map(|f| (f.name.as_str(), &f.value))
+        .collect();
+    let mut worst = (0.0f64, String::new());
+    let mut seen = BTreeSet::new();
+    for f in &da.fields {
+        seen.insert(f.name.as_str());
+        if f.name == "host_utime" {
+            continue;
+        }
+        let diff = match fields_b.get(f.name.as_str()) {
+            None => f64::INFINITY,
+            Some(other) => match (f.value.as_f64(), other.as_f64()) {
+                (Some(x), Some(y)) => (x - y).abs(),
+                _ if f.value == **other => 0.0,
+                _ => f64::INFINITY,
+            },
+        };
+        // NaN never reaches the wire; treat one as a difference anyway.
+        if diff > worst.0 || diff.is_nan() {
+            worst = (
+                if diff.is_nan() { f64::INFINITY } else { diff },
+                f.name.clone(),
+            );
+        }
+    }
+    if let Some(name) = db.fields.iter().find(|f| !seen.contains(f.name.as_str())) {
+        worst = (f64::INFINITY, name.name.clone());
+    }
+    Ok(worst)
+}
+
+fn compare(types: &Types, ch: &Channel, states: &BTreeSet<i64>, tolerance: f64) -> ChannelReport {
+    let mut r = ChannelReport {
+        channel: ch.name.clone(),
+        undecodable: ch.undecodable,
+        ..Default::default()
+    };
+    let seqs: BTreeSet<i64> = ch
+        .recorded
+        .keys()
+        .chain(ch.replayed.keys())
+        .copied()
+        .collect();
+    let empty = Vec::new();
+    for seq in seqs {
+        let rec = ch.recorded.get(&seq).unwrap_or(&empty);
+        let rep = ch.replayed.get(&seq).unwrap_or(&empty);
+        let n = rec.len().min(rep.len());
+        if rec.len() > n {
+            if states.contains(&seq) {
+                r.missing += rec.len() - n;
+            } else {
+                r.unreplayable += rec.len() - n;
+            }
+        }
+        r.extra += rep.len() - n;
+        for (a, b) in rec.iter().zip(rep).take(n) {
+            r.compared += 1;
+            if a == b {
+                continue;
+            }
+            let (diff, field) = largest_difference(types, a, b)
+                .unwrap_or_else(|e| (f64::INFINITY, format!("(undecodable: {e})")));
+            if diff > tolerance {
+                r.differing += 1;
+            }
+            if r.largest.as_ref().is_none_or(|(d, _, _)| diff > *d) {
+                r.largest = Some((diff, seq, field));
+            }
+        }
+    }
+    r
+}
+
+/// A module of the recorded run, set up from the recorded texts.
+fn setup<M: Module<Args = NoArgs>>(
+    config: &RunConfig,
+    process: &RecordedProcess,
+) -> anyhow::Result<M::Setup> {
+    let path = process.config.as_ref().ok_or_else(|| {
+        anyhow!(
+            "process `{}` has no config in the launch file",
+            process.name
+        )
+    })?;
+    let mut files = config.files();
+    load_setup_from::<M>(&mut files, path, &NoArgs {}).map_err(|e| {
+        anyhow!(
+            "process `{}`: the recorded config does not load: {e}",
+            process.name
+        )
+    })
+}
+
+fn drain<T: Answer>(collected: &Collected<T>, map: &mut BySeq) -> anyhow::Result<Vec<T>> {
+    let msgs = collected.take();
+    for m in &msgs {
+        push(map, normalized(m)?);
+    }
+    Ok(msgs)
+}
+
+/// The modules of a replay and what they publish.
+struct Modules {
+    planner: Harness<PlannerModule>,
+    planner_state_channel: String,
+    ee_command: Collected<EeVelocityCommand>,
+    planner_status: Collected<PlannerStatus>,
+    resolution: Option<Resolution>,
+}
+
+struct Resolution {
+    harness: Harness<JointResolution>,
+    state_channel: String,
+    command_channel: String,
+    arm_commands: Vec<Collected<ArmCommand>>,
+    status: Collected<ResolutionStatus>,
+}
+
+/// Output channel indices in [`Replay::channels`].
+const EE_COMMAND: usize = 0;
+const PLANNER_STATUS: usize = 1;
+const RESOLUTION_STATUS: usize = 2;
+const FIRST_ARM: usize = 3;
+
+struct Replay {
+    channels: Vec<Channel>,
+    /// Seqs of the recorded EE_STATEs.
+    states: BTreeSet<i64>,
+    fed_states: usize,
+    fed_controls: usize,
+    description: String,
+}
+
+impl Replay {
+    fn channel_index(&self, name: &str) -> Option<usize> {
+        self.channels.iter().position(|c| c.name == name)
+    }
+
+    /// Files a recorded message of an output channel.
+    fn record(&mut self, channel: &str, data: &[u8]) {
+        if let Some(i) = self.channel_index(channel) {
+            let ch = &mut self.channels[i];
+            match normalize_bytes(ch.kind, data) {
+                Ok(answer) => push(&mut ch.recorded, answer),
+                Err(_) => ch.undecodable += 1,
+            }
+        }
+    }
+}
+
+fn build_modules(config: &RunConfig) -> anyhow::Result<(Modules, Vec<Channel>, String)> {
+    let planner_process = config.process("dualarm-planner").ok_or_else(|| {
+        anyhow!(
+            "the recorded launch file `{}` runs no dualarm-planner: nothing to replay",
+            config.launch_path
+        )
+    })?;
+    let planner_setup = setup::<PlannerModule>(config, planner_process)?;
+    let pc = planner_setup.channels.clone();
+    let planner =
+        Harness::<PlannerModule>::with_mode(planner_setup, &planner_process.name, config.mode)
+            .with_context(|| format!("starting the planner `{}`", planner_process.name))?;
+    let ee_command = planner.collect::<EeVelocityCommand>(&pc.command);
+    let planner_status = planner.collect::<PlannerStatus>(&pc.status);
+    let mut outputs = vec![
+        Channel::new(&pc.command, Kind::EeCommand),
+        Channel::new(&pc.status, Kind::PlannerStatus),
+    ];
+    let mut description = format!("planner `{}`", planner_process.name);
+
+    let resolution = match config.process("dualarm-joint-resolution") {
+        None => None,
+        Some(process) => {
+            let s = setup::<JointResolution>(config, process)?;
+            let arm_channels: Vec<String> =
+                s.arms.iter().map(|a| a.command_channel.clone()).collect();
+            let rc = s.channels.clone();
+            let harness = Harness::<JointResolution>::with_mode(s, &process.name, config.mode)
+                .with_context(|| format!("starting joint-resolution `{}`", process.name))?;
+            outputs.push(Channel::new(&rc.resolution_status, Kind::ResolutionStatus));
+            for c in &arm_channels {
+                outputs.push(Channel::new(c, Kind::ArmCommand));
+            }
+            description.push_str(&format!(" and joint-resolution `{}`", process.name));
+            Some(Resolution {
+                arm_commands: arm_channels
+                    .iter()
+                    .map(|c| harness.collect::<ArmCommand>(c))
+                    .collect(),
+                status: harness.collect::<ResolutionStatus>(&rc.resolution_status),
+                harness,
+                state_channel: rc.ee_state,
+                command_channel: rc.ee_velocity_command,
+            })
+        }
+    };
+    Ok((
+        Modules {
+            planner,
+            planner_state_channel: pc.ee_state,
+            ee_command,
+            planner_status,
+            resolution,
+        },
+        outputs,
+        description,
+    ))
+}
+
+impl Modules {
+    /// Lets both modules handle what was published to them, passing the planner's commands on.
+    fn step(&mut self, channels: &mut [Channel]) -> anyhow::Result<()> {
+        self.planner.step();
+        let commands = drain(&self.ee_command, &mut channels[EE_COMMAND].replayed)?;
+        drain(&self.planner_status, &mut channels[PLANNER_STATUS].replayed)?;
+        if let Some(r) = self.resolution.as_mut() {
+            for c in &commands {
+                r.harness.publish(&r.command_channel, c);
+            }
+            r.harness.step();
+            self.collect_resolution(channels)?;
+        }
+        Ok(())
+    }
+
+    fn collect_resolution(&self, channels: &mut [Channel]) -> anyhow::Result<()> {
+        if let Some(r) = &self.resolution {
+            drain(&r.status, &mut channels[RESOLUTION_STATUS].replayed)?;
+            for (i, c) in r.arm_commands.iter().enumerate() {
+                drain(c, &mut channels[FIRST_ARM + i].replayed)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Stops both as the launcher does at the end of a run (reverse start order).
+    fn finish(&mut self, channels: &mut [Channel]) -> anyhow::Result<()> {
+        if let Some(r) = self.resolution.as_mut() {
+            r.harness.terminate();
+        }
+        self.collect_resolution(channels)?;
+        self.planner.terminate();
+        drain(&self.ee_command, &mut channels[EE_COMMAND].replayed)?;
+        drain(&self.planner_status, &mut channels[PLANNER_STATUS].replayed)?;
+        Ok(())
+    }
+}
+
+/// Runs the recorded inputs through the modules.
+fn replay_modules(log: &Path, config: &RunConfig) -> anyhow::Result<Replay> {
+    let (mut modules, outputs, description) = build_modules(config)?;
+    let mut replay = Replay {
+        channels: outputs,
+        states: BTreeSet::new(),
+        fed_states: 0,
+        fed_controls: 0,
+        description,
+    };
+    for ev in recorded::events(log)? {
+        let channel = ev.channel.as_str();
+        if channel == modules.planner_state_channel {
+            if let Some(seq) = crate::gaps::peek_seq(&ev.data) {
+                replay.states.insert(seq);
+            }
+            modules.planner.publish_raw(channel, &ev.data);
+            if let Some(r) = &modules.resolution {
+                r.harness.publish_raw(&r.state_channel, &ev.data);
+            }
+            replay.fed_states += 1;
+            modules.step(&mut replay.channels)?;
+        } else if channel == channels::STACK_CONTROL {
+            modules.planner.publish_raw(channel, &ev.data);
+            if let Some(r) = &modules.resolution {
+                r.harness.publish_raw(channel, &ev.data);
+            }
+            replay.fed_controls += 1;
+            modules.step(&mut replay.channels)?;
+        } else {
+            if let Some(r) = &modules.resolution
+                && channel == r.state_channel
+            {
+                // joint-resolution reads its states from another channel than the planner.
+                r.harness.publish_raw(channel, &ev.data);
+            }
+            replay.record(channel, &ev.data);
+        }
+    }
+    modules.finish(&mut replay.channels)?;
+    Ok(replay)
+}
+
+/// The answers recorded in `log` and in `other`, on the output channels of the recorded run.
+fn replay_against(log: &Path, other: &Path, config: &RunConfig) -> anyhow::Result<Replay> {
+    // Set up as for a replay: the recorded configs must load, and they name the channels.
+    let (modules, outputs, description) = build_modules(config)?;
+    let state_channel = modules.planner_state_channel.clone();
+    drop(modules);
+    let mut replay = Replay {
+        channels: outputs,
+        states: BTreeSet::new(),
+        fed_states: 0,
+        fed_controls: 0,
+        description: format!("{description}: answers recorded in {}", other.display()),
+    };
+    for ev in recorded::events(log)? {
+        if ev.channel == state_channel
+            && let Some(seq) = crate::gaps::peek_seq(&ev.data)
+        {
+            replay.states.insert(seq);
+        }
+        replay.record(&ev.channel, &ev.data);
+    }
+    let mut seen = vec![false; replay.channels.len()];
+    for ev in recorded::events(other)? {
+        if let Some(i) = replay.channel_index(&ev.channel) {
+            seen[i] = true;
+            let ch = &mut replay.channels[i];
+            if let Ok(answer) = normalize_bytes(ch.kind, &ev.data) {
+                push(&mut ch.replayed, answer);
+            }
+        } else if ev.channel == state_channel {
+            replay.fed_states += 1;
+        }
+    }
+    // A module the other run did not have: not compared.
+    let mut i = 0;
+    replay.channels.retain(|_| {
+        i += 1;
+        seen[i - 1]
+    });
+    if replay.channels.is_empty() {
+        bail!(
+            "{} has none of the recorded output channels",
+            other.display()
+        );
+    }
+    Ok(replay)
+}
+
+fn format_difference(d: f64) -> String {
+    if d == 0.0 {
+        "0".into()
+    } else if d.is_infinite() {
+        "differs".into()
+    } else {
+        format!("{d:.3e}")
+    }
+}
+
+/// Runs the replay and prints the comparison; the exit code (0 match, 1 mismatch).
+pub fn run(opts: &ReplayOptions) -> anyhow::Result<i32> {
+    // The modules log their lifecycle at info ("run started", "stopping: SIGTERM"), which
+    // reads like a live stack: only their warnings, unless RUST_LOG asks for more.
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let quiet = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .finish();
+    tracing::subscriber::with_default(quiet, || compare_run(opts))
+}
+
+fn compare_run(opts: &ReplayOptions) -> anyhow::Result<i32> {
+    let types = Types::stack().map_err(|e| anyhow!(e))?;
+    let config = RunConfig::from_log(&opts.log)?;
+    let replay = match &opts.against {
+        None => replay_modules(&opts.log, &config)?,
+        Some(other) => replay_against(&opts.log, other, &config)?,
+    };
+    let mode = match config.mode {
+        RunMode::Lockstep => "lockstep",
+        RunMode::Realtime => "real time",
+    };
+    println!(
+        "replay of {}: run `{}` ({mode}), {} with the recorded configuration",
+        opts.log.display(),
+        config.launch_name,
+        replay.description
+    );
+    if opts.against.is_none() {
+        println!(
+            "fed {} EE_STATE and {} STACK_CONTROL messages in log order",
+            replay.fed_states, replay.fed_controls
+        );
+    }
+    let reports: Vec<ChannelReport> = replay
+        .channels
+        .iter()
+        .map(|c| compare(types, c, &replay.states, opts.tolerance))
+        .collect();
+    let width = reports
+        .iter()
+        .map(|r| r.channel.len())
+        .max()
+        .unwrap_or(7)
+        .max(7);
+    println!(
+        "  {:<width$}  {:>9}  {:>7}  {:>5}  {:>9}  largest difference",
+        "channel", "compared", "missing", "extra", "differing"
+    );
+    for r in &reports {
+        let largest = match &r.largest {
+            None => "0".to_string(),
+            Some((d, seq, field)) => {
+                format!("{} (seq {seq}, {field})", format_difference(*d))
+            }
+        };
+        let mut notes = String::new();
+        if r.unreplayable > 0 {
+            notes.push_str(&format!(
+                "; {} answers to states not in the log",
+                r.unreplayable
+            ));
+        }
+        if r.undecodable > 0 {
+            notes.push_str(&format!("; {} undecodable", r.undecodable));
+        }
+        println!(
+            "  {:<width$}  {:>9}  {:>7}  {:>5}  {:>9}  {largest}{notes}",
+            r.channel, r.compared, r.missing, r.extra, r.differing
+        );
+    }
+    let compared: usize = reports.iter().map(|r| r.compared).sum();
+    let tolerance = format_difference(opts.tolerance);
+    if compared == 0 {
+        println!("result: MISMATCH: no answer to compare");
+        return Ok(1);
+    }
+    if reports.iter().all(ChannelReport::matches) {
+        println!("result: match: every answer reproduced (tolerance {tolerance})");
+        Ok(0)
+    } else {
+        let bad: Vec<&str> = reports
+            .iter()
+            .filter(|r| !r.matches())
+            .map(|r| r.channel.as_str())
+            .collect();
+        println!(
+            "result: MISMATCH beyond tolerance {tolerance} on {}",
+            bad.join(", ")
+        );
+        Ok(1)
+    }
+}
