@@ -137,7 +137,8 @@ enum Command {
         /// A log written by `dualarm launch --record`.
         #[arg(value_name = "FILE.lcmlog")]
         log: PathBuf,
-        /// Largest |difference| of a number that still matches (0: bit-identical, lockstep).
+        /// Largest |difference| of a floating-point field that still matches (0:
+        /// bit-identical, for lockstep logs); integers, flags and texts must be equal.
         #[arg(long, value_name = "X", default_value_t = 0.0)]
         tolerance: f64,
         /// Compare with the answers recorded in this log (e.g. launch/replay.ron fed by
@@ -173,8 +174,8 @@ with the configuration recorded in the log's LAUNCH_CONFIG, feeds them the recor
 messages in order (and STACK_CONTROL at its place, so holds and resets replay too), and
 compares their EE_VELOCITY_COMMAND, PLANNER_STATUS, <ARM>_COMMAND and RESOLUTION_STATUS with
 the recorded ones, matched by seq. host_utime (a wall clock) is ignored. Prints per channel
-the number compared, missing, extra and differing, and the largest difference with its seq
-and field.
+the number compared, missing, extra and differing, the largest difference of a floating-point
+field with its seq and field, and the first integer, flag or text field that differs.
 
 Exit codes: 0 every answer reproduced within --tolerance (0 by default: a lockstep log must
 replay bit-identically), 1 a mismatch, 2 the log cannot be replayed (no LAUNCH_CONFIG, no

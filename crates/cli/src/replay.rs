@@ -14,9 +14,10 @@
 //! a seq again) on every output channel: EE_VELOCITY_COMMAND, PLANNER_STATUS, every
 //! `<ARM>_COMMAND`, RESOLUTION_STATUS. `host_utime` (a wall clock, diagnostics only) is not
 //! compared, nor are messages of no state (seq < 0: the planner's Waiting status). A pair that
-//! differs is compared field by field ([`crate::dynamic`]): the largest |difference| per
-//! channel is printed with its seq and field. An answer missing on either side, a text field
-//! that differs, or a number beyond the tolerance is a mismatch (exit 1). In lockstep the
+//! differs is compared field by field ([`crate::dynamic`]): the largest |difference| of a
+//! floating-point field per channel is printed with its seq and field, and the first integer,
+//! flag or text field that differs. An answer missing on either side, an integer or text
+//! field that differs, or a float beyond the tolerance is a mismatch (exit 1). In lockstep the
 //! tolerance is 0: the replay must be bit-identical.
 //!
 //! `--against OTHER.lcmlog` compares the answers recorded in another log (the stack of
@@ -140,8 +141,10 @@ pub struct ChannelReport {
     /// Pairs that differ beyond the tolerance.
     pub differing: usize,
     pub undecodable: usize,
-    /// Largest difference: |a − b| (∞ for a text or a shape that differs), seq, field.
+    /// Largest |a − b| of a floating-point field: value, seq, field.
     pub largest: Option<(f64, i64, String)>,
+    /// The first integer, boolean or text field that differs: seq, field.
+    pub first_discrete: Option<(i64, String)>,
 }
 
 impl ChannelReport {
@@ -150,8 +153,16 @@ impl ChannelReport {
     }
 }
 
-/// Largest field difference between two encodings of the same type.
-fn largest_difference(types: &Types, a: &[u8], b: &[u8]) -> anyhow::Result<(f64, String)> {
+/// How two encodings of the same type differ.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Difference {
+    /// Largest |a − b| over the floating-point fields, and the field.
+    float: Option<(f64, String)>,
+    /// The first integer, boolean or text field that differs (or a field only one side has).
+    discrete: Option<String>,
+}
+
+fn differences(types: &Types, a: &[u8], b: &[u8]) -> anyhow::Result<Difference> {
     let da = types.decode(a).map_err(|e| anyhow!("{e}"))?;
     let db = types.decode(b).map_err(|e| anyhow!("{e}"))?;
     let fields_b: BTreeMap<&str, &Scalar> = db
@@ -159,33 +170,40 @@ fn largest_difference(types: &Types, a: &[u8], b: &[u8]) -> anyhow::Result<(f64,
         .iter()
         .map(|f| (f.name.as_str(), &f.value))
         .collect();
-    let mut worst = (0.0f64, String::new());
+    let mut d = Difference::default();
     let mut seen = BTreeSet::new();
     for f in &da.fields {
         seen.insert(f.name.as_str());
         if f.name == "host_utime" {
             continue;
         }
-        let diff = match fields_b.get(f.name.as_str()) {
-            None => f64::INFINITY,
-            Some(other) => match (f.value.as_f64(), other.as_f64()) {
-                (Some(x), Some(y)) => (x - y).abs(),
-                _ if f.value == **other => 0.0,
-                _ => f64::INFINITY,
-            },
+        let Some(other) = fields_b.get(f.name.as_str()) else {
+            d.discrete.get_or_insert_with(|| f.name.clone());
+            continue;
         };
-        // NaN never reaches the wire; treat one as a difference anyway.
-        if diff > worst.0 || diff.is_nan() {
-            worst = (
-                if diff.is_nan() { f64::INFINITY } else { diff },
-                f.name.clone(),
-            );
+        match (&f.value, *other) {
+            (Scalar::F64(_) | Scalar::F32(_), Scalar::F64(_) | Scalar::F32(_)) => {
+                let (x, y) = (f.value.as_f64(), other.as_f64());
+                // NaN never reaches the wire; count one as an infinite difference anyway.
+                let diff = match (x, y) {
+                    (Some(x), Some(y)) if (x - y).abs().is_nan() => f64::INFINITY,
+                    (Some(x), Some(y)) => (x - y).abs(),
+                    _ => f64::INFINITY,
+                };
+                if d.float.as_ref().is_none_or(|(w, _)| diff > *w) && diff > 0.0 {
+                    d.float = Some((diff, f.name.clone()));
+                }
+            }
+            (x, y) if x == y => {}
+            _ => {
+                d.discrete.get_or_insert_with(|| f.name.clone());
+            }
         }
     }
-    if let Some(name) = db.fields.iter().find(|f| !seen.contains(f.name.as_str())) {
-        worst = (f64::INFINITY, name.name.clone());
+    if let Some(extra) = db.fields.iter().find(|f| !seen.contains(f.name.as_str())) {
+        d.discrete.get_or_insert_with(|| extra.name.clone());
     }
-    Ok(worst)
+    Ok(d)
 }
 
 fn compare(types: &Types, ch: &Channel, states: &BTreeSet<i64>, tolerance: f64) -> ChannelReport {
@@ -218,13 +236,23 @@ fn compare(types: &Types, ch: &Channel, states: &BTreeSet<i64>, tolerance: f64) 
             if a == b {
                 continue;
             }
-            let (diff, field) = largest_difference(types, a, b)
-                .unwrap_or_else(|e| (f64::INFINITY, format!("(undecodable: {e})")));
-            if diff > tolerance {
+            let d = differences(types, a, b).unwrap_or_else(|e| Difference {
+                float: None,
+                discrete: Some(format!("(undecodable: {e})")),
+            });
+            let beyond = d.float.as_ref().is_some_and(|(x, _)| *x > tolerance);
+            if beyond || d.discrete.is_some() {
                 r.differing += 1;
             }
-            if r.largest.as_ref().is_none_or(|(d, _, _)| diff > *d) {
-                r.largest = Some((diff, seq, field));
+            if let Some((x, field)) = d.float
+                && r.largest.as_ref().is_none_or(|(w, _, _)| x > *w)
+            {
+                r.largest = Some((x, seq, field));
+            }
+            if let Some(field) = d.discrete
+                && r.first_discrete.is_none()
+            {
+                r.first_discrete = Some((seq, field));
             }
         }
     }
@@ -460,7 +488,7 @@ fn replay_against(log: &Path, other: &Path, config: &RunConfig) -> anyhow::Resul
         states: BTreeSet::new(),
         fed_states: 0,
         fed_controls: 0,
-        description: format!("{description}: answers recorded in {}", other.display()),
+        description,
     };
     for ev in recorded::events(log)? {
         if ev.channel == state_channel
@@ -502,6 +530,9 @@ fn format_difference(d: f64) -> String {
         "0".into()
     } else if d.is_infinite() {
         "differs".into()
+    } else if d.fract() == 0.0 && d < 1e15 {
+        // Integer fields (seq, flags): as they are.
+        format!("{d:.0}")
     } else {
         format!("{d:.3e}")
     }
@@ -532,17 +563,25 @@ fn compare_run(opts: &ReplayOptions) -> anyhow::Result<i32> {
         RunMode::Lockstep => "lockstep",
         RunMode::Realtime => "real time",
     };
-    println!(
-        "replay of {}: run `{}` ({mode}), {} with the recorded configuration",
-        opts.log.display(),
-        config.launch_name,
-        replay.description
-    );
-    if opts.against.is_none() {
-        println!(
-            "fed {} EE_STATE and {} STACK_CONTROL messages in log order",
-            replay.fed_states, replay.fed_controls
-        );
+    match &opts.against {
+        None => {
+            println!(
+                "replay of {}: run `{}` ({mode}) through {}, set up from the recorded configuration",
+                opts.log.display(),
+                config.launch_name,
+                replay.description
+            );
+            println!(
+                "fed {} EE_STATE and {} STACK_CONTROL messages in log order",
+                replay.fed_states, replay.fed_controls
+            );
+        }
+        Some(other) => println!(
+            "comparison of {}: run `{}` ({mode}): the answers recorded in {} against the log's own",
+            opts.log.display(),
+            config.launch_name,
+            other.display()
+        ),
     }
     let reports: Vec<ChannelReport> = replay
         .channels
@@ -560,12 +599,15 @@ fn compare_run(opts: &ReplayOptions) -> anyhow::Result<i32> {
         "channel", "compared", "missing", "extra", "differing"
     );
     for r in &reports {
-        let largest = match &r.largest {
+        let mut largest = match &r.largest {
             None => "0".to_string(),
             Some((d, seq, field)) => {
                 format!("{} (seq {seq}, {field})", format_difference(*d))
             }
         };
+        if let Some((seq, field)) = &r.first_discrete {
+            largest.push_str(&format!("; {field} first differs at seq {seq}"));
+        }
         let mut notes = String::new();
         if r.unreplayable > 0 {
             notes.push_str(&format!(

@@ -13,7 +13,8 @@ import lcm.spy.LCMTypeDatabase;
  * for a while and decodes each message with the class lcm-spy's LCMTypeDatabase finds for its
  * fingerprint (the same lookup and constructor lcm-spy uses), then prints one line per channel:
  * RESULT, channel, type (or "-" when no class has the fingerprint), messages, undecodable,
- * first error; tab-separated.
+ * first error; tab-separated. liblcm's own LCM_SELF_TEST messages (published by every C client
+ * when it starts) are not the stack's and are left out.
  */
 public class SpyCheck implements LCMSubscriber {
     static final class Channel {
@@ -25,6 +26,7 @@ public class SpyCheck implements LCMSubscriber {
 
     private final LCMTypeDatabase db = new LCMTypeDatabase();
     private final Map<String, Channel> channels = new TreeMap<>();
+    private boolean stopped = false;
 
     public static void main(String[] args) throws Exception {
         String url = args[0];
@@ -35,8 +37,9 @@ public class SpyCheck implements LCMSubscriber {
         System.out.println("LISTENING " + url);
         System.out.flush();
         Thread.sleep((long) (seconds * 1000));
-        lcm.close();
+        // Not lcm.close(): its receive thread would print the closed socket's exception.
         synchronized (check) {
+            check.stopped = true;
             for (Map.Entry<String, Channel> e : check.channels.entrySet()) {
                 Channel c = e.getValue();
                 System.out.println("RESULT\t" + e.getKey() + "\t" + c.type + "\t" + c.messages + "\t"
@@ -50,6 +53,7 @@ public class SpyCheck implements LCMSubscriber {
 
     @Override
     public synchronized void messageReceived(LCM lcm, String channel, LCMDataInputStream ins) {
+        if (stopped || channel.equals("LCM_SELF_TEST")) return;
         Channel c = channels.computeIfAbsent(channel, k -> new Channel());
         c.messages++;
         String error = decode(c, ins);

@@ -12,7 +12,8 @@
 //! every channel for `--seconds`, decodes each message with the class lcm-spy's
 //! `LCMTypeDatabase` finds for it, and reports per channel the type, the message count and how
 //! many failed to decode. Exit 1 if any failed, if a channel's type was not found, or if
-//! nothing was heard.
+//! nothing was heard. liblcm's `LCM_SELF_TEST` channel (every C client publishes on it when
+//! it starts) is not the stack's and is left out.
 
 use std::io::{BufRead as _, BufReader, Write as _};
 use std::path::{Path, PathBuf};
@@ -278,9 +279,18 @@ fn check(types: &JavaTypes, url: &str, seconds: f64) -> anyhow::Result<i32> {
         .env("CLASSPATH", &classpath)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
+        // Java LCM's chatter ("LCM: TTL set to zero, ..."): shown only when the check fails.
+        .stderr(Stdio::piped())
         .spawn()
         .map_err(|e| anyhow!("starting java (Debian package default-jdk-headless): {e}"))?;
+    let stderr = child.stderr.take();
+    let stderr_text = std::thread::spawn(move || {
+        let mut text = String::new();
+        if let Some(mut e) = stderr {
+            let _ = std::io::Read::read_to_string(&mut e, &mut text);
+        }
+        text
+    });
     let stdout = child
         .stdout
         .take()
@@ -319,8 +329,9 @@ fn check(types: &JavaTypes, url: &str, seconds: f64) -> anyhow::Result<i32> {
         }
     }
     let status = child.wait().context("waiting for java")?;
+    let java_stderr = stderr_text.join().unwrap_or_default();
     if !ended {
-        bail!("the Java check did not finish ({status})");
+        bail!("the Java check did not finish ({status}):\n{java_stderr}");
     }
     print_check(&results);
     let total: u64 = results.iter().map(|r| r.messages).sum();

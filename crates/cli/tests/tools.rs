@@ -1,0 +1,789 @@
+//! The debugging tools on real runs: `dualarm spy --check` against a running stack, `plot`,
+//! `replay` and `export` on a lockstep log of `launch/exp1.ron` recorded by
+//! `dualarm launch --record` (the whole multi-process stack over `udpm://`).
+//!
+//! The recording is made once per test run (nextest runs every test in its own process: a
+//! file lock and `NEXTEST_RUN_ID` share it) and is only ever read. Tests that start the stack
+//! run one at a time (`.config/nextest.toml`, group `launch`); every child runs in its own
+//! process group and is killed if the test fails.
+
+use std::fs::File;
+use std::io::{BufRead as _, BufReader};
+use std::os::fd::AsRawFd;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::OnceLock;
+use std::sync::atomic::{AtomicU16, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use lcm::{EventLog, Lcm, Message};
+use lcmtypes::dualarm::{
+    ArmCommand, EeArmState, EeState, LaunchConfig, ModuleStatus, StackControl,
+};
+
+// ---------------------------------------------------------------------------------------
+// Harness
+
+fn dualarm() -> &'static str {
+    env!("CARGO_BIN_EXE_dualarm")
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn unique_url() -> String {
+    static NEXT: AtomicU16 = AtomicU16::new(0);
+    let port =
+        36000 + (std::process::id() % 1000) as u16 * 4 + NEXT.fetch_add(1, Ordering::Relaxed) % 4;
+    format!("udpm://239.255.76.67:{port}?ttl=0")
+}
+
+/// The module binaries beside `dualarm` (where the launcher looks). A workspace build has
+/// them; `cargo test -p dualarm-cli` alone does not build other packages' binaries.
+fn ensure_modules() {
+    static BUILT: OnceLock<()> = OnceLock::new();
+    BUILT.get_or_init(|| {
+        let packages = [
+            ("dualarm-kinematics", "dualarm-kinematics"),
+            ("dualarm-planner", "dualarm-planner"),
+            ("dualarm-joint-resolution", "dualarm-joint-resolution"),
+            ("dualarm-sim-arm", "dualarm-sim-arm"),
+        ];
+        let dir = Path::new(dualarm()).parent().unwrap();
+        let missing: Vec<&str> = packages
+            .iter()
+            .filter(|(_, bin)| !dir.join(bin).exists())
+            .map(|(p, _)| *p)
+            .collect();
+        if missing.is_empty() {
+            return;
+        }
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.arg("build").current_dir(repo());
+        for p in &missing {
+            cmd.args(["-p", p]);
+        }
+        if dir.ends_with("release") {
+            cmd.arg("--release");
+        }
+        assert!(cmd.status().unwrap().success(), "building {missing:?}");
+    });
+}
+
+/// A child in its own process group, killed with its group unless it exited.
+struct Guarded(Child);
+
+impl Guarded {
+    fn spawn(cmd: &mut Command) -> Guarded {
+        Guarded(cmd.process_group(0).spawn().expect("spawn"))
+    }
+
+    /// The exit code, or a panic with `what` after `within`.
+    fn wait(&mut self, within: Duration, what: &str) -> i32 {
+        let end = Instant::now() + within;
+        while Instant::now() < end {
+            if let Some(status) = self.0.try_wait().unwrap() {
+                return status.code().unwrap_or(-1);
+            }
+            std::thread::sleep(Duration::from_millis(25));
+        }
+        panic!("{what} did not finish within {within:?}");
+    }
+}
+
+impl Drop for Guarded {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            // SAFETY: kill(2) on the process group we created for the child.
+            unsafe { libc::kill(-(self.0.id() as i32), libc::SIGKILL) };
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// `dualarm <args>` to completion with a hard deadline; (code, stdout, stderr).
+fn run(args: &[&str], within: Duration) -> (i32, String, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, err) = (dir.path().join("stdout"), dir.path().join("stderr"));
+    let mut child = Guarded::spawn(
+        Command::new(dualarm())
+            .args(args)
+            .current_dir(dir.path())
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(File::create(&out).unwrap())
+            .stderr(File::create(&err).unwrap()),
+    );
+    let code = child.wait(within, &format!("dualarm {args:?}"));
+    (
+        code,
+        std::fs::read_to_string(&out).unwrap_or_default(),
+        std::fs::read_to_string(&err).unwrap_or_default(),
+    )
+}
+
+/// Records `launch/exp1.ron` (lockstep, ~110 s of planner time) into `path`.
+fn record_exp1(path: &Path, url: &str) {
+    ensure_modules();
+    let logs = tempfile::tempdir().unwrap();
+    let launch = repo().join("launch/exp1.ron");
+    let (code, out, err) = run(
+        &[
+            "launch",
+            launch.to_str().unwrap(),
+            "--record",
+            path.to_str().unwrap(),
+            "--lcm-url",
+            url,
+            "--quiet",
+            "--log-dir",
+            logs.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(180),
+    );
+    assert_eq!(code, 0, "recording exp1\n{out}\n{err}");
+}
+
+/// A lockstep log of exp1, recorded once per test run and shared by the tests.
+fn exp1_log() -> PathBuf {
+    static PATH: OnceLock<PathBuf> = OnceLock::new();
+    PATH.get_or_init(|| {
+        let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        let run = std::env::var("NEXTEST_RUN_ID")
+            .unwrap_or_else(|_| format!("pid{}", std::process::id()));
+        let path = tmp.join(format!("tools-exp1-{run}.lcmlog"));
+        let lock = File::create(tmp.join("tools-exp1.lock")).unwrap();
+        // SAFETY: flock on an open file; blocks until the recording test releases it.
+        assert_eq!(unsafe { libc::flock(lock.as_raw_fd(), libc::LOCK_EX) }, 0);
+        if !path.exists() {
+            // Recordings of earlier runs: nobody reads them any more.
+            for entry in std::fs::read_dir(tmp).unwrap().flatten() {
+                let name = entry.file_name().to_string_lossy().into_owned();
+                if name.starts_with("tools-exp1-") && name.ends_with(".lcmlog") {
+                    let _ = std::fs::remove_file(entry.path());
+                }
+            }
+            let partial = path.with_extension("partial");
+            record_exp1(&partial, &unique_url());
+            std::fs::rename(&partial, &path).unwrap();
+        }
+        path
+    })
+    .clone()
+}
+
+/// Every event of a log.
+fn events(path: &Path) -> Vec<lcm::Event> {
+    EventLog::open(path).unwrap().collect()
+}
+
+/// The events of `from` into `to`, with `edit` applied to every LAUNCH_CONFIG.
+fn copy_log(from: &Path, to: &Path, edit: impl Fn(&mut LaunchConfig)) -> usize {
+    let mut out = EventLog::create(to).unwrap();
+    let mut edited = 0;
+    for ev in events(from) {
+        if ev.channel == "LAUNCH_CONFIG" {
+            let mut c = LaunchConfig::decode(&ev.data).unwrap();
+            edit(&mut c);
+            out.write(ev.timestamp, &ev.channel, &c.encode().unwrap())
+                .unwrap();
+            edited += 1;
+        } else {
+            out.write(ev.timestamp, &ev.channel, &ev.data).unwrap();
+        }
+    }
+    out.flush().unwrap();
+    edited
+}
+
+// ---------------------------------------------------------------------------------------
+// spy
+
+#[test]
+fn spy_check_finds_every_stack_channel_with_its_type_and_decodes_every_message() {
+    ensure_modules();
+    let url = unique_url();
+    let mut spy = Guarded::spawn(
+        Command::new(dualarm())
+            .args(["spy", "--check", "--seconds", "12", "--lcm-url", &url])
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped()),
+    );
+    let (tx, rx) = mpsc::channel();
+    let stdout = spy.0.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    // The first call may build the Java classes (lcm-gen, javac, jar): generous.
+    let listening = rx
+        .recv_timeout(Duration::from_secs(120))
+        .expect("spy --check starts listening");
+    assert!(
+        listening.starts_with("spy --check: listening on"),
+        "{listening}"
+    );
+
+    // An operator command no module obeys (there is none yet), so STACK_CONTROL is on the bus.
+    let bus = Lcm::new(Some(&url)).unwrap();
+    bus.publish(
+        "STACK_CONTROL",
+        &StackControl {
+            command: StackControl::COMMAND_RESUME,
+            target: "nobody".into(),
+            sender: "tools test".into(),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let logs = tempfile::tempdir().unwrap();
+    let launch = repo().join("launch/exp1.ron");
+    let (code, out, err) = run(
+        &[
+            "launch",
+            launch.to_str().unwrap(),
+            "--lcm-url",
+            &url,
+            "--quiet",
+            "--log-dir",
+            logs.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(180),
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+    let spy_code = spy.wait(Duration::from_secs(90), "spy --check");
+    // The reader ends at the pipe's end, which came with the exit.
+    let lines: Vec<String> = rx.iter().collect();
+    let report = lines.join("\n");
+    assert_eq!(spy_code, 0, "{report}");
+    let expected = [
+        ("LEFT_ARM_STATUS", "dualarm.arm_status_t"),
+        ("RIGHT_ARM_STATUS", "dualarm.arm_status_t"),
+        ("LEFT_ARM_COMMAND", "dualarm.arm_command_t"),
+        ("RIGHT_ARM_COMMAND", "dualarm.arm_command_t"),
+        ("EE_STATE", "dualarm.ee_state_t"),
+        ("EE_VELOCITY_COMMAND", "dualarm.ee_velocity_command_t"),
+        ("PLANNER_STATUS", "dualarm.planner_status_t"),
+        ("RESOLUTION_STATUS", "dualarm.resolution_status_t"),
+        ("MODULE_STATUS", "dualarm.module_status_t"),
+        ("LAUNCH_STATUS", "dualarm.launch_status_t"),
+        ("LAUNCH_CONFIG", "dualarm.launch_config_t"),
+        ("STACK_CONTROL", "dualarm.stack_control_t"),
+    ];
+    for (channel, type_name) in expected {
+        let row = lines
+            .iter()
+            .map(|l| l.split_whitespace().collect::<Vec<_>>())
+            .find(|w| w.first() == Some(&channel))
+            .unwrap_or_else(|| panic!("{channel} missing from the report:\n{report}"));
+        assert_eq!(row[1], type_name, "{report}");
+        let messages: u64 = row[2].parse().unwrap();
+        let undecodable: u64 = row[3].parse().unwrap();
+        assert!(messages > 0, "{report}");
+        assert_eq!(undecodable, 0, "{report}");
+    }
+    // The stack at 100 Hz for a few seconds of lockstep: thousands of states.
+    let states: u64 = lines
+        .iter()
+        .find(|l| l.trim_start().starts_with("EE_STATE "))
+        .and_then(|l| l.split_whitespace().nth(2)?.parse().ok())
+        .unwrap();
+    assert!(states > 1000, "{report}");
+    assert!(
+        lines.iter().any(|l| l.starts_with("spy --check: ok")),
+        "{report}"
+    );
+}
+
+#[test]
+fn spy_check_fails_when_nothing_is_heard() {
+    let (code, out, err) = run(
+        &[
+            "spy",
+            "--check",
+            "--seconds",
+            "1",
+            "--lcm-url",
+            &unique_url(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, 1, "{out}\n{err}");
+    assert!(out.contains("no message heard"), "{out}");
+}
+
+// ---------------------------------------------------------------------------------------
+// plot
+
+/// (width, height) of a PNG, after checking its signature and IHDR chunk.
+fn png_size(bytes: &[u8]) -> (u32, u32) {
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
+    assert_eq!(&bytes[12..16], b"IHDR", "IHDR first");
+    let w = u32::from_be_bytes(bytes[16..20].try_into().unwrap());
+    let h = u32::from_be_bytes(bytes[20..24].try_into().unwrap());
+    (w, h)
+}
+
+/// The value of `name="..."` in the SVG's root element.
+fn svg_attribute(svg: &str, name: &str) -> u32 {
+    let root = &svg[svg.find("<svg").expect("<svg")..];
+    let root = &root[..root.find('>').unwrap()];
+    let at = root.find(&format!(" {name}=\"")).expect(name) + name.len() + 3;
+    root[at..].split('"').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn plot_writes_every_figure_as_valid_png_and_svg_with_the_bound_curves() {
+    let log = exp1_log();
+    let out = tempfile::tempdir().unwrap();
+    let (code, stdout, stderr) = run(
+        &[
+            "plot",
+            log.to_str().unwrap(),
+            "--out",
+            out.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+    for name in ["paths", "formation", "joints", "planner", "timing"] {
+        let png = std::fs::read(out.path().join(format!("{name}.png"))).unwrap();
+        let svg = std::fs::read_to_string(out.path().join(format!("{name}.svg"))).unwrap();
+        let (w, h) = png_size(&png);
+        assert!(w >= 800 && h >= 600, "{name}: {w}x{h}");
+        assert_eq!(
+            (svg_attribute(&svg, "width"), svg_attribute(&svg, "height")),
+            (w, h),
+            "{name}: the SVG has the PNG's size"
+        );
+        assert!(svg.trim_end().ends_with("</svg>"), "{name}: complete SVG");
+        // Decodes, and is not blank: a white page has one colour.
+        let decoder = png::Decoder::new(std::io::Cursor::new(&png));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!((info.width, info.height), (w, h));
+        let colours: std::collections::BTreeSet<&[u8]> = buf[..info.buffer_size()]
+            .chunks(info.color_type.samples())
+            .collect();
+        assert!(colours.len() > 10, "{name}: {} colours", colours.len());
+        assert!(stdout.contains(&format!("{name}.png")), "{stdout}");
+    }
+
+    // The formation figure: per component the e curve and its two bound curves, in the
+    // bound colour (#C81E1E), plus the normalised panel's bound lines.
+    let svg = std::fs::read_to_string(out.path().join("formation.svg")).unwrap();
+    let bound_polylines = svg
+        .lines()
+        .filter(|l| l.contains("<polyline") && l.contains("#C81E1E"))
+        .count();
+    assert!(bound_polylines >= 2 * 4, "{bound_polylines} bound curves");
+    for label in ["prescribed bounds", "e12_x", "e12_y", "e21_x", "e21_y"] {
+        assert!(svg.contains(label), "formation.svg lacks `{label}`");
+    }
+    // And in the PNG, pixels of that colour.
+    let png = std::fs::read(out.path().join("formation.png")).unwrap();
+    let decoder = png::Decoder::new(std::io::Cursor::new(&png));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    let red = buf[..info.buffer_size()]
+        .chunks(info.color_type.samples())
+        .filter(|p| p[..3] == [200, 30, 30])
+        .count();
+    assert!(red > 2000, "{red} bound-coloured pixels");
+
+    // The path figure names the obstacle with its radius and the workspace boundary.
+    let paths = std::fs::read_to_string(out.path().join("paths.svg")).unwrap();
+    assert!(paths.contains("obstacle (r = 0.05 m)"), "paths.svg");
+    assert!(
+        paths.contains("workspace boundary (r = 1.3 m)"),
+        "paths.svg"
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// replay
+
+/// The row of a channel in replay's table: compared, missing, extra, differing.
+fn replay_row(out: &str, channel: &str) -> [usize; 4] {
+    let line = out
+        .lines()
+        .find(|l| l.split_whitespace().next() == Some(channel))
+        .unwrap_or_else(|| panic!("no row for {channel}:\n{out}"));
+    let w: Vec<&str> = line.split_whitespace().collect();
+    [1, 2, 3, 4].map(|i| w[i].parse().unwrap())
+}
+
+const ANSWER_CHANNELS: [&str; 5] = [
+    "EE_VELOCITY_COMMAND",
+    "PLANNER_STATUS",
+    "RESOLUTION_STATUS",
+    "LEFT_ARM_COMMAND",
+    "RIGHT_ARM_COMMAND",
+];
+
+#[test]
+fn replay_of_a_lockstep_log_reproduces_every_answer_bit_for_bit() {
+    let log = exp1_log();
+    let states = events(&log)
+        .iter()
+        .filter(|e| e.channel == "EE_STATE")
+        .count();
+    let (code, out, err) = run(&["replay", log.to_str().unwrap()], Duration::from_secs(120));
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert!(out.contains("result: match"), "{out}");
+    assert!(out.contains(&format!("fed {states} EE_STATE")), "{out}");
+    for channel in ANSWER_CHANNELS {
+        let [compared, missing, extra, differing] = replay_row(&out, channel);
+        assert!(
+            compared >= states,
+            "{channel}: {compared} of {states} states\n{out}"
+        );
+        assert_eq!((missing, extra, differing), (0, 0, 0), "{channel}\n{out}");
+    }
+}
+
+#[test]
+fn replay_reports_a_difference_when_the_recorded_gain_is_altered() {
+    let log = exp1_log();
+    let dir = tempfile::tempdir().unwrap();
+    let altered = dir.path().join("altered.lcmlog");
+    let edited = copy_log(&log, &altered, |c| {
+        let scenario = c
+            .files
+            .iter_mut()
+            .find(|f| f.path.ends_with("scenarios/dumbo-exp1.ron"))
+            .expect("the scenario among the recorded files");
+        assert!(scenario.text.contains("gain_k: 0.05,"));
+        scenario.text = scenario.text.replace("gain_k: 0.05,", "gain_k: 0.06,");
+    });
+    assert!(edited > 0);
+    let (code, out, err) = run(
+        &["replay", altered.to_str().unwrap()],
+        Duration::from_secs(120),
+    );
+    // What a person sees (shown with --no-capture).
+    eprintln!("{out}");
+    assert_eq!(code, 1, "{out}\n{err}");
+    assert!(out.contains("result: MISMATCH"), "{out}");
+    let [compared, _, _, differing] = replay_row(&out, "EE_VELOCITY_COMMAND");
+    assert!(differing > compared / 2, "{out}");
+    // The largest difference names a velocity field and a seq.
+    let row = out
+        .lines()
+        .find(|l| l.trim_start().starts_with("EE_VELOCITY_COMMAND"))
+        .unwrap();
+    assert!(row.contains("(seq ") && row.contains("velocity_"), "{row}");
+    // The change reaches the joints through joint-resolution.
+    let [_, _, _, arm_differing] = replay_row(&out, "LEFT_ARM_COMMAND");
+    assert!(arm_differing > 0, "{out}");
+
+    // A tolerance above the float differences accepts the velocities; the planner's flags
+    // (NEGLIGIBLE_SPEED toggles at other states) are not numbers to be near: still a mismatch.
+    let (code, out, _) = run(
+        &["replay", altered.to_str().unwrap(), "--tolerance", "1"],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, 1, "{out}");
+    for channel in ["EE_VELOCITY_COMMAND", "LEFT_ARM_COMMAND", "RIGHT_ARM_COMMAND"] {
+        assert_eq!(replay_row(&out, channel)[3], 0, "{channel}\n{out}");
+    }
+    assert!(replay_row(&out, "PLANNER_STATUS")[3] > 0, "{out}");
+    assert!(out.contains("flags first differs at seq"), "{out}");
+}
+
+#[test]
+fn replay_of_a_log_without_launch_config_cannot_replay() {
+    let log = exp1_log();
+    let dir = tempfile::tempdir().unwrap();
+    let stripped = dir.path().join("stripped.lcmlog");
+    let mut out = EventLog::create(&stripped).unwrap();
+    for ev in events(&log).iter().filter(|e| e.channel != "LAUNCH_CONFIG") {
+        out.write(ev.timestamp, &ev.channel, &ev.data).unwrap();
+    }
+    out.flush().unwrap();
+    drop(out);
+    let (code, stdout, stderr) = run(
+        &["replay", stripped.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 2, "{stdout}\n{stderr}");
+    assert!(stderr.contains("no LAUNCH_CONFIG"), "{stderr}");
+}
+
+// ---------------------------------------------------------------------------------------
+// export
+
+/// RFC 4180 records (quoted fields may hold commas, quotes and line breaks).
+fn parse_csv(text: &str) -> Vec<Vec<String>> {
+    let mut records = Vec::new();
+    let mut record = Vec::new();
+    let mut field = String::new();
+    let mut quoted = false;
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (quoted, c) {
+            (true, '"') if chars.peek() == Some(&'"') => {
+                chars.next();
+                field.push('"');
+            }
+            (true, '"') => quoted = false,
+            (true, c) => field.push(c),
+            (false, '"') => quoted = true,
+            (false, ',') => record.push(std::mem::take(&mut field)),
+            (false, '\n') => {
+                record.push(std::mem::take(&mut field));
+                records.push(std::mem::take(&mut record));
+            }
+            (false, c) => field.push(c),
+        }
+    }
+    assert!(
+        field.is_empty() && record.is_empty(),
+        "the file ends with a line break"
+    );
+    records
+}
+
+/// The CSV of a channel as (header, rows).
+fn read_csv(dir: &Path, channel: &str) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(dir.join(format!("{channel}.csv"))).unwrap();
+    let mut records = parse_csv(&text);
+    let header = records.remove(0);
+    for r in &records {
+        assert_eq!(
+            r.len(),
+            header.len(),
+            "{channel}: every row has every column"
+        );
+    }
+    (header, records)
+}
+
+fn cell<'a>(header: &[String], row: &'a [String], name: &str) -> &'a str {
+    let i = header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"));
+    &row[i]
+}
+
+#[test]
+fn export_round_trips_the_numbers_and_texts_of_a_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("made.lcmlog");
+    let tricky = [
+        0.1,
+        1.0 / 3.0,
+        -2.5e-300,
+        1.7976931348623157e308,
+        5e-324,
+        -0.0,
+        123456789.12345679,
+        std::f64::consts::PI,
+    ];
+    let arm = EeArmState {
+        arm_name: "left_arm".into(),
+        arm_seq: i64::MAX,
+        arm_utime: i64::MIN,
+        arm_flags: -7,
+        position: [tricky[0], tricky[1], tricky[2]],
+        orientation: [tricky[3], tricky[4], tricky[5], tricky[6]],
+        num_joints: 2,
+        joint_position: vec![tricky[7], -tricky[1]],
+        jacobian: std::array::from_fn(|r| vec![r as f64 * 0.1, -(r as f64) / 7.0]),
+    };
+    let state = EeState {
+        utime: 1_700_000_000_123_456,
+        seq: 42,
+        host_utime: 9,
+        num_arms: 1,
+        arms: vec![arm.clone()],
+    };
+    let status = ModuleStatus {
+        name: "say \"hi\", twice".into(),
+        num_counters: 2,
+        counter_name: vec!["a,b".into(), "line\nbreak".into()],
+        counter_value: vec![-1, i64::MAX],
+        held: true,
+        uptime: 0.30000000000000004,
+        ..Default::default()
+    };
+    // A short command (1 joint), then a longer one (3): the header takes the longest.
+    let short = ArmCommand {
+        seq: 1,
+        arm_name: "x".into(),
+        num_joints: 1,
+        velocity: vec![0.5],
+        ..Default::default()
+    };
+    let long = ArmCommand {
+        seq: 2,
+        num_joints: 3,
+        velocity: vec![-1e-9, 2.0, 3.5],
+        ..short.clone()
+    };
+    {
+        let mut out = EventLog::create(&log).unwrap();
+        out.write(1_000, "EE_STATE", &state.encode().unwrap())
+            .unwrap();
+        out.write(2_000, "MODULE_STATUS", &status.encode().unwrap())
+            .unwrap();
+        out.write(3_000, "LEFT_ARM_COMMAND", &short.encode().unwrap())
+            .unwrap();
+        out.write(4_000, "LEFT_ARM_COMMAND", &long.encode().unwrap())
+            .unwrap();
+        out.write(5_000, "NOT_OURS", b"garbage").unwrap();
+        out.flush().unwrap();
+    }
+    let csv = dir.path().join("csv");
+    let (code, out, err) = run(
+        &[
+            "export",
+            log.to_str().unwrap(),
+            "--csv",
+            csv.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+
+    let (h, rows) = read_csv(&csv, "EE_STATE");
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(h[0], "log_utime");
+    assert_eq!(cell(&h, r, "log_utime"), "1000");
+    assert_eq!(cell(&h, r, "utime"), "1700000000123456");
+    assert_eq!(cell(&h, r, "arms_0_arm_seq"), i64::MAX.to_string());
+    assert_eq!(cell(&h, r, "arms_0_arm_utime"), i64::MIN.to_string());
+    assert_eq!(cell(&h, r, "arms_0_arm_name"), "left_arm");
+    let bits = |name: &str| cell(&h, r, name).parse::<f64>().unwrap().to_bits();
+    for (k, v) in arm.position.iter().enumerate() {
+        assert_eq!(
+            bits(&format!("arms_0_position_{k}")),
+            v.to_bits(),
+            "position {k}"
+        );
+    }
+    for (k, v) in arm.orientation.iter().enumerate() {
+        assert_eq!(
+            bits(&format!("arms_0_orientation_{k}")),
+            v.to_bits(),
+            "orientation {k}"
+        );
+    }
+    for (row, values) in arm.jacobian.iter().enumerate() {
+        for (col, v) in values.iter().enumerate() {
+            assert_eq!(bits(&format!("arms_0_jacobian_{row}_{col}")), v.to_bits());
+        }
+    }
+    // Declaration order: the Jacobian's rows after the joint positions, columns in order.
+    let at = |n: &str| h.iter().position(|x| x == n).unwrap();
+    assert!(at("arms_0_joint_position_1") < at("arms_0_jacobian_0_0"));
+    assert_eq!(at("arms_0_jacobian_0_1"), at("arms_0_jacobian_0_0") + 1);
+
+    let (h, rows) = read_csv(&csv, "MODULE_STATUS");
+    let r = &rows[0];
+    assert_eq!(cell(&h, r, "name"), status.name);
+    assert_eq!(cell(&h, r, "counter_name_0"), "a,b");
+    assert_eq!(cell(&h, r, "counter_name_1"), "line\nbreak");
+    assert_eq!(cell(&h, r, "counter_value_1"), i64::MAX.to_string());
+    assert_eq!(cell(&h, r, "held"), "1");
+    assert_eq!(cell(&h, r, "uptime").parse::<f64>().unwrap(), status.uptime);
+
+    let (h, rows) = read_csv(&csv, "LEFT_ARM_COMMAND");
+    assert_eq!(rows.len(), 2);
+    assert_eq!(cell(&h, &rows[0], "velocity_0"), "0.5");
+    assert_eq!(
+        cell(&h, &rows[0], "velocity_2"),
+        "",
+        "a shorter array leaves cells empty"
+    );
+    assert_eq!(
+        cell(&h, &rows[1], "velocity_0").parse::<f64>().unwrap(),
+        -1e-9
+    );
+    assert_eq!(cell(&h, &rows[1], "velocity_2"), "3.5");
+
+    assert!(
+        !csv.join("NOT_OURS.csv").exists(),
+        "no file for a channel of no stack type"
+    );
+    assert!(out.contains("NOT_OURS"), "but it is reported:\n{out}");
+}
+
+#[test]
+fn export_of_a_recorded_run_matches_the_decoded_messages() {
+    let log = exp1_log();
+    let dir = tempfile::tempdir().unwrap();
+    let (code, out, err) = run(
+        &[
+            "export",
+            log.to_str().unwrap(),
+            "--csv",
+            dir.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+    let evs = events(&log);
+    let states: Vec<(&lcm::Event, EeState)> = evs
+        .iter()
+        .filter(|e| e.channel == "EE_STATE")
+        .map(|e| (e, EeState::decode(&e.data).unwrap()))
+        .collect();
+    let (h, rows) = read_csv(dir.path(), "EE_STATE");
+    assert_eq!(rows.len(), states.len());
+    // The first, a middle one and the last: every number, bit for bit.
+    for k in [0, states.len() / 2, states.len() - 1] {
+        let (ev, s) = &states[k];
+        let r = &rows[k];
+        assert_eq!(cell(&h, r, "log_utime"), ev.timestamp.to_string());
+        assert_eq!(cell(&h, r, "seq"), s.seq.to_string());
+        for (i, a) in s.arms.iter().enumerate() {
+            let f = |name: String| cell(&h, r, &name).parse::<f64>().unwrap().to_bits();
+            for c in 0..3 {
+                assert_eq!(f(format!("arms_{i}_position_{c}")), a.position[c].to_bits());
+            }
+            for (j, q) in a.joint_position.iter().enumerate() {
+                assert_eq!(f(format!("arms_{i}_joint_position_{j}")), q.to_bits());
+            }
+            for (row, values) in a.jacobian.iter().enumerate() {
+                for (j, v) in values.iter().enumerate() {
+                    assert_eq!(f(format!("arms_{i}_jacobian_{row}_{j}")), v.to_bits());
+                }
+            }
+        }
+    }
+    for channel in ["PLANNER_STATUS", "LEFT_ARM_STATUS", "LAUNCH_CONFIG"] {
+        assert!(
+            dir.path().join(format!("{channel}.csv")).exists(),
+            "{channel}"
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// launch/replay.ron
+
+#[test]
+fn the_replay_launch_file_is_valid() {
+    ensure_modules();
+    let launch = repo().join("launch/replay.ron");
+    let (code, out, err) = run(
+        &["launch", "--check", launch.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+}
