@@ -173,9 +173,11 @@ Runs the planner's and joint-resolution's module code (in process, memq://, manu
 with the configuration recorded in the log's LAUNCH_CONFIG, feeds them the recorded EE_STATE
 messages in order (and STACK_CONTROL at its place, so holds and resets replay too), and
 compares their EE_VELOCITY_COMMAND, PLANNER_STATUS, <ARM>_COMMAND and RESOLUTION_STATUS with
-the recorded ones, matched by seq. host_utime (a wall clock) is ignored. Prints per channel
-the number compared, missing, extra and differing, the largest difference of a floating-point
-field with its seq and field, and the first integer, flag or text field that differs.
+the recorded ones: the first answer of every seq (later answers, i.e. retries and the safe
+zero of a module's stop, and states first seen while the run was being stopped are counted,
+not compared). host_utime (a wall clock) is ignored. Prints per channel the number compared,
+missing, extra and differing, the largest difference of a floating-point field with its seq
+and field, and the first integer, flag or text field that differs.
 
 Exit codes: 0 every answer reproduced within --tolerance (0 by default: a lockstep log must
 replay bit-identically), 1 a mismatch, 2 the log cannot be replayed (no LAUNCH_CONFIG, no

@@ -10,15 +10,19 @@
 //! each STACK_CONTROL to both at its place, so holds, resumes and resets replay too. At the
 //! end both modules are stopped as the launcher stops them (joint-resolution's safe zero).
 //!
-//! Answers are matched by seq (the k-th answer of a seq with the k-th: lockstep retries answer
-//! a seq again) on every output channel: EE_VELOCITY_COMMAND, PLANNER_STATUS, every
-//! `<ARM>_COMMAND`, RESOLUTION_STATUS. `host_utime` (a wall clock, diagnostics only) is not
-//! compared, nor are messages of no state (seq < 0: the planner's Waiting status). A pair that
-//! differs is compared field by field ([`crate::dynamic`]): the largest |difference| of a
-//! floating-point field per channel is printed with its seq and field, and the first integer,
-//! flag or text field that differs. An answer missing on either side, an integer or text
-//! field that differs, or a float beyond the tolerance is a mismatch (exit 1). In lockstep the
-//! tolerance is 0: the replay must be bit-identical.
+//! The first answer of every seq is compared with the recorded first answer of that seq on
+//! every output channel: EE_VELOCITY_COMMAND, PLANNER_STATUS, every `<ARM>_COMMAND`,
+//! RESOLUTION_STATUS. Later answers to a seq (lockstep retries, which answer identically; the
+//! safe zero of a module's stop) are counted, not compared, and a seq first seen after the
+//! launcher began stopping the run is not held against either side: which of those a module
+//! still handled before its SIGTERM is the bus's race, not the controller's computation.
+//! `host_utime` (a wall clock, diagnostics only) is not compared, nor are messages of no state
+//! (seq < 0: the planner's Waiting status). A pair that differs is compared field by field
+//! ([`crate::dynamic`]): the largest |difference| of a floating-point field per channel is
+//! printed with its seq and field, and the first integer, flag or text field that differs. A
+//! first answer missing on either side, an integer or text field that differs, or a float
+//! beyond the tolerance is a mismatch (exit 1). In lockstep the tolerance is 0: the replay
+//! must be bit-identical.
 //!
 //! `--against OTHER.lcmlog` compares the answers recorded in another log (the stack of
 //! `launch/replay.ron` fed by `lcm-logplayer`) instead of running the modules here.
@@ -30,7 +34,9 @@ use anyhow::{Context as _, anyhow, bail};
 use dualarm_joint_resolution::JointResolution;
 use dualarm_planner::PlannerModule;
 use lcmtypes::Message;
-use lcmtypes::dualarm::{ArmCommand, EeVelocityCommand, PlannerStatus, ResolutionStatus};
+use lcmtypes::dualarm::{
+    ArmCommand, EeVelocityCommand, LaunchStatus, PlannerStatus, ResolutionStatus,
+};
 use module_kit::{Collected, Harness, Module, NoArgs, RunMode, channels, load_setup_from};
 
 use crate::dynamic::{Scalar, Types};
@@ -138,6 +144,10 @@ pub struct ChannelReport {
     pub extra: usize,
     /// Recorded answers to a state that is not in the log (the recorder lost it): not replayable.
     pub unreplayable: usize,
+    /// Answers after the first of their seq, on either side (retries, stop zeros): not compared.
+    pub repeats: usize,
+    /// Seqs first seen while the launcher stopped the run, answered on one side only.
+    pub shutdown: usize,
     /// Pairs that differ beyond the tolerance.
     pub differing: usize,
     pub undecodable: usize,
@@ -206,7 +216,23 @@ fn differences(types: &Types, a: &[u8], b: &[u8]) -> anyhow::Result<Difference> 
     Ok(d)
 }
 
-fn compare(types: &Types, ch: &Channel, states: &BTreeSet<i64>, tolerance: f64) -> ChannelReport {
+/// The recorded states a comparison needs to know about.
+#[derive(Debug, Clone, Default)]
+struct States {
+    /// Seqs of every recorded EE_STATE.
+    all: BTreeSet<i64>,
+    /// Seqs whose first EE_STATE was recorded after the launcher began stopping the run.
+    shutdown: BTreeSet<i64>,
+}
+
+/// Compares the first answer of every seq on both sides.
+///
+/// Later answers to a seq (a lockstep retry answers it again, identically; a module's stop
+/// publishes a safe zero with the last answer's lineage) are counted, not compared: which of
+/// them a module still handled while the launcher stopped the run is a race of the bus, not
+/// the controller's doing (the determinism tests compare first answers too). For the same
+/// reason a seq first seen after the launcher began stopping is not held against either side.
+fn compare(types: &Types, ch: &Channel, states: &States, tolerance: f64) -> ChannelReport {
     let mut r = ChannelReport {
         channel: ch.name.clone(),
         undecodable: ch.undecodable,
@@ -218,42 +244,50 @@ fn compare(types: &Types, ch: &Channel, states: &BTreeSet<i64>, tolerance: f64) 
         .chain(ch.replayed.keys())
         .copied()
         .collect();
-    let empty = Vec::new();
     for seq in seqs {
-        let rec = ch.recorded.get(&seq).unwrap_or(&empty);
-        let rep = ch.replayed.get(&seq).unwrap_or(&empty);
-        let n = rec.len().min(rep.len());
-        if rec.len() > n {
-            if states.contains(&seq) {
-                r.missing += rec.len() - n;
-            } else {
-                r.unreplayable += rec.len() - n;
-            }
-        }
-        r.extra += rep.len() - n;
-        for (a, b) in rec.iter().zip(rep).take(n) {
-            r.compared += 1;
-            if a == b {
+        let rec = ch.recorded.get(&seq).map_or(&[][..], Vec::as_slice);
+        let rep = ch.replayed.get(&seq).map_or(&[][..], Vec::as_slice);
+        r.repeats += rec.len().saturating_sub(1) + rep.len().saturating_sub(1);
+        let (a, b) = match (rec.first(), rep.first()) {
+            (Some(a), Some(b)) => (a, b),
+            _ if states.shutdown.contains(&seq) => {
+                r.shutdown += 1;
                 continue;
             }
-            let d = differences(types, a, b).unwrap_or_else(|e| Difference {
-                float: None,
-                discrete: Some(format!("(undecodable: {e})")),
-            });
-            let beyond = d.float.as_ref().is_some_and(|(x, _)| *x > tolerance);
-            if beyond || d.discrete.is_some() {
-                r.differing += 1;
+            (Some(_), None) if !states.all.contains(&seq) => {
+                r.unreplayable += 1;
+                continue;
             }
-            if let Some((x, field)) = d.float
-                && r.largest.as_ref().is_none_or(|(w, _, _)| x > *w)
-            {
-                r.largest = Some((x, seq, field));
+            (Some(_), None) => {
+                r.missing += 1;
+                continue;
             }
-            if let Some(field) = d.discrete
-                && r.first_discrete.is_none()
-            {
-                r.first_discrete = Some((seq, field));
+            (None, _) => {
+                r.extra += 1;
+                continue;
             }
+        };
+        r.compared += 1;
+        if a == b {
+            continue;
+        }
+        let d = differences(types, a, b).unwrap_or_else(|e| Difference {
+            float: None,
+            discrete: Some(format!("(undecodable: {e})")),
+        });
+        let beyond = d.float.as_ref().is_some_and(|(x, _)| *x > tolerance);
+        if beyond || d.discrete.is_some() {
+            r.differing += 1;
+        }
+        if let Some((x, field)) = d.float
+            && r.largest.as_ref().is_none_or(|(w, _, _)| x > *w)
+        {
+            r.largest = Some((x, seq, field));
+        }
+        if let Some(field) = d.discrete
+            && r.first_discrete.is_none()
+        {
+            r.first_discrete = Some((seq, field));
         }
     }
     r
@@ -312,8 +346,9 @@ const FIRST_ARM: usize = 3;
 
 struct Replay {
     channels: Vec<Channel>,
-    /// Seqs of the recorded EE_STATEs.
-    states: BTreeSet<i64>,
+    states: States,
+    /// The launcher's LAUNCH_STATUS said Stopping: the run's shutdown has begun.
+    stopping: bool,
     fed_states: usize,
     fed_controls: usize,
     description: String,
@@ -322,6 +357,25 @@ struct Replay {
 impl Replay {
     fn channel_index(&self, name: &str) -> Option<usize> {
         self.channels.iter().position(|c| c.name == name)
+    }
+
+    /// Notes a recorded EE_STATE.
+    fn saw_state(&mut self, data: &[u8]) {
+        if let Some(seq) = crate::gaps::peek_seq(data)
+            && self.states.all.insert(seq)
+            && self.stopping
+        {
+            self.states.shutdown.insert(seq);
+        }
+    }
+
+    /// Notes the launcher's status (the start of the shutdown).
+    fn saw_launch_status(&mut self, data: &[u8]) {
+        if let Ok(s) = LaunchStatus::decode(data)
+            && s.state >= LaunchStatus::STATE_STOPPING
+        {
+            self.stopping = true;
+        }
     }
 
     /// Files a recorded message of an output channel.
@@ -439,7 +493,8 @@ fn replay_modules(log: &Path, config: &RunConfig) -> anyhow::Result<Replay> {
     let (mut modules, outputs, description) = build_modules(config)?;
     let mut replay = Replay {
         channels: outputs,
-        states: BTreeSet::new(),
+        states: States::default(),
+        stopping: false,
         fed_states: 0,
         fed_controls: 0,
         description,
@@ -447,9 +502,7 @@ fn replay_modules(log: &Path, config: &RunConfig) -> anyhow::Result<Replay> {
     for ev in recorded::events(log)? {
         let channel = ev.channel.as_str();
         if channel == modules.planner_state_channel {
-            if let Some(seq) = crate::gaps::peek_seq(&ev.data) {
-                replay.states.insert(seq);
-            }
+            replay.saw_state(&ev.data);
             modules.planner.publish_raw(channel, &ev.data);
             if let Some(r) = &modules.resolution {
                 r.harness.publish_raw(&r.state_channel, &ev.data);
@@ -464,6 +517,9 @@ fn replay_modules(log: &Path, config: &RunConfig) -> anyhow::Result<Replay> {
             replay.fed_controls += 1;
             modules.step(&mut replay.channels)?;
         } else {
+            if channel == channels::LAUNCH_STATUS {
+                replay.saw_launch_status(&ev.data);
+            }
             if let Some(r) = &modules.resolution
                 && channel == r.state_channel
             {
@@ -485,20 +541,25 @@ fn replay_against(log: &Path, other: &Path, config: &RunConfig) -> anyhow::Resul
     drop(modules);
     let mut replay = Replay {
         channels: outputs,
-        states: BTreeSet::new(),
+        states: States::default(),
+        stopping: false,
         fed_states: 0,
         fed_controls: 0,
         description,
     };
     for ev in recorded::events(log)? {
-        if ev.channel == state_channel
-            && let Some(seq) = crate::gaps::peek_seq(&ev.data)
-        {
-            replay.states.insert(seq);
+        if ev.channel == state_channel {
+            replay.saw_state(&ev.data);
+        } else if ev.channel == channels::LAUNCH_STATUS {
+            replay.saw_launch_status(&ev.data);
         }
         replay.record(&ev.channel, &ev.data);
     }
     let mut seen = vec![false; replay.channels.len()];
+    // The other run's launcher stops it too (at its GoalReached): states it had not seen by
+    // then are its shutdown.
+    let mut other_stopping = false;
+    let mut other_last_state = i64::MIN;
     for ev in recorded::events(other)? {
         if let Some(i) = replay.channel_index(&ev.channel) {
             seen[i] = true;
@@ -508,7 +569,24 @@ fn replay_against(log: &Path, other: &Path, config: &RunConfig) -> anyhow::Resul
             }
         } else if ev.channel == state_channel {
             replay.fed_states += 1;
+            if !other_stopping && let Some(seq) = crate::gaps::peek_seq(&ev.data) {
+                other_last_state = other_last_state.max(seq);
+            }
+        } else if ev.channel == channels::LAUNCH_STATUS
+            && let Ok(s) = LaunchStatus::decode(&ev.data)
+            && s.state >= LaunchStatus::STATE_STOPPING
+        {
+            other_stopping = true;
         }
+    }
+    if other_stopping {
+        let later: Vec<i64> = replay
+            .states
+            .all
+            .range(other_last_state.saturating_add(1)..)
+            .copied()
+            .collect();
+        replay.states.shutdown.extend(later);
     }
     // A module the other run did not have: not compared.
     let mut i = 0;
@@ -548,6 +626,7 @@ pub fn run(opts: &ReplayOptions) -> anyhow::Result<i32> {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .finish();
     tracing::subscriber::with_default(quiet, || compare_run(opts))
 }
@@ -609,6 +688,12 @@ fn compare_run(opts: &ReplayOptions) -> anyhow::Result<i32> {
             largest.push_str(&format!("; {field} first differs at seq {seq}"));
         }
         let mut notes = String::new();
+        if r.shutdown > 0 {
+            notes.push_str(&format!(
+                "; {} answers while the run was being stopped, one side only",
+                r.shutdown
+            ));
+        }
         if r.unreplayable > 0 {
             notes.push_str(&format!(
                 "; {} answers to states not in the log",
@@ -643,5 +728,69 @@ fn compare_run(opts: &ReplayOptions) -> anyhow::Result<i32> {
             bad.join(", ")
         );
         Ok(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn channel(recorded: &[(i64, &[u8])], replayed: &[(i64, &[u8])]) -> Channel {
+        let mut ch = Channel::new("X", Kind::EeCommand);
+        for (seq, b) in recorded {
+            push(&mut ch.recorded, (*seq, b.to_vec()));
+        }
+        for (seq, b) in replayed {
+            push(&mut ch.replayed, (*seq, b.to_vec()));
+        }
+        ch
+    }
+
+    fn report(ch: &Channel) -> ChannelReport {
+        let states = States {
+            all: [1, 2, 3, 4].into_iter().collect(),
+            shutdown: [4].into_iter().collect(),
+        };
+        compare(Types::stack().unwrap(), ch, &states, 0.0)
+    }
+
+    #[test]
+    fn later_answers_of_a_seq_are_counted_not_compared() {
+        // A retry the real module did not answer before its stop zero, and one it did.
+        let r = report(&channel(
+            &[(1, b"a"), (2, b"b"), (2, b"0")],
+            &[(1, b"a"), (2, b"b"), (2, b"b"), (2, b"0")],
+        ));
+        assert_eq!((r.compared, r.repeats, r.missing, r.extra), (2, 3, 0, 0));
+        assert!(r.matches());
+    }
+
+    #[test]
+    fn first_answers_that_differ_or_lack_are_mismatches() {
+        let r = report(&channel(&[(1, b"a")], &[(1, b"c")]));
+        assert_eq!((r.compared, r.differing), (1, 1));
+        assert!(!r.matches());
+        // An answer to a state the log has, not given by the replay.
+        let r = report(&channel(&[(1, b"a"), (2, b"b")], &[(1, b"a")]));
+        assert_eq!(r.missing, 1);
+        assert!(!r.matches());
+        // An answer the run did not give.
+        let r = report(&channel(&[(1, b"a")], &[(1, b"a"), (3, b"d")]));
+        assert_eq!(r.extra, 1);
+        assert!(!r.matches());
+    }
+
+    #[test]
+    fn what_the_bus_decided_is_not_held_against_the_replay() {
+        // An answer to a state the recorder lost is not replayable, not missing.
+        let r = report(&channel(&[(1, b"a"), (9, b"z")], &[(1, b"a")]));
+        assert_eq!((r.unreplayable, r.missing), (1, 0));
+        // A state first seen while the launcher stopped the run, answered on one side.
+        let r = report(&channel(&[(1, b"a")], &[(1, b"a"), (4, b"d")]));
+        assert_eq!((r.shutdown, r.extra), (1, 0));
+        assert!(r.matches());
+        // Statuses of no state (seq -1) are not compared.
+        let r = report(&channel(&[(-1, b"w"), (1, b"a")], &[(1, b"a")]));
+        assert_eq!((r.compared, r.missing), (1, 0));
     }
 }

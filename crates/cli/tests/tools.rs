@@ -126,8 +126,9 @@ fn run(args: &[&str], within: Duration) -> (i32, String, String) {
     )
 }
 
-/// Records `launch/exp1.ron` (lockstep, ~110 s of planner time) into `path`.
-fn record_exp1(path: &Path, url: &str) {
+/// Records `launch/exp1.ron` (lockstep, ~110 s of planner time) into `path`; the launch's
+/// summary.
+fn record_exp1(path: &Path, url: &str) -> String {
     ensure_modules();
     let logs = tempfile::tempdir().unwrap();
     let launch = repo().join("launch/exp1.ron");
@@ -146,9 +147,13 @@ fn record_exp1(path: &Path, url: &str) {
         Duration::from_secs(180),
     );
     assert_eq!(code, 0, "recording exp1\n{out}\n{err}");
+    out
 }
 
-/// A lockstep log of exp1, recorded once per test run and shared by the tests.
+/// A lockstep log of exp1, recorded once per test run and shared by the tests. The recorder
+/// listens on UDP like every module: on a loaded machine it can lose a message (its summary
+/// says so), and a log with a hole cannot be compared answer for answer, so such a recording
+/// is made again (at most twice more).
 fn exp1_log() -> PathBuf {
     static PATH: OnceLock<PathBuf> = OnceLock::new();
     PATH.get_or_init(|| {
@@ -163,17 +168,30 @@ fn exp1_log() -> PathBuf {
             // Recordings of earlier runs: nobody reads them any more.
             for entry in std::fs::read_dir(tmp).unwrap().flatten() {
                 let name = entry.file_name().to_string_lossy().into_owned();
-                if name.starts_with("tools-exp1-") && name.ends_with(".lcmlog") {
+                if name.starts_with("tools-exp1-") {
                     let _ = std::fs::remove_file(entry.path());
                 }
             }
             let partial = path.with_extension("partial");
-            record_exp1(&partial, &unique_url());
+            let mut summary = String::new();
+            for attempt in 1..=3 {
+                summary = record_exp1(&partial, &unique_url());
+                if summary.contains("messages lost    0 missing seqs") {
+                    break;
+                }
+                eprintln!("recording {attempt} lost messages, recording again:\n{summary}");
+            }
+            std::fs::write(path.with_extension("summary"), &summary).unwrap();
             std::fs::rename(&partial, &path).unwrap();
         }
         path
     })
     .clone()
+}
+
+/// The launch summary of the shared recording (for failure messages).
+fn exp1_summary() -> String {
+    std::fs::read_to_string(exp1_log().with_extension("summary")).unwrap_or_default()
 }
 
 /// Every event of a log.
@@ -436,14 +454,22 @@ const ANSWER_CHANNELS: [&str; 5] = [
 #[test]
 fn replay_of_a_lockstep_log_reproduces_every_answer_bit_for_bit() {
     let log = exp1_log();
-    let states = events(&log)
-        .iter()
+    let copies = events(&log)
+        .into_iter()
         .filter(|e| e.channel == "EE_STATE")
-        .count();
+        .collect::<Vec<_>>();
+    // Every seq is compared once (its first answer); a retry repeats a seq.
+    let states = copies
+        .iter()
+        .map(|e| EeState::decode(&e.data).unwrap().seq)
+        .collect::<std::collections::BTreeSet<_>>()
+        .len();
+    let fed = copies.len();
     let (code, out, err) = run(&["replay", log.to_str().unwrap()], Duration::from_secs(120));
-    assert_eq!(code, 0, "{out}\n{err}");
+    let recording = exp1_summary();
+    assert_eq!(code, 0, "{out}\n{err}\nthe recording:\n{recording}");
     assert!(out.contains("result: match"), "{out}");
-    assert!(out.contains(&format!("fed {states} EE_STATE")), "{out}");
+    assert!(out.contains(&format!("fed {fed} EE_STATE")), "{out}");
     for channel in ANSWER_CHANNELS {
         let [compared, missing, extra, differing] = replay_row(&out, channel);
         assert!(
@@ -475,7 +501,7 @@ fn replay_reports_a_difference_when_the_recorded_gain_is_altered() {
     );
     // What a person sees (shown with --no-capture).
     eprintln!("{out}");
-    assert_eq!(code, 1, "{out}\n{err}");
+    assert_eq!(code, 1, "{out}\n{err}\nthe recording:\n{}", exp1_summary());
     assert!(out.contains("result: MISMATCH"), "{out}");
     let [compared, _, _, differing] = replay_row(&out, "EE_VELOCITY_COMMAND");
     assert!(differing > compared / 2, "{out}");
@@ -496,7 +522,11 @@ fn replay_reports_a_difference_when_the_recorded_gain_is_altered() {
         Duration::from_secs(120),
     );
     assert_eq!(code, 1, "{out}");
-    for channel in ["EE_VELOCITY_COMMAND", "LEFT_ARM_COMMAND", "RIGHT_ARM_COMMAND"] {
+    for channel in [
+        "EE_VELOCITY_COMMAND",
+        "LEFT_ARM_COMMAND",
+        "RIGHT_ARM_COMMAND",
+    ] {
         assert_eq!(replay_row(&out, channel)[3], 0, "{channel}\n{out}");
     }
     assert!(replay_row(&out, "PLANNER_STATUS")[3] > 0, "{out}");
