@@ -18,6 +18,7 @@
 //! port of its own ([`per_link_routes`], passed as `DUALARM_LCM_ROUTES`), or both in turn.
 
 use std::cell::RefCell;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::rc::Rc;
@@ -63,6 +64,75 @@ pub struct Measured {
     pub p999_us: i64,
     pub max_us: i64,
     pub lost: i64,
+    /// Per process of the graph: its busy time per wake-up (MODULE_STATUS `busy_p50_ns`,
+    /// `busy_p99_ns`), from its last status.
+    pub busy: Vec<Busy>,
+}
+
+/// One process's own time per wake-up (module_kit measures it).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Busy {
+    pub name: String,
+    pub p50_ns: i64,
+    pub p99_ns: i64,
+}
+
+/// The pipeline's processes in the order a status travels.
+const PIPELINE: [&str; 4] = ["kinematics", "planner", "joint-resolution", DRIVER];
+
+fn busy_of(modules: &BTreeMap<String, ModuleStatus>) -> Vec<Busy> {
+    PIPELINE
+        .iter()
+        .filter_map(|name| {
+            let s = modules.get(*name)?;
+            Some(Busy {
+                name: name.to_string(),
+                p50_ns: counter(s, "busy_p50_ns")?,
+                p99_ns: counter(s, "busy_p99_ns")?,
+            })
+        })
+        .collect()
+}
+
+/// "kinematics 12.3/40.1, planner …" (µs, p50/p99).
+fn busy_line(busy: &[Busy]) -> String {
+    busy.iter()
+        .map(|b| {
+            format!(
+                "{} {:.1}/{:.1}",
+                b.name,
+                b.p50_ns as f64 / 1e3,
+                b.p99_ns as f64 / 1e3
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Per process, the median over runs of its busy p50 and p99.
+fn median_busy(runs: &[Measured]) -> Vec<Busy> {
+    PIPELINE
+        .iter()
+        .filter_map(|name| {
+            let of = |f: fn(&Busy) -> i64| {
+                let mut v: Vec<f64> = runs
+                    .iter()
+                    .filter_map(|m| m.busy.iter().find(|b| b.name == *name).map(|b| f(b) as f64))
+                    .collect();
+                (!v.is_empty()).then(|| median(&mut v) as i64)
+            };
+            Some(Busy {
+                name: name.to_string(),
+                p50_ns: of(|b| b.p50_ns)?,
+                p99_ns: of(|b| b.p99_ns)?,
+            })
+        })
+        .collect()
+}
+
+/// Sum of the processes' busy p50, µs: their own share of a round trip's median.
+fn busy_sum_us(busy: &[Busy]) -> f64 {
+    busy.iter().map(|b| b.p50_ns as f64 / 1e3).sum()
 }
 
 #[derive(Default)]
@@ -70,6 +140,8 @@ struct Heard {
     launch: Option<LaunchStatus>,
     /// sim-arm's statuses with the time the bench received them.
     driver: Vec<(Instant, ModuleStatus)>,
+    /// The latest status of every process.
+    modules: BTreeMap<String, ModuleStatus>,
 }
 
 fn counter(s: &ModuleStatus, name: &str) -> Option<i64> {
@@ -134,9 +206,11 @@ impl Bus {
         })?;
         let h = heard.clone();
         let modules = lcm.subscribe(channels::MODULE_STATUS, move |_: &str, s: ModuleStatus| {
+            let mut h = h.borrow_mut();
             if s.name == DRIVER {
-                h.borrow_mut().driver.push((Instant::now(), s))
+                h.driver.push((Instant::now(), s.clone()))
             }
+            h.modules.insert(s.name.clone(), s);
         })?;
         Ok(Bus {
             lcm,
@@ -346,6 +420,9 @@ fn measure(
     }
     while Instant::now() < stop_deadline {
         if let Some(status) = launcher.0.try_wait()? {
+            // The processes' last statuses (Stopped) came before the launcher's exit.
+            bus.lcm.handle_timeout(Duration::from_millis(20))?;
+            m.busy = busy_of(&bus.heard.borrow().modules);
             if status.code() != Some(crate::exit_codes::OPERATOR_STOP) {
                 bail!(
                     "dualarm launch {} ended with {status}, not the operator stop (see {})",
@@ -411,6 +488,14 @@ fn throughput(opts: &BenchOptions) -> anyhow::Result<()> {
                 r.ticks_per_s,
                 s.ticks_per_s / r.ticks_per_s
             );
+            for (graph, m) in [("stack", &s), ("relay", &r)] {
+                if !m.busy.is_empty() {
+                    println!(
+                        "       {graph} busy per wake-up p50/p99 µs: {}",
+                        busy_line(&m.busy)
+                    );
+                }
+            }
             stack[k].push(s);
             relay[k].push(r);
         }
@@ -471,6 +556,12 @@ fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
             m.samples,
             m.lost
         );
+        if !m.busy.is_empty() {
+            println!(
+                "                          busy per wake-up p50/p99 µs: {}",
+                busy_line(&m.busy)
+            );
+        }
     };
     let n = opts.transports.len();
     let (mut stack, mut relay) = (vec![Vec::new(); n], vec![Vec::new(); n]);
@@ -492,6 +583,7 @@ fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
         p999_us: med(runs, |m| m.p999_us as f64) as i64,
         max_us: med(runs, |m| m.max_us as f64) as i64,
         lost: med(runs, |m| m.lost as f64) as i64,
+        busy: median_busy(runs),
     };
     for (k, &routed) in opts.transports.iter().enumerate() {
         let (ms, mr) = (median_of(&stack[k]), median_of(&relay[k]));
@@ -503,6 +595,18 @@ fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
             ms.p50_us as f64 / mr.p50_us.max(1) as f64,
             ms.p99_us as f64 / mr.p99_us.max(1) as f64
         );
+        let (bs, br) = (median_busy(&stack[k]), median_busy(&relay[k]));
+        if !bs.is_empty() && !br.is_empty() {
+            println!(
+                "  {}: the processes' own busy time, sum of p50s: stack {:.1} µs, relay {:.1} µs \
+                 (difference {:.1} µs; p50 round-trip difference {} µs)",
+                transport_name(routed),
+                busy_sum_us(&bs),
+                busy_sum_us(&br),
+                busy_sum_us(&bs) - busy_sum_us(&br),
+                ms.p50_us - mr.p50_us
+            );
+        }
     }
     Ok(())
 }

@@ -23,7 +23,8 @@ const SUB: u64 = 1 << SUB_BITS;
 /// Largest recorded value (µs, ~18 min): larger ones are clamped.
 const MAX_US: u64 = 1 << 40;
 
-/// Log-linear histogram of µs values: exact below 128 µs, then 64 buckets per octave.
+/// Log-linear histogram of integer values (µs for round trips, ns for busy times): exact
+/// below 128, then 64 buckets per octave.
 #[derive(Debug, Clone)]
 pub struct Histogram {
     counts: Vec<u64>,

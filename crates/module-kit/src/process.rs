@@ -209,6 +209,7 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
             "started"
         );
     }
+    rt.measure_busy();
     if let Err(outcome) = rt.start() {
         return rt.shutdown(outcome).code;
     }

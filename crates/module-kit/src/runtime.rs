@@ -9,6 +9,7 @@ use lcmtypes::dualarm::{ModuleStatus, StackControl};
 use crate::bus::Bus;
 use crate::clock::Clock;
 use crate::context::{Context, Incoming};
+use crate::latency::Histogram;
 use crate::timing::{Tick, TickerId};
 use crate::{Error, Module, RunMode, channels};
 
@@ -84,6 +85,8 @@ pub(crate) struct Runtime<M: Module> {
     next_status: Instant,
     published: Option<(State, bool, String)>,
     stopped: bool,
+    /// Busy time per wake-up that handled anything (ns), when measured ([`Runtime::measure_busy`]).
+    busy: Option<Histogram>,
 }
 
 fn wall_utime() -> i64 {
@@ -136,6 +139,7 @@ impl<M: Module> Runtime<M> {
             next_status: now,
             published: None,
             stopped: false,
+            busy: None,
         })
     }
 
@@ -155,10 +159,27 @@ impl<M: Module> Runtime<M> {
         }
     }
 
+    /// Measures the module's busy time: from a wake-up to the end of its dispatch (draining
+    /// the bus, the handlers with their publications, due ticks), for wake-ups that handled
+    /// something, on the host's monotonic clock (a process's, not the harness's manual one).
+    /// MODULE_STATUS then carries the counters `busy_samples`, `busy_p50_ns`, `busy_p99_ns`
+    /// and `busy_max_ns`: the module's own share of a pipeline's latency, which benchmarks
+    /// set beside the round trip.
+    pub(crate) fn measure_busy(&mut self) {
+        self.busy = Some(Histogram::new());
+    }
+
     /// Dispatches everything pending and runs due ticks. `Some` when the loop must end.
     /// Returns also the number of messages and ticks handled.
     pub(crate) fn service(&mut self) -> (Option<Outcome>, usize) {
-        match self.service_inner() {
+        let t0 = self.busy.as_ref().map(|_| Instant::now());
+        let result = self.service_inner();
+        if let (Some(t0), Some(h), Ok((_, n))) = (t0, self.busy.as_mut(), &result)
+            && *n > 0
+        {
+            h.record(t0.elapsed().as_nanos() as u64);
+        }
+        match result {
             Ok((stop, n)) => (stop.map(Outcome::Stop), n),
             Err(e) => (Some(Outcome::Fault(e)), 0),
         }
@@ -280,6 +301,18 @@ impl<M: Module> Runtime<M> {
     }
 
     pub(crate) fn publish_status(&mut self) -> Result<(), Error> {
+        if let Some(h) = &self.busy {
+            let figures = [
+                ("busy_samples", h.count()),
+                ("busy_p50_ns", h.quantile(0.5)),
+                ("busy_p99_ns", h.quantile(0.99)),
+                ("busy_max_ns", h.max()),
+            ];
+            for (name, value) in figures {
+                self.ctx
+                    .set_counter(name, value.min(i64::MAX as u64) as i64);
+            }
+        }
         let msg = self.status_message();
         self.ctx
             .bus

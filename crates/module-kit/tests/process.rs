@@ -254,4 +254,28 @@ fn a_relay_group_answers_a_relay_source_seq_by_seq_in_lockstep() {
     let p50 = counter(&last, "rt_p50_us").unwrap();
     let max = counter(&last, "rt_max_us").unwrap();
     assert!(p50 > 0 && p50 <= max, "p50 {p50} µs, max {max} µs");
+    // Every process measures its own busy time per wake-up; the group's answered each seq.
+    let group_measured = || {
+        status
+            .borrow()
+            .iter()
+            .any(|s| s.name == "group" && counter(s, "busy_samples").is_some_and(|n| n >= 200))
+    };
+    assert!(wait_for(&lcm, Duration::from_secs(5), group_measured));
+    let group = status
+        .borrow()
+        .iter()
+        .rev()
+        .find(|s| s.name == "group" && counter(s, "busy_samples").is_some_and(|n| n >= 200))
+        .cloned()
+        .expect("the group's busy time over its 200 wake-ups");
+    let (p50, p99, max) = (
+        counter(&group, "busy_p50_ns").unwrap(),
+        counter(&group, "busy_p99_ns").unwrap(),
+        counter(&group, "busy_max_ns").unwrap(),
+    );
+    assert!(
+        0 < p50 && p50 <= p99 && p99 <= max,
+        "busy p50 {p50} p99 {p99} max {max} ns"
+    );
 }
