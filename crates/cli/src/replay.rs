@@ -355,6 +355,17 @@ struct Replay {
 }
 
 impl Replay {
+    fn new(channels: Vec<Channel>, description: String) -> Replay {
+        Replay {
+            channels,
+            states: States::default(),
+            stopping: false,
+            fed_states: 0,
+            fed_controls: 0,
+            description,
+        }
+    }
+
     fn channel_index(&self, name: &str) -> Option<usize> {
         self.channels.iter().position(|c| c.name == name)
     }
@@ -491,14 +502,7 @@ impl Modules {
 /// Runs the recorded inputs through the modules.
 fn replay_modules(log: &Path, config: &RunConfig) -> anyhow::Result<Replay> {
     let (mut modules, outputs, description) = build_modules(config)?;
-    let mut replay = Replay {
-        channels: outputs,
-        states: States::default(),
-        stopping: false,
-        fed_states: 0,
-        fed_controls: 0,
-        description,
-    };
+    let mut replay = Replay::new(outputs, description);
     for ev in recorded::events(log)? {
         let channel = ev.channel.as_str();
         if channel == modules.planner_state_channel {
@@ -539,14 +543,7 @@ fn replay_against(log: &Path, other: &Path, config: &RunConfig) -> anyhow::Resul
     let (modules, outputs, description) = build_modules(config)?;
     let state_channel = modules.planner_state_channel.clone();
     drop(modules);
-    let mut replay = Replay {
-        channels: outputs,
-        states: States::default(),
-        stopping: false,
-        fed_states: 0,
-        fed_controls: 0,
-        description,
-    };
+    let mut replay = Replay::new(outputs, description);
     for ev in recorded::events(log)? {
         if ev.channel == state_channel {
             replay.saw_state(&ev.data);
