@@ -144,6 +144,10 @@ pub struct ProcessEntry {
     pub restart: Option<Restart>,
     #[serde(default)]
     pub required: Option<bool>,
+    /// SCHED_FIFO priority (1..=99) for the process and its threads, for a control loop
+    /// that must not wait behind other work; unset: the normal scheduler.
+    #[serde(default)]
+    pub rt_priority: Option<i32>,
 }
 
 fn yes() -> bool {
@@ -173,6 +177,7 @@ pub struct Process {
     pub stop_timeout: Duration,
     pub restart: Restart,
     pub required: bool,
+    pub rt_priority: Option<i32>,
 }
 
 /// A validated launch file.
@@ -427,6 +432,14 @@ fn validate(
                 ),
             );
         }
+        if let Some(prio) = p.rt_priority
+            && !(1..=99).contains(&prio)
+        {
+            v.error(
+                format!("{key}.rt_priority"),
+                format!("a SCHED_FIFO priority is 1..=99, not {prio}"),
+            );
+        }
         processes.push(Process {
             name: p.name.clone(),
             binary_name: p.binary.clone(),
@@ -450,6 +463,7 @@ fn validate(
             }),
             restart,
             required: p.required.or(d.required).unwrap_or(true),
+            rt_priority: p.rt_priority,
         });
     }
 
@@ -665,6 +679,24 @@ mod tests {
         let e = errs[0].to_string();
         assert!(e.contains("dependency cycle: a → c → b → a"), "{e}");
         assert_eq!(errs[0].line, Some(2), "{e}");
+    }
+
+    #[test]
+    fn rt_priority_is_a_fifo_priority_or_an_error_at_its_key() {
+        let text = "(name: \"t\", processes: [\n\
+                    (name: \"a\", binary: \"mod\", config: \"c.ron\", rt_priority: 50),\n\
+                    (name: \"b\", binary: \"mod\", config: \"c.ron\"),\n])";
+        let (dir, path) = setup(text);
+        let l = load(&path, &search_in(dir.path())).unwrap();
+        assert_eq!(l.processes[0].rt_priority, Some(50));
+        assert_eq!(l.processes[1].rt_priority, None);
+        let (dir, path) = setup(&text.replace("50", "120"));
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        let e = errs[0].to_string();
+        assert!(
+            e.contains("processes[0].rt_priority") && e.contains("1..=99"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -79,8 +79,17 @@ pub fn spawn(
     // SAFETY: getpid() before the fork; the closure only makes async-signal-safe calls
     // (prctl, getppid, sigprocmask).
     let launcher = unsafe { libc::getpid() };
+    let rt_priority = p.rt_priority;
     unsafe {
         cmd.pre_exec(move || {
+            // Before exec, so every thread the program starts inherits it. Not allowed
+            // (no CAP_SYS_NICE, a container's limit): the parent checks and warns.
+            if let Some(prio) = rt_priority {
+                let param = libc::sched_param {
+                    sched_priority: prio,
+                };
+                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param);
+            }
             if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
@@ -99,6 +108,15 @@ pub fn spawn(
     let mut file = OpenOptions::new().create(true).append(true).open(log)?;
     let mut child = cmd.spawn()?;
     let pid = child.id() as i32;
+    // SAFETY: querying the scheduling policy of our own child.
+    let policy = unsafe { libc::sched_getscheduler(pid) };
+    if p.rt_priority.is_some() && policy >= 0 && policy != libc::SCHED_FIFO {
+        tracing::warn!(
+            "{}: rt_priority {} not applied (needs CAP_SYS_NICE or an RLIMIT_RTPRIO): it runs at the normal priority",
+            p.name,
+            p.rt_priority.unwrap_or(0)
+        );
+    }
     let _ = writeln!(
         file,
         "--- dualarm: {} start {} (pid {pid}): {:?}",

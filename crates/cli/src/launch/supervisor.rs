@@ -38,6 +38,10 @@ const MAX_WAIT: Duration = Duration::from_millis(100);
 /// decisions (goal, faults, operator commands) need no finer grain, and waking for every
 /// message of a pipeline at thousands of ticks per second cost it a third of a core.
 const BUS_BATCH: Duration = Duration::from_millis(10);
+/// A required process that exited 0 is judged this long later: its exit may answer an
+/// operator's STACK_CONTROL stop that the launcher has not read yet (a module at a real-time
+/// priority can receive the stop, stop and exit before the launcher's receive thread runs).
+const CLEAN_EXIT_GRACE: Duration = Duration::from_millis(100);
 const STATUS_PERIOD: Duration = Duration::from_secs(1);
 const PROGRESS_TTY: Duration = Duration::from_millis(250);
 const PROGRESS_PLAIN: Duration = Duration::from_secs(5);
@@ -164,6 +168,9 @@ pub struct Supervisor<'a> {
     publish_warned: Option<Instant>,
     /// (name, pid) of MODULE_STATUS publishers this launcher did not start, warned once.
     foreign: std::collections::BTreeSet<(String, i32)>,
+    /// A required process exited 0 and nothing stops the run yet: its death, judged at the
+    /// deadline unless a stop comes first ([`CLEAN_EXIT_GRACE`]).
+    clean_exit: Option<(Instant, StopReason)>,
 }
 
 fn wall_utime() -> i64 {
@@ -260,6 +267,7 @@ impl<'a> Supervisor<'a> {
             progress_mark: (now, 0),
             publish_warned: None,
             foreign: Default::default(),
+            clean_exit: None,
         })
     }
 
@@ -416,7 +424,8 @@ impl<'a> Supervisor<'a> {
             self.handle_controls();
             self.update_readiness(now);
             self.reap(now);
-            if self.stopping.is_none() {
+            self.judge_clean_exit(now);
+            if self.stopping.is_none() && self.clean_exit.is_none() {
                 self.check_ready_timeouts(now);
                 self.start_due(now);
                 self.check_startup_done(now);
@@ -453,6 +462,9 @@ impl<'a> Supervisor<'a> {
         }
         if let Some(s) = &self.stopping {
             t = t.min(s.deadline);
+        }
+        if let Some((deadline, _)) = &self.clean_exit {
+            t = t.min(*deadline);
         }
         if let Some(at) = self.all_running_at {
             for c in &self.launch.exit_when {
@@ -647,13 +659,19 @@ impl<'a> Supervisor<'a> {
             PState::Failed
         };
         if spec.required {
-            tracing::error!("required process {} died ({})", spec.name, with_error(&how));
-            let error = module_error;
-            self.begin_stop(StopReason::ProcessDied {
+            let reason = StopReason::ProcessDied {
                 name: spec.name.clone(),
                 exit_code: code,
-                error,
-            });
+                error: module_error.clone(),
+            };
+            if code == 0 {
+                if self.clean_exit.is_none() {
+                    self.clean_exit = Some((now + CLEAN_EXIT_GRACE, reason));
+                }
+            } else {
+                tracing::error!("required process {} died ({})", spec.name, with_error(&how));
+                self.begin_stop(reason);
+            }
         } else {
             tracing::warn!("{} (not required) exited ({})", spec.name, with_error(&how));
         }
@@ -856,6 +874,21 @@ impl<'a> Supervisor<'a> {
         };
         if let Some(r) = reason {
             self.begin_stop(r);
+        }
+    }
+
+    /// A required process's exit 0: nothing if a stop came meanwhile, its death at the deadline.
+    fn judge_clean_exit(&mut self, now: Instant) {
+        if self.stopping.is_some() {
+            self.clean_exit = None;
+            return;
+        }
+        if let Some((deadline, _)) = &self.clean_exit
+            && now >= *deadline
+            && let Some((_, reason)) = self.clean_exit.take()
+        {
+            tracing::error!("{}", reason.describe());
+            self.begin_stop(reason);
         }
     }
 
