@@ -13,8 +13,10 @@
 //! shutdown, so module tests need no processes and no sleeps. [`timing`] has the
 //! fixed-rate [`Ticker`] (overrun counting) and the [`Watchdog`] (monotonic, safety only);
 //! [`bus`] routes chosen channels to LCM URLs of their own (`DUALARM_LCM_ROUTES`) so a
-//! message wakes only the processes that listen to it; [`latency`] measures status → command round trips (sim-arm, the benchmark relay).
+//! message wakes only the processes that listen to it; [`latency`] measures status → command round trips (sim-arm, the benchmark relay);
+//! [`arm_command`] is the arm drivers' side of the `<ARM>_COMMAND` contract (sim-arm, arm-io).
 
+pub mod arm_command;
 pub mod bus;
 pub mod clock;
 mod context;

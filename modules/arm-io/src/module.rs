@@ -41,6 +41,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context as _, bail};
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use lcmtypes::dualarm::{ArmCommand, ArmStatus};
+use module_kit::arm_command::{self, Then};
 use module_kit::{Context, Meta, Module, RunMode, Tick, TickerId};
 
 use crate::approach::{Approach, ArmMove, Confirmation, confirm_on_terminal};
@@ -137,29 +138,7 @@ impl CanBus for NoBus {
 }
 
 /// Why a command was refused (counted as bad input, never applied).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum CommandError {
-    #[error("command names arm `{got}` on the channel of arm `{expected}`")]
-    WrongArm { expected: String, got: String },
-    #[error("arm `{arm}` has {expected} joints, the command has {got} velocities")]
-    JointCount {
-        arm: String,
-        expected: usize,
-        got: usize,
-    },
-    #[error("arm `{arm}` joint {joint}: non-finite velocity {value}")]
-    NonFinite {
-        arm: String,
-        joint: usize,
-        value: f64,
-    },
-    #[error("arm `{arm}` joint {joint} is braked but was commanded {value} rad/s (must be 0)")]
-    BrakedJointMoved {
-        arm: String,
-        joint: usize,
-        value: f64,
-    },
-}
+pub use module_kit::arm_command::CommandError;
 
 /// Per arm: limits hit by the command of the last cycle.
 #[derive(Debug, Clone, Copy, Default)]
@@ -279,39 +258,14 @@ impl ArmUnit {
 
     /// The actuated joints' velocities of a command, after the checks every command must pass.
     fn check_command(&self, command: &ArmCommand) -> Result<Vec<f64>, CommandError> {
-        let arm = &self.setup.name;
-        let n = self.setup.joint_count();
-        if command.arm_name != *arm {
-            return Err(CommandError::WrongArm {
-                expected: arm.clone(),
-                got: command.arm_name.clone(),
-            });
-        }
-        if command.velocity.len() != n {
-            return Err(CommandError::JointCount {
-                arm: arm.clone(),
-                expected: n,
-                got: command.velocity.len(),
-            });
-        }
-        for (j, &value) in command.velocity.iter().enumerate() {
-            if !value.is_finite() {
-                return Err(CommandError::NonFinite {
-                    arm: arm.clone(),
-                    joint: j + 1,
-                    value,
-                });
-            }
-        }
-        for (j, &value) in command.velocity.iter().enumerate() {
-            if !self.setup.driver.joints[j].actuated && value != 0.0 {
-                return Err(CommandError::BrakedJointMoved {
-                    arm: arm.clone(),
-                    joint: j + 1,
-                    value,
-                });
-            }
-        }
+        let joints = &self.setup.driver.joints;
+        module_kit::arm_command::check(
+            &self.setup.name,
+            self.setup.joint_count(),
+            |j| joints[j].actuated,
+            &command.arm_name,
+            &command.velocity,
+        )?;
         Ok(self.actuated.iter().map(|&j| command.velocity[j]).collect())
     }
 
@@ -1329,35 +1283,29 @@ impl Module for ArmIo {
             }
         };
         unit.non_finite = false;
-        if command.flags & ArmCommand::FLAG_SAFE_ZERO != 0 {
-            match self.mode {
-                // Stop now, whatever status it answers: waiting for the command timeout would
-                // keep the arm moving.
-                RunMode::Realtime => {
-                    if unit.driver.state() == DriverState::Running {
-                        let zeros = vec![0.0; unit.actuated.len()];
-                        unit.driver.set_command(t, &zeros)?;
-                        unit.wanted = zeros;
-                    }
-                    ctx.add_counter(counters::SAFE_ZEROS, 1);
-                }
-                // A zero that answers no status cannot be stepped with; the retry handles it.
-                RunMode::Lockstep if command.arm_seq < 0 => {
-                    ctx.add_counter(counters::STALE_COMMANDS, 1);
-                    return Ok(());
-                }
-                RunMode::Lockstep => {}
+        let triage = arm_command::triage(self.mode, &command);
+        if triage.zero_now {
+            if unit.driver.state() == DriverState::Running {
+                let zeros = vec![0.0; unit.actuated.len()];
+                unit.driver.set_command(t, &zeros)?;
+                unit.wanted = zeros;
             }
-            if command.arm_seq < 0 {
+            ctx.add_counter(counters::SAFE_ZEROS, 1);
+        }
+        match triage.then {
+            Then::Command => {}
+            Then::Nothing => return Ok(()),
+            Then::Stale => {
+                ctx.add_counter(counters::STALE_COMMANDS, 1);
                 return Ok(());
             }
-        }
-        if command.arm_seq < 0 {
-            ctx.bad_input(format_args!(
-                "{}: arm_seq {} answers no status",
-                meta.channel, command.arm_seq
-            ));
-            return Ok(());
+            Then::NoStatus => {
+                ctx.bad_input(format_args!(
+                    "{}: arm_seq {} answers no status",
+                    meta.channel, command.arm_seq
+                ));
+                return Ok(());
+            }
         }
         match self.mode {
             RunMode::Lockstep => {

@@ -3,30 +3,7 @@
 
 use crate::config::ArmSetup;
 
-/// Why a command was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum CommandError {
-    #[error("command names arm `{got}` on the channel of arm `{expected}`")]
-    WrongArm { expected: String, got: String },
-    #[error("arm `{arm}` has {expected} joints, the command has {got} velocities")]
-    JointCount {
-        arm: String,
-        expected: usize,
-        got: usize,
-    },
-    #[error("arm `{arm}` joint {joint}: non-finite velocity {value}")]
-    NonFinite {
-        arm: String,
-        joint: usize,
-        value: f64,
-    },
-    #[error("arm `{arm}` joint {joint} is braked but was commanded {value} rad/s (must be 0)")]
-    BrakedJointMoved {
-        arm: String,
-        joint: usize,
-        value: f64,
-    },
-}
+pub use module_kit::arm_command::CommandError;
 
 /// What the last step did to the arm.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -100,41 +77,14 @@ impl ArmModel {
 
     /// Checks a command's arm name and values (before any seq logic).
     pub fn check_command(&self, arm_name: &str, velocity: &[f64]) -> Result<(), CommandError> {
-        if arm_name != self.setup.name {
-            return Err(CommandError::WrongArm {
-                expected: self.setup.name.clone(),
-                got: arm_name.to_string(),
-            });
-        }
-        if velocity.len() != self.joint_count() {
-            return Err(CommandError::JointCount {
-                arm: self.setup.name.clone(),
-                expected: self.joint_count(),
-                got: velocity.len(),
-            });
-        }
-        if let Some((j, &value)) = velocity.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(CommandError::NonFinite {
-                arm: self.setup.name.clone(),
-                joint: j + 1,
-                value,
-            });
-        }
-        // The message contract says braked joints are exactly 0; anything else means the
-        // sender resolves a different scenario, and a real arm would not move them either.
-        if let Some((j, &value)) = velocity
-            .iter()
-            .zip(&self.setup.actuated)
-            .enumerate()
-            .find_map(|(j, (v, &actuated))| (!actuated && *v != 0.0).then_some((j, v)))
-        {
-            return Err(CommandError::BrakedJointMoved {
-                arm: self.setup.name.clone(),
-                joint: j + 1,
-                value,
-            });
-        }
-        Ok(())
+        let actuated = &self.setup.actuated;
+        module_kit::arm_command::check(
+            &self.setup.name,
+            self.joint_count(),
+            |j| actuated[j],
+            arm_name,
+            velocity,
+        )
     }
 
     /// Integrates `command` (checked, rad/s) for `dt` seconds: each speed clamped to its

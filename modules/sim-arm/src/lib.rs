@@ -48,6 +48,7 @@ use module_kit::{Context, Meta, Module, NoArgs, RunMode, Tick, TickerId, Watchdo
 
 use arm::{ArmModel, CommandError};
 pub use config::{ArmSetup, Setup, SimArmConfig};
+use module_kit::arm_command::{self, Then};
 
 /// While held or faulted (lockstep), the current status is re-published this often.
 pub const STANDING_STATUS_PERIOD: Duration = Duration::from_millis(100);
@@ -561,31 +562,25 @@ impl Module for SimArm {
             return Ok(());
         }
         arm.non_finite = false;
-        if command.flags & ArmCommand::FLAG_SAFE_ZERO != 0 {
-            match self.mode {
-                // Stop now, whatever status it answers (joint-resolution may not know the
-                // seq: arm_seq -1); waiting for the watchdog would keep the arm moving.
-                RunMode::Realtime => {
-                    arm.commanded.iter_mut().for_each(|v| *v = 0.0);
-                    ctx.add_counter(counters::SAFE_ZEROS, 1);
-                }
-                // A zero that answers no status cannot be stepped with; the retry handles it.
-                RunMode::Lockstep if command.arm_seq < 0 => {
-                    ctx.add_counter(counters::STALE_COMMANDS, 1);
-                    return Ok(());
-                }
-                RunMode::Lockstep => {}
-            }
-            if command.arm_seq < 0 {
+        let triage = arm_command::triage(self.mode, &command);
+        if triage.zero_now {
+            arm.commanded.iter_mut().for_each(|v| *v = 0.0);
+            ctx.add_counter(counters::SAFE_ZEROS, 1);
+        }
+        match triage.then {
+            Then::Command => {}
+            Then::Nothing => return Ok(()),
+            Then::Stale => {
+                ctx.add_counter(counters::STALE_COMMANDS, 1);
                 return Ok(());
             }
-        }
-        if command.arm_seq < 0 {
-            ctx.bad_input(format_args!(
-                "{}: arm_seq {} answers no status",
-                meta.channel, command.arm_seq
-            ));
-            return Ok(());
+            Then::NoStatus => {
+                ctx.bad_input(format_args!(
+                    "{}: arm_seq {} answers no status",
+                    meta.channel, command.arm_seq
+                ));
+                return Ok(());
+            }
         }
         match self.mode {
             RunMode::Lockstep => self.lockstep_command(ctx, i, command, meta.received),
