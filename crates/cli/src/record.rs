@@ -16,7 +16,7 @@ use crossbeam_channel::{Receiver, Sender, TryRecvError};
 use lcm::{EventLog, Lcm, Message};
 use lcmtypes::dualarm::*;
 use module_kit::bus::Routes;
-use module_kit::channels;
+use module_kit::{channels, signals};
 
 use crate::gaps::{GapTracker, peek_seq};
 
@@ -214,19 +214,12 @@ impl Recorder {
     }
 }
 
-/// Waits until one of `fds` is readable or `timeout` passes.
+/// Waits until one of `fds` is readable or `timeout` passes (an error is a short wait: the
+/// loop reads the fds anyway).
 fn wait_readable(fds: &[i32], timeout: Duration) {
-    let mut pollfds: Vec<libc::pollfd> = fds
-        .iter()
-        .map(|&fd| libc::pollfd {
-            fd,
-            events: libc::POLLIN,
-            revents: 0,
-        })
-        .collect();
-    let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
-    // SAFETY: a valid array of pollfds.len() pollfds; an EINTR is a short wait.
-    unsafe { libc::poll(pollfds.as_mut_ptr(), pollfds.len() as libc::nfds_t, ms) };
+    let mut pollfds = Vec::with_capacity(fds.len());
+    signals::readable(fds.iter().copied(), &mut pollfds);
+    let _ = signals::ppoll(&mut pollfds, timeout);
 }
 
 fn record(

@@ -11,7 +11,7 @@ use lcm::Lcm;
 
 use crate::bus::{Bus, Routes};
 use crate::runtime::{Outcome, Runtime, fault_before_start};
-use crate::signals::{SignalFd, signal_name};
+use crate::signals::{self, SignalFd, signal_name};
 use crate::{Module, MonotonicClock, NoTools};
 
 /// The flags every module takes (architecture.md "Module contract").
@@ -233,36 +233,14 @@ fn event_loop<M: Module>(rt: &mut Runtime<M>, signals: &SignalFd) -> Outcome {
         rt.ctx.bus.extend_fds(&mut lcm_fds);
         // pollfds: the signal fd, the LCM fds, then the module's own.
         let first_extra = 1 + lcm_fds.len();
-        pollfds.clear();
-        for fd in std::iter::once(&sig_fd)
-            .chain(lcm_fds.iter())
-            .chain(extra.iter())
-        {
-            pollfds.push(libc::pollfd {
-                fd: *fd,
-                events: libc::POLLIN,
-                revents: 0,
-            });
-        }
+        signals::readable(
+            std::iter::once(sig_fd)
+                .chain(lcm_fds.iter().copied())
+                .chain(extra.iter().copied()),
+            &mut pollfds,
+        );
         let wait = rt.next_deadline().saturating_duration_since(Instant::now());
-        let ts = libc::timespec {
-            tv_sec: wait.as_secs() as libc::time_t,
-            tv_nsec: wait.subsec_nanos() as libc::c_long,
-        };
-        // SAFETY: pollfds is a valid array of nfds entries.
-        let rc = unsafe {
-            libc::ppoll(
-                pollfds.as_mut_ptr(),
-                pollfds.len() as libc::nfds_t,
-                &ts,
-                std::ptr::null(),
-            )
-        };
-        if rc < 0 {
-            let err = std::io::Error::last_os_error();
-            if err.kind() == std::io::ErrorKind::Interrupted {
-                continue;
-            }
+        if let Err(err) = signals::ppoll(&mut pollfds, wait) {
             return Outcome::Fault(anyhow::anyhow!("ppoll: {err}"));
         }
         if pollfds[0].revents & libc::POLLIN != 0

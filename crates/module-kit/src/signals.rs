@@ -80,3 +80,38 @@ pub fn signal_name(sig: i32) -> String {
     };
     name.to_string()
 }
+
+/// `pollfd`s waiting for input on each of `fds`.
+pub fn readable(fds: impl IntoIterator<Item = RawFd>, into: &mut Vec<libc::pollfd>) {
+    into.clear();
+    into.extend(fds.into_iter().map(|fd| libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    }));
+}
+
+/// Waits until one of `pollfds` has an event or `wait` passed (`ppoll`, ns resolution).
+/// A signal interrupting the wait is a short wait, not an error: the `revents` stay 0.
+pub fn ppoll(pollfds: &mut [libc::pollfd], wait: std::time::Duration) -> std::io::Result<()> {
+    let ts = libc::timespec {
+        tv_sec: wait.as_secs() as libc::time_t,
+        tv_nsec: wait.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: a valid array of pollfds.len() pollfds and a valid timespec.
+    let rc = unsafe {
+        libc::ppoll(
+            pollfds.as_mut_ptr(),
+            pollfds.len() as libc::nfds_t,
+            &ts,
+            std::ptr::null(),
+        )
+    };
+    if rc < 0 {
+        let err = std::io::Error::last_os_error();
+        if err.kind() != std::io::ErrorKind::Interrupted {
+            return Err(err);
+        }
+    }
+    Ok(())
+}

@@ -564,14 +564,7 @@ impl Engine {
             .zip(&state.arms)
             .enumerate()
         {
-            let summary = group.summary(i).unwrap_or(crate::group::ArmSummary {
-                sigma_min: 0.0,
-                damping: 0.0,
-                task_error: 0.0,
-                saturated_joints: 0,
-                position_limited_joints: 0,
-                flags: 0,
-            });
+            let summary = group.summary(i).unwrap_or_default();
             out.velocity.copy_from_slice(group.qdot(i));
             lineage(out, command, Some(entry));
             out.flags = 0;

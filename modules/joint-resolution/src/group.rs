@@ -67,8 +67,9 @@ pub enum GroupError {
     NoArms,
 }
 
-/// What happened to one arm (everything of [`ArmResult`] but the joint velocities).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What happened to one arm (everything of [`ArmResult`] but the joint velocities); the
+/// default is nothing happened.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ArmSummary {
     pub sigma_min: f64,
     pub damping: f64,

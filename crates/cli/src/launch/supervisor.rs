@@ -15,7 +15,7 @@ use anyhow::Context as _;
 use crossbeam_channel::{Receiver, Sender};
 use lcm::Lcm;
 use lcmtypes::dualarm::{ConfigFile, LaunchConfig, LaunchStatus, ProcessStatus, StackControl};
-use module_kit::channels;
+use module_kit::{channels, signals};
 
 use crate::console::Console;
 use crate::launch::file::{ExitCondition, Launch, Restart};
@@ -371,38 +371,15 @@ impl<'a> Supervisor<'a> {
             if !bus_due {
                 wait = wait.min(next_bus_read - now);
             }
-            pollfds.clear();
             // The signal fd always; the bus fds once a batch is due.
-            for fd in [sig_fd, lcm_fd]
-                .into_iter()
-                .chain(routed_fds.iter().copied())
-                .take(if bus_due { 2 + routed_fds.len() } else { 1 })
-            {
-                pollfds.push(libc::pollfd {
-                    fd,
-                    events: libc::POLLIN,
-                    revents: 0,
-                });
-            }
-            let ts = libc::timespec {
-                tv_sec: wait.as_secs() as libc::time_t,
-                tv_nsec: wait.subsec_nanos() as libc::c_long,
-            };
-            // SAFETY: a valid array of pollfds.len() pollfds.
-            let rc = unsafe {
-                libc::ppoll(
-                    pollfds.as_mut_ptr(),
-                    pollfds.len() as libc::nfds_t,
-                    &ts,
-                    std::ptr::null(),
-                )
-            };
-            if rc < 0 {
-                let err = std::io::Error::last_os_error();
-                if err.kind() != std::io::ErrorKind::Interrupted {
-                    return Err(err).context("ppoll");
-                }
-            }
+            signals::readable(
+                [sig_fd, lcm_fd]
+                    .into_iter()
+                    .chain(routed_fds.iter().copied())
+                    .take(if bus_due { 2 + routed_fds.len() } else { 1 }),
+                &mut pollfds,
+            );
+            signals::ppoll(&mut pollfds, wait).context("ppoll")?;
             // Messages first: a STACK_CONTROL stop must be known before the exits it causes.
             // An exit may be the answer to a STACK_CONTROL still queued: read it first.
             let signalled = pollfds[0].revents & libc::POLLIN != 0;
