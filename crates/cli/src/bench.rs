@@ -22,13 +22,16 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::rc::Rc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
 use lcm::{Lcm, Subscription};
 use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus, StackControl};
 use module_kit::bus::{ROUTES_ENV, Routes};
 use module_kit::channels;
+use module_kit::wall_utime;
+
+use crate::status::{self, Heard};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -135,15 +138,6 @@ fn busy_sum_us(busy: &[Busy]) -> f64 {
     busy.iter().map(|b| b.p50_ns as f64 / 1e3).sum()
 }
 
-#[derive(Default)]
-struct Heard {
-    launch: Option<LaunchStatus>,
-    /// sim-arm's statuses with the time the bench received them.
-    driver: Vec<(Instant, ModuleStatus)>,
-    /// The latest status of every process.
-    modules: BTreeMap<String, ModuleStatus>,
-}
-
 fn counter(s: &ModuleStatus, name: &str) -> Option<i64> {
     s.counter_name
         .iter()
@@ -184,38 +178,35 @@ impl Drop for Launcher {
     }
 }
 
-fn wall_utime() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as i64)
-}
+/// sim-arm's statuses with the time the bench received them.
+type DriverStatuses = Vec<(Instant, ModuleStatus)>;
 
 struct Bus {
     lcm: Lcm,
+    /// LAUNCH_STATUS and every process's latest MODULE_STATUS (as `dualarm status` hears them).
     heard: Rc<RefCell<Heard>>,
+    driver: Rc<RefCell<DriverStatuses>>,
     _subs: Vec<Subscription>,
 }
 
 impl Bus {
     fn new(url: &str) -> anyhow::Result<Bus> {
         let lcm = Lcm::new(Some(url)).with_context(|| format!("LCM on {url}"))?;
-        let heard = Rc::new(RefCell::new(Heard::default()));
-        let h = heard.clone();
-        let launch = lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, s: LaunchStatus| {
-            h.borrow_mut().launch = Some(s)
-        })?;
-        let h = heard.clone();
-        let modules = lcm.subscribe(channels::MODULE_STATUS, move |_: &str, s: ModuleStatus| {
-            let mut h = h.borrow_mut();
-            if s.name == DRIVER {
-                h.driver.push((Instant::now(), s.clone()))
-            }
-            h.modules.insert(s.name.clone(), s);
-        })?;
+        let (heard, mut subs) = status::listen(&lcm)?;
+        let driver = Rc::new(RefCell::new(Vec::new()));
+        let d = driver.clone();
+        subs.push(
+            lcm.subscribe(channels::MODULE_STATUS, move |_: &str, s: ModuleStatus| {
+                if s.name == DRIVER {
+                    d.borrow_mut().push((Instant::now(), s))
+                }
+            })?,
+        );
         Ok(Bus {
             lcm,
             heard,
-            _subs: vec![launch, modules],
+            driver,
+            _subs: subs,
         })
     }
 
@@ -225,9 +216,9 @@ impl Bus {
         launcher: &mut Launcher,
         deadline: Instant,
         what: &str,
-        done: impl Fn(&Heard) -> bool,
+        done: impl Fn(&Heard, &[(Instant, ModuleStatus)]) -> bool,
     ) -> anyhow::Result<()> {
-        while !done(&self.heard.borrow()) {
+        while !self.done(&done) {
             if Instant::now() >= deadline {
                 bail!("timed out waiting for {what}");
             }
@@ -237,6 +228,10 @@ impl Bus {
             self.lcm.handle_timeout(Duration::from_millis(20))?;
         }
         Ok(())
+    }
+
+    fn done(&self, done: impl Fn(&Heard, &[(Instant, ModuleStatus)]) -> bool) -> bool {
+        done(&self.heard.borrow(), &self.driver.borrow())
     }
 }
 
@@ -345,7 +340,7 @@ fn measure(
         &mut launcher,
         start_deadline,
         "every process Running",
-        all_running,
+        |h, _| all_running(h),
     )?;
     let mut m = Measured::default();
     let window = |s: f64| Duration::from_secs_f64(s.max(0.0));
@@ -361,9 +356,9 @@ fn measure(
             &mut launcher,
             from + Duration::from_secs(30),
             "a status after the warm-up",
-            |h| h.driver.last().is_some_and(|(at, _)| *at >= from),
+            |_, d| d.last().is_some_and(|(at, _)| *at >= from),
         )?;
-        let first = bus.heard.borrow().driver.last().map(|d| d.1.clone());
+        let first = bus.driver.borrow().last().map(|d| d.1.clone());
         drop(bus);
         pause(&mut launcher, window(opts.seconds))?;
         let bus = Bus::new(&opts.lcm_url)?;
@@ -371,9 +366,9 @@ fn measure(
             &mut launcher,
             Instant::now() + Duration::from_secs(30),
             "a status after the window",
-            |h| !h.driver.is_empty(),
+            |_, d| !d.is_empty(),
         )?;
-        let last = bus.heard.borrow().driver.last().map(|d| d.1.clone());
+        let last = bus.driver.borrow().last().map(|d| d.1.clone());
         m.ticks_per_s = first
             .zip(last)
             .and_then(|(a, b)| ticks_per_second(&a, &b))
@@ -392,9 +387,8 @@ fn measure(
         bus.lcm.handle_timeout(Duration::from_millis(50))?;
     }
     let stop_deadline = Instant::now() + Duration::from_secs(30);
-    let stopped = |h: &Heard| {
-        h.driver
-            .last()
+    let stopped = |_: &Heard, d: &[(Instant, ModuleStatus)]| {
+        d.last()
             .is_some_and(|(_, s)| s.state == ModuleStatus::STATE_STOPPED)
     };
     bus.until(
@@ -405,15 +399,11 @@ fn measure(
     )
     .or_else(|e| {
         // It may have been heard just before the launcher exited.
-        if stopped(&bus.heard.borrow()) {
-            Ok(())
-        } else {
-            Err(e)
-        }
+        if bus.done(stopped) { Ok(()) } else { Err(e) }
     })?;
     if latency {
-        let h = bus.heard.borrow();
-        let (_, last) = h.driver.last().context("no status of sim-arm")?;
+        let d = bus.driver.borrow();
+        let (_, last) = d.last().context("no status of sim-arm")?;
         round_trips(last, &mut m)?;
         // Statuses per second of the whole run (seq over uptime).
         m.ticks_per_s = counter(last, "seq").map_or(0.0, |seq| seq as f64 / last.uptime.max(1e-9));

@@ -3,12 +3,13 @@
 //! what the stack did about it: for stop, the launcher's end (if a launcher is running);
 //! for hold and resume, which modules report `held` accordingly.
 
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use lcm::Lcm;
 use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus, StackControl};
 use module_kit::channels;
+use module_kit::wall_utime;
 
 use crate::status::{Heard, listen, module_state_name, process_state_name, pump};
 
@@ -61,12 +62,6 @@ const LAUNCHER_SILENT: Duration = Duration::from_secs(3);
 /// machine may delay them), and how long reset listens for the modules on the bus.
 const ACK_WAIT: Duration = Duration::from_secs(3);
 const RESET_LISTEN: Duration = Duration::from_millis(1200);
-
-fn wall_utime() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as i64)
-}
 
 /// Sends the command; returns the exit code (0 done, 1 not confirmed in time).
 pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {

@@ -64,6 +64,14 @@ impl Clock for ManualClock {
     }
 }
 
+/// Wall-clock time in µs since the Unix epoch: the `utime` of control-plane messages
+/// (MODULE_STATUS, STACK_CONTROL, LAUNCH_STATUS), never used for control. 0 before 1970.
+pub fn wall_utime() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_micros() as i64)
+}
+
 /// CLOCK_MONOTONIC in µs: the system-wide clock every process of the stack stamps its
 /// diagnostics-only `host_utime` fields with, so latencies compare across processes of one
 /// host. 0 if the clock cannot be read.

@@ -1,13 +1,13 @@
 //! The lifecycle state machine shared by real processes and the test harness.
 
 use std::rc::Rc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use lcm::Lcm;
 use lcmtypes::dualarm::{ModuleStatus, StackControl};
 
 use crate::bus::Bus;
-use crate::clock::Clock;
+use crate::clock::{Clock, wall_utime};
 use crate::context::{Context, Incoming};
 use crate::latency::Histogram;
 use crate::timing::{Tick, TickerId};
@@ -87,12 +87,6 @@ pub(crate) struct Runtime<M: Module> {
     stopped: bool,
     /// Busy time per wake-up that handled anything (ns), when measured ([`Runtime::measure_busy`]).
     busy: Option<Histogram>,
-}
-
-fn wall_utime() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as i64)
 }
 
 /// Publishes MODULE_STATUS Starting for `name` (before the module exists).

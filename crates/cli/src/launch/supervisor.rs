@@ -9,12 +9,13 @@ use std::os::unix::process::ExitStatusExt;
 use std::path::PathBuf;
 use std::rc::Rc;
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use crossbeam_channel::{Receiver, Sender};
 use lcm::Lcm;
 use lcmtypes::dualarm::{ConfigFile, LaunchConfig, LaunchStatus, ProcessStatus, StackControl};
+use module_kit::wall_utime;
 use module_kit::{channels, signals};
 
 use crate::console::Console;
@@ -171,12 +172,6 @@ pub struct Supervisor<'a> {
     /// A required process exited 0 and nothing stops the run yet: its death, judged at the
     /// deadline unless a stop comes first ([`CLEAN_EXIT_GRACE`]).
     clean_exit: Option<(Instant, StopReason)>,
-}
-
-fn wall_utime() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_micros() as i64)
 }
 
 fn exit_code_of(status: std::process::ExitStatus) -> i32 {
