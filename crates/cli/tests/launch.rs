@@ -783,6 +783,36 @@ fn a_required_process_killed_ends_the_run_with_exit_1_naming_it() {
 }
 
 #[test]
+fn a_required_process_exiting_0_on_its_own_still_ends_the_run_as_a_death() {
+    // Its exit 0 is judged a little later (an operator's stop it answers would win); with no
+    // stop on the bus it is a death like any other.
+    let _s = serial();
+    let f = Fixture::new();
+    f.write("config/a.ron", &relay_config("PING", "A1"));
+    f.write("config/quit.ron", "(exit_after: (seconds: 0.3, code: 0))\n");
+    let procs = [
+        entry("a", RELAY, "../config/a.ron", ""),
+        entry(
+            "quit",
+            TEST_MODULE,
+            "../config/quit.ron",
+            ", after: [\"a\"]",
+        ),
+    ];
+    let launch = f.write("launch/l.ron", &launch_text("quits", &f.url, &procs, ""));
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&launch, &[]);
+    let code = l.wait(&bus, Duration::from_secs(20));
+    assert_eq!(code, 1, "{}", l.output());
+    let out = l.stdout();
+    assert!(
+        out.contains("required process quit died (exit code 0)"),
+        "{out}"
+    );
+    assert_eq!(bus.order_of(ModuleStatus::STATE_STOPPING), ["a"]);
+}
+
+#[test]
 fn on_failure_restarts_are_counted_until_the_limit() {
     let _s = serial();
     let f = Fixture::new();
