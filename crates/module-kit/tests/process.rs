@@ -179,9 +179,12 @@ fn a_relay_group_answers_a_relay_source_seq_by_seq_in_lockstep() {
     let (status, _s) = statuses(&lcm);
     let answers = Rc::new(RefCell::new(Vec::new()));
     let a = answers.clone();
-    let _c = lcm
+    let c = lcm
         .subscribe_raw("C", move |m| a.borrow_mut().push(m.data.to_vec()))
         .unwrap();
+    // The source runs as fast as answers come (≈ 17 kHz on 2 cores): an observer with
+    // liblcm's default queue of 30 loses answers whenever this thread is descheduled.
+    c.set_queue_capacity(0).unwrap();
     // The group: one A and one B of the same tag in, C (the tag, zero-padded to 32 bytes) out.
     let _group = spawn_relay(
         &url,
@@ -235,15 +238,16 @@ fn a_relay_group_answers_a_relay_source_seq_by_seq_in_lockstep() {
             i64::from_be_bytes(d[..8].try_into().unwrap())
         })
         .collect();
-    // One C per seq, in order (the source re-publishes only when an answer is missing).
+    // The source only moves to seq k+1 once C answered k, so its reaching seq 200 shows the
+    // group answered every seq. What this observer can add: the answers come in seq order
+    // (a re-publication repeats the current seq, never an older one). It may miss a few
+    // (UDP to a third process under load), so gaps are not the group's.
     for w in tags.windows(2) {
-        assert!(
-            w[1] == w[0] + 1 || w[1] == w[0],
-            "tags {} then {}",
-            w[0],
-            w[1]
-        );
+        assert!(w[1] >= w[0], "tags {} then {}", w[0], w[1]);
     }
+    let mut distinct = tags.clone();
+    distinct.dedup();
+    assert!(distinct.len() >= 200, "{} distinct tags", distinct.len());
     let last = status
         .borrow()
         .iter()
