@@ -137,7 +137,10 @@ impl RoundTrips {
         (self.streams as u32 - p.answered.count_ones()) as u64
     }
 
-    /// Status `seq` published at `at`. A re-publication of the same seq keeps the first time.
+    /// Status `seq` published at `at`: the moment the driver begins publishing the seq's
+    /// statuses (sim-arm stamps once per seq, before its first arm status goes out, so a
+    /// round trip includes sending every status of the seq). A re-publication of the same
+    /// seq keeps the first time.
     pub fn published(&mut self, seq: i64, at: Instant) {
         let slot = seq.rem_euclid(RING as i64) as usize;
         match self.ring[slot] {

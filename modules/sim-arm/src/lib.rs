@@ -273,6 +273,8 @@ impl SimArm {
             }
             ctx.publish(&arm.model.setup().status_channel, &arm.status)?;
         }
+        // `now` was taken before the first status went out: the round trip includes sending
+        // every arm's status (module_kit::latency; the bench relay stamps at the same point).
         self.round_trips.published(self.seq, now);
         ctx.set_counter(counters::SEQ, self.seq);
         if self.seq % ROUND_TRIP_REPORT_EVERY == 0 {

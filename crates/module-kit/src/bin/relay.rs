@@ -166,8 +166,9 @@ impl Relay {
         let Some(s) = &mut self.source else {
             return Ok(());
         };
-        publish_tagged(ctx, &mut s.outputs, s.seq)?;
+        // Stamped as sim-arm stamps (module_kit::latency): as the seq's publication begins.
         s.round_trips.published(s.seq, ctx.now());
+        publish_tagged(ctx, &mut s.outputs, s.seq)?;
         ctx.set_counter("seq", s.seq);
         if s.seq % REPORT_EVERY == 0 {
             s.round_trips.report(ctx);
