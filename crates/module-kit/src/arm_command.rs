@@ -5,10 +5,21 @@
 //! joint count, finite values, braked joints exactly 0. [`triage`] then says what a checked
 //! command means in the run mode: a safety zero stops a real-time arm at once, whatever
 //! status it answers; a command that answers no status (`arm_seq` < 0) is never stepped with.
+//! [`Triage::account`] keeps the counters and reports the bad input the same way in every
+//! driver; what a zero means for the hardware stays the driver's.
 
 use lcmtypes::dualarm::ArmCommand;
 
-use crate::RunMode;
+use crate::{Context, RunMode};
+
+/// MODULE_STATUS counters every driver keeps for the commands [`Triage::account`] judges.
+pub mod counters {
+    /// Commands for a seq other than the one awaited (lockstep), older than the latest
+    /// accepted one (real time), or a lockstep safety zero that answers no status.
+    pub const STALE_COMMANDS: &str = "stale_commands";
+    /// Safety zeros (joint-resolution had no usable state) applied at once in real time.
+    pub const SAFE_ZEROS: &str = "safe_zeros";
+}
 
 /// Why a command was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -101,6 +112,31 @@ pub enum Then {
     Stale,
     /// No safety zero, yet it answers no status: bad input.
     NoStatus,
+}
+
+impl Triage {
+    /// Counts and reports what the triage decided (after the driver applied `zero_now`):
+    /// a safe zero, a stale command, a command that answers no status (bad input on
+    /// `channel`). True when the command goes on to the mode's command logic.
+    pub fn account<M: 'static>(&self, ctx: &mut Context<M>, channel: &str, arm_seq: i64) -> bool {
+        if self.zero_now {
+            ctx.add_counter(counters::SAFE_ZEROS, 1);
+        }
+        match self.then {
+            Then::Command => true,
+            Then::Nothing => false,
+            Then::Stale => {
+                ctx.add_counter(counters::STALE_COMMANDS, 1);
+                false
+            }
+            Then::NoStatus => {
+                ctx.bad_input(format_args!(
+                    "{channel}: arm_seq {arm_seq} answers no status"
+                ));
+                false
+            }
+        }
+    }
 }
 
 /// What `command` (already [`check`]ed) means in `mode`.

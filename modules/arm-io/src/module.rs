@@ -41,7 +41,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::{Context as _, bail};
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use lcmtypes::dualarm::{ArmCommand, ArmStatus};
-use module_kit::arm_command::{self, Then};
+use module_kit::arm_command;
 use module_kit::{Context, Meta, Module, RunMode, Tick, TickerId};
 
 use crate::approach::{Approach, ArmMove, Confirmation, confirm_on_terminal};
@@ -85,12 +85,9 @@ pub mod counters {
     pub const RESETS: &str = "resets";
     /// Lockstep re-publications of a status whose commands did not arrive in time.
     pub const RETRIES: &str = "retries";
-    /// Commands for another seq (lockstep) or older than the latest accepted one (real time).
-    pub const STALE_COMMANDS: &str = "stale_commands";
+    pub use module_kit::arm_command::counters::{SAFE_ZEROS, STALE_COMMANDS};
     /// Commands ignored during the start guard (real time).
     pub const GUARD_IGNORED: &str = "guard_ignored";
-    /// Safety zeros applied at once (real time).
-    pub const SAFE_ZEROS: &str = "safe_zeros";
     /// Lines written to the `--candump` log, and failed writes.
     pub const CANDUMP_FRAMES: &str = "candump_frames";
     pub const CANDUMP_ERRORS: &str = "candump_errors";
@@ -1284,28 +1281,13 @@ impl Module for ArmIo {
         };
         unit.non_finite = false;
         let triage = arm_command::triage(self.mode, &command);
-        if triage.zero_now {
-            if unit.driver.state() == DriverState::Running {
-                let zeros = vec![0.0; unit.actuated.len()];
-                unit.driver.set_command(t, &zeros)?;
-                unit.wanted = zeros;
-            }
-            ctx.add_counter(counters::SAFE_ZEROS, 1);
+        if triage.zero_now && unit.driver.state() == DriverState::Running {
+            let zeros = vec![0.0; unit.actuated.len()];
+            unit.driver.set_command(t, &zeros)?;
+            unit.wanted = zeros;
         }
-        match triage.then {
-            Then::Command => {}
-            Then::Nothing => return Ok(()),
-            Then::Stale => {
-                ctx.add_counter(counters::STALE_COMMANDS, 1);
-                return Ok(());
-            }
-            Then::NoStatus => {
-                ctx.bad_input(format_args!(
-                    "{}: arm_seq {} answers no status",
-                    meta.channel, command.arm_seq
-                ));
-                return Ok(());
-            }
+        if !triage.account(ctx, &meta.channel, command.arm_seq) {
+            return Ok(());
         }
         match self.mode {
             RunMode::Lockstep => {

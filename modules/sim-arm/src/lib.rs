@@ -48,7 +48,7 @@ use module_kit::{Context, Meta, Module, NoArgs, RunMode, Tick, TickerId, Watchdo
 
 use arm::{ArmModel, CommandError};
 pub use config::{ArmSetup, Setup, SimArmConfig};
-use module_kit::arm_command::{self, Then};
+use module_kit::arm_command;
 
 /// While held or faulted (lockstep), the current status is re-published this often.
 pub const STANDING_STATUS_PERIOD: Duration = Duration::from_millis(100);
@@ -57,15 +57,11 @@ pub const STANDING_STATUS_PERIOD: Duration = Duration::from_millis(100);
 pub mod counters {
     /// Lockstep re-publications of a status whose commands did not arrive in time.
     pub const RETRIES: &str = "retries";
-    /// Valid commands for a seq other than the one awaited (lockstep), or older than the
-    /// latest accepted one (real time).
-    pub const STALE_COMMANDS: &str = "stale_commands";
+    pub use module_kit::arm_command::counters::{SAFE_ZEROS, STALE_COMMANDS};
     /// Commands dropped by `inject.ignore_first_command_for_seqs`.
     pub const INJECTED_DROPS: &str = "injected_drops";
     /// STACK_CONTROL resets (new runs).
     pub const RESETS: &str = "resets";
-    /// Safety zeros (joint-resolution had no usable state) applied at once in real time.
-    pub const SAFE_ZEROS: &str = "safe_zeros";
     /// Seq of the latest status (one per step: the benchmark's tick count).
     pub const SEQ: &str = "seq";
     // Round trips (status published → first command answering it received, per arm, on
@@ -567,22 +563,9 @@ impl Module for SimArm {
         let triage = arm_command::triage(self.mode, &command);
         if triage.zero_now {
             arm.commanded.iter_mut().for_each(|v| *v = 0.0);
-            ctx.add_counter(counters::SAFE_ZEROS, 1);
         }
-        match triage.then {
-            Then::Command => {}
-            Then::Nothing => return Ok(()),
-            Then::Stale => {
-                ctx.add_counter(counters::STALE_COMMANDS, 1);
-                return Ok(());
-            }
-            Then::NoStatus => {
-                ctx.bad_input(format_args!(
-                    "{}: arm_seq {} answers no status",
-                    meta.channel, command.arm_seq
-                ));
-                return Ok(());
-            }
+        if !triage.account(ctx, &meta.channel, command.arm_seq) {
+            return Ok(());
         }
         match self.mode {
             RunMode::Lockstep => self.lockstep_command(ctx, i, command, meta.received),

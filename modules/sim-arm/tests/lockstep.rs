@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use common::*;
 use dualarm_sim_arm::counters;
-use lcmtypes::dualarm::{ArmStatus, ModuleStatus, StackControl};
+use lcmtypes::dualarm::{ArmCommand, ArmStatus, ModuleStatus, StackControl};
 use module_kit::State;
 
 /// thesis-sim: 5 kHz.
@@ -181,6 +181,42 @@ fn a_command_for_another_seq_is_stale_not_an_error() {
     assert_eq!(r.bad_inputs(), 0);
     r.answer(1, &VL, &VR);
     assert_eq!(r.last(0).seq, 2);
+}
+
+#[test]
+fn a_command_that_answers_no_status_is_never_stepped_with() {
+    let mut r = thesis();
+    r.answer(0, &VL, &VR);
+    r.take(0);
+    r.take(1);
+    // arm_seq -1 without the safety-zero flag: bad input, on each arm's channel.
+    r.send(0, -1, &VL);
+    r.send(1, -1, &VR);
+    r.h.step();
+    assert_eq!(r.bad_inputs(), 2);
+    // A safety zero that answers no status: a lockstep arm cannot step with it (stale).
+    let mut zero = command(ARMS[0], -1, &[0.0; 7]);
+    zero.flags = ArmCommand::FLAG_SAFE_ZERO;
+    r.h.publish("LEFT_ARM_COMMAND", &zero);
+    r.h.step();
+    assert_eq!(r.counter(counters::STALE_COMMANDS), 1);
+    assert_eq!(
+        r.counter(counters::SAFE_ZEROS),
+        0,
+        "applied at once only in real time"
+    );
+    assert!(r.take(0).is_empty() && r.take(1).is_empty(), "no step");
+    assert_eq!(r.h.module().seq(), 1);
+    // The pipeline's real answer to seq 1 still steps.
+    r.answer(1, &VL, &VR);
+    assert_eq!(r.last(0).seq, 2);
+    // MODULE_STATUS (1 Hz) names the last refused command.
+    r.advance(Duration::from_secs(1));
+    let said = r.h.statuses().last().map(|m| m.last_error.clone());
+    assert_eq!(
+        said.as_deref(),
+        Some("bad input: RIGHT_ARM_COMMAND: arm_seq -1 answers no status")
+    );
 }
 
 #[test]
