@@ -4,45 +4,14 @@
 
 mod common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use common::dynamic::{self, Rng};
 use common::registry::{self, Entry};
 use common::{harness, messages, schema_index};
+use dualarm_test_support::alloc::{CountingAllocator, measure};
 
-/// Records the largest single allocation of the current thread.
-struct Counting;
-
-thread_local! {
-    static LARGEST: Cell<usize> = const { Cell::new(0) };
-}
-
-fn note(size: usize) {
-    let _ = LARGEST.try_with(|c| c.set(c.get().max(size)));
-}
-
-// SAFETY: forwards every call to the system allocator unchanged.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note(layout.size());
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note(layout.size());
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note(new_size);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
+// Records, per thread, the largest single allocation.
 #[global_allocator]
-static ALLOCATOR: Counting = Counting;
+static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 /// Decoded memory may exceed the wire size by the in-memory size of an element whose
 /// encoding is tiny: `[Vec<i16>; 3]` is 72 bytes, and an element of zero wire bytes is
@@ -54,9 +23,8 @@ fn allocation_bound(input: usize) -> usize {
 /// Decodes `bytes`, checks the allocation bound, and checks that a successful decode
 /// re-encodes to a message that decodes to the same value.
 fn check(e: &Entry, bytes: &[u8]) -> bool {
-    LARGEST.with(|c| c.set(0));
-    let result = (e.decode)(bytes);
-    let largest = LARGEST.with(Cell::get);
+    let (result, allocated) = measure(|| (e.decode)(bytes));
+    let largest = allocated.largest;
     assert!(
         largest <= allocation_bound(bytes.len()),
         "{}: allocated {largest} bytes for an input of {}: {}",

@@ -3,36 +3,12 @@
 
 mod nfppc_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use dualarm_math::nfppc::*;
+use dualarm_test_support::alloc::{CountingAllocator, allocations};
 use nfppc_support::*;
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
 fn evaluate_and_start_run_do_not_allocate() {
@@ -49,7 +25,7 @@ fn evaluate_and_start_run_do_not_allocate() {
         [0.0, 0.97, 0.0, -0.96],    // outside
         [0.3, 0.3, f64::NAN, -0.3], // bad input
     ];
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = allocations();
     let mut flags_seen = 0;
     for (k, p) in states.iter().enumerate() {
         if planner.start_run(&THESIS_START).is_ok() {
@@ -59,17 +35,13 @@ fn evaluate_and_start_run_do_not_allocate() {
                 }
             }
         }
-        assert_eq!(
-            ALLOCATIONS.load(Ordering::SeqCst),
-            before,
-            "state {k} allocated"
-        );
+        assert_eq!(allocations(), before, "state {k} allocated");
     }
     assert_ne!(flags_seen & flags::COLLISION, 0);
     assert_ne!(flags_seen & flags::OUTSIDE_WORKSPACE, 0);
     assert_ne!(flags_seen & flags::BOUND_LEFT, 0);
     // The counter does count.
     let boxed = std::hint::black_box(Box::new(1u64));
-    assert!(ALLOCATIONS.load(Ordering::SeqCst) > before);
+    assert!(allocations() > before);
     drop(boxed);
 }

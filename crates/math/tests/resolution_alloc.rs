@@ -5,46 +5,14 @@
 mod resolution_common;
 
 use dualarm_math::resolution::*;
+use dualarm_test_support::alloc::{CountingAllocator, measure};
 use nalgebra::SVector;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use resolution_common::*;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    static WATCHING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-fn count() {
-    // `try_with`: the allocator also runs while thread-locals are being torn down.
-    let _ = WATCHING.try_with(|w| {
-        if w.get() {
-            let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; the counting touches only const thread-locals.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAllocator = CountingAllocator;
 
 type V = SVector<f64, 7>;
 
@@ -95,17 +63,16 @@ fn resolving_allocates_nothing() {
         let arms = [a0, a1];
         let inputs = [i0, i1];
         let mut out = [ArmResult::default(), ArmResult::default()];
-        WATCHING.with(|w| w.set(true));
-        let report = resolve_group(&arms, &inputs, &mut out);
-        let single = arms[0].resolve(&inputs[0]);
-        WATCHING.with(|w| w.set(false));
+        let ((report, single), allocated) = measure(|| {
+            let report = resolve_group(&arms, &inputs, &mut out);
+            (report, arms[0].resolve(&inputs[0]))
+        });
+        assert_eq!(
+            allocated.count, 0,
+            "case {case}: allocations during resolution"
+        );
         flags_seen |= report.expect("lengths match").flags | single.flags;
     }
-    assert_eq!(
-        ALLOCATIONS.with(|a| a.get()),
-        0,
-        "allocations during resolution"
-    );
     // Every path was taken.
     let all = FLAG_SCALED | FLAG_POSITION_LIMITED | FLAG_DAMPED | FLAG_NON_FINITE;
     assert_eq!(flags_seen & all, all);
@@ -113,10 +80,7 @@ fn resolving_allocates_nothing() {
 
 #[test]
 fn the_counter_sees_allocations() {
-    WATCHING.with(|w| w.set(true));
-    let v = std::hint::black_box(vec![1u8; 16]);
-    WATCHING.with(|w| w.set(false));
+    let (v, allocated) = measure(|| std::hint::black_box(vec![1u8; 16]));
     drop(v);
-    // Thread-local: this test's thread only.
-    assert!(ALLOCATIONS.with(|a| a.get()) >= 1);
+    assert_eq!(allocated.count, 1);
 }

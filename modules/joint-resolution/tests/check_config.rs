@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use dualarm_test_support::cli::{assert_refused, check_config};
+
 fn binary() -> Command {
     Command::new(env!("CARGO_BIN_EXE_dualarm-joint-resolution"))
 }
@@ -15,26 +17,7 @@ fn repo(path: &str) -> PathBuf {
 }
 
 fn check(config: &Path) -> Output {
-    binary()
-        .arg("--config")
-        .arg(config)
-        .arg("--check-config")
-        .output()
-        .expect("the binary runs")
-}
-
-/// Exit 2, nothing on stdout, every part on stderr.
-fn assert_refused(out: &Output, parts: &[&str]) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        out.stdout.is_empty(),
-        "{}",
-        String::from_utf8_lossy(&out.stdout)
-    );
-    for part in parts {
-        assert!(stderr.contains(part), "`{part}` not in: {stderr}");
-    }
+    check_config(env!("CARGO_BIN_EXE_dualarm-joint-resolution"), config)
 }
 
 /// A config in a temp folder naming `scenario`; `body` holds the lines after `scenario`
