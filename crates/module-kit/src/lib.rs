@@ -14,9 +14,11 @@
 //! fixed-rate [`Ticker`] (overrun counting) and the [`Watchdog`] (monotonic, safety only);
 //! [`bus`] routes chosen channels to LCM URLs of their own (`DUALARM_LCM_ROUTES`) so a
 //! message wakes only the processes that listen to it; [`latency`] measures status → command round trips (sim-arm, the benchmark relay);
-//! [`arm_command`] is the arm drivers' side of the `<ARM>_COMMAND` contract (sim-arm, arm-io).
+//! [`arm_command`] is the arm drivers' side of the `<ARM>_COMMAND` contract (sim-arm, arm-io),
+//! [`arm_rig`] drives either driver on the harness in their tests.
 
 pub mod arm_command;
+pub mod arm_rig;
 pub mod bus;
 pub mod clock;
 mod context;

@@ -1,16 +1,18 @@
 //! Shared helpers of the arm-io module tests: the real config (or an edited copy), the module on
 //! a memq harness with the simulated bus, commands, statuses, and the candump log it wrote.
 
-#![allow(dead_code)]
+#![allow(dead_code, unused_imports)]
 
+use std::ops::{Deref, DerefMut};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use dualarm_arm_io::ArmIo;
 use dualarm_arm_io::candump::{Record, read_log};
 use dualarm_arm_io::config::{Args, BusKind, Setup, SimStart};
-use lcmtypes::dualarm::{ArmCommand, ArmStatus, ModuleStatus};
-use module_kit::{Collected, Harness, RunMode, load_setup};
+use module_kit::arm_rig::ArmRig;
+pub use module_kit::arm_rig::{assert_close, command, deterministic, has};
+use module_kit::{Harness, RunMode, load_setup};
 
 pub const ARMS: [&str; 2] = ["left_arm", "right_arm"];
 pub const DEG: f64 = std::f64::consts::PI / 180.0;
@@ -76,12 +78,24 @@ pub fn setup(dir: &Path, edits: &[(&str, &str)], args: &Args) -> Setup {
     try_setup(dir, edits, args).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// The module on a harness, with a collector per arm status channel.
+/// arm-io on the harness with the simulated bus (module_kit::arm_rig: send, answer, take,
+/// last, counters), and the folder of its candump log.
 pub struct Rig {
-    pub h: Harness<ArmIo>,
-    pub status: Vec<Collected<ArmStatus>>,
-    pub module_status: Collected<ModuleStatus>,
+    pub rig: ArmRig<ArmIo>,
     pub dir: tempfile::TempDir,
+}
+
+impl Deref for Rig {
+    type Target = ArmRig<ArmIo>;
+    fn deref(&self) -> &Self::Target {
+        &self.rig
+    }
+}
+
+impl DerefMut for Rig {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        &mut self.rig
+    }
 }
 
 impl Rig {
@@ -95,15 +109,12 @@ impl Rig {
         args(&mut a);
         let setup = setup(dir.path(), edits, &a);
         let h = Harness::with_mode(setup, "arm-io", mode)?;
-        let status = ARMS
+        let channels: Vec<String> = ARMS
             .iter()
-            .map(|a| h.collect::<ArmStatus>(&format!("{}_STATUS", a.to_uppercase())))
+            .map(|a| format!("{}_STATUS", a.to_uppercase()))
             .collect();
-        let module_status = h.collect::<ModuleStatus>(module_kit::channels::MODULE_STATUS);
         Ok(Rig {
-            h,
-            status,
-            module_status,
+            rig: ArmRig::new(h, &ARMS, &channels),
             dir,
         })
     }
@@ -114,43 +125,6 @@ impl Rig {
 
     pub fn realtime() -> Rig {
         Rig::try_new(RunMode::Realtime, |_| {}, &[]).expect("arm-io starts")
-    }
-
-    /// Publishes a command for arm `arm` answering `arm_seq` with joint velocities `v` (7).
-    pub fn send(&self, arm: usize, arm_seq: i64, v: &[f64]) {
-        self.send_command(arm, command(ARMS[arm], arm_seq, v));
-    }
-
-    pub fn send_command(&self, arm: usize, c: ArmCommand) {
-        self.h
-            .publish(&format!("{}_COMMAND", ARMS[arm].to_uppercase()), &c);
-    }
-
-    /// Both arms' commands for `arm_seq`, then dispatch.
-    pub fn answer(&mut self, arm_seq: i64, left: &[f64], right: &[f64]) {
-        self.send(0, arm_seq, left);
-        self.send(1, arm_seq, right);
-        assert!(self.h.step().is_none(), "still running");
-    }
-
-    pub fn take(&self, arm: usize) -> Vec<ArmStatus> {
-        self.status[arm].take()
-    }
-
-    pub fn last(&self, arm: usize) -> ArmStatus {
-        self.status[arm].last().expect("a status")
-    }
-
-    pub fn advance(&mut self, by: Duration) {
-        assert!(self.h.advance(by).is_none(), "still running");
-    }
-
-    pub fn counter(&self, name: &str) -> i64 {
-        self.h.context().counter(name)
-    }
-
-    pub fn bad_inputs(&self) -> i64 {
-        self.h.context().counters().bad_inputs
     }
 
     /// Position (rad) of simulated module `module` of arm `arm`.
@@ -174,35 +148,4 @@ impl Rig {
 /// Joint velocities with only joints 2 and 4 (the actuated ones) set.
 pub fn v24(v2: f64, v4: f64) -> [f64; 7] {
     [0.0, v2, 0.0, v4, 0.0, 0.0, 0.0]
-}
-
-pub fn command(arm: &str, arm_seq: i64, velocity: &[f64]) -> ArmCommand {
-    ArmCommand {
-        utime: 0,
-        seq: arm_seq,
-        arm_seq,
-        host_utime: 0,
-        arm_name: arm.to_string(),
-        num_joints: velocity.len() as i32,
-        velocity: velocity.to_vec(),
-        flags: 0,
-    }
-}
-
-pub fn has(status: &ArmStatus, flag: i32) -> bool {
-    status.flags & flag != 0
-}
-
-pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
-    assert_eq!(a.len(), b.len(), "{what}: lengths");
-    for (j, (x, y)) in a.iter().zip(b).enumerate() {
-        assert!((x - y).abs() <= tol, "{what}: joint {}: {x} vs {y}", j + 1);
-    }
-}
-
-/// A status with its non-deterministic diagnostics blanked.
-pub fn deterministic(mut s: ArmStatus) -> ArmStatus {
-    s.host_utime = 0;
-    s.command_age = 0.0;
-    s
 }
