@@ -3,7 +3,7 @@
 //! drivers' test suites use it, so they exercise the `<ARM>_COMMAND` contract
 //! ([`crate::arm_command`]) the same way.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use lcmtypes::dualarm::{ArmCommand, ArmStatus, ModuleStatus};
 
@@ -15,6 +15,7 @@ pub struct ArmRig<M: Module> {
     pub h: Harness<M>,
     /// Arm names, robot order; commands go to `<NAME>_COMMAND` (upper case).
     pub arms: Vec<String>,
+    command_channels: Vec<String>,
     pub status: Vec<Collected<ArmStatus>>,
     pub module_status: Collected<ModuleStatus>,
 }
@@ -28,6 +29,10 @@ impl<M: Module> ArmRig<M> {
         ArmRig {
             h,
             arms: arms.iter().map(|a| a.to_string()).collect(),
+            command_channels: arms
+                .iter()
+                .map(|a| format!("{}_COMMAND", a.to_uppercase()))
+                .collect(),
             status,
             module_status,
         }
@@ -35,13 +40,12 @@ impl<M: Module> ArmRig<M> {
 
     /// Publishes a command for arm `arm` (robot order) answering `arm_seq`.
     pub fn send(&self, arm: usize, arm_seq: i64, velocity: &[f64]) {
-        self.send_command(arm, command(&self.arms[arm], arm_seq, velocity));
+        self.send_command(arm, &command(&self.arms[arm], arm_seq, velocity));
     }
 
     /// Publishes `c` on arm `arm`'s command channel, whatever it says.
-    pub fn send_command(&self, arm: usize, c: ArmCommand) {
-        self.h
-            .publish(&format!("{}_COMMAND", self.arms[arm].to_uppercase()), &c);
+    pub fn send_command(&self, arm: usize, c: &ArmCommand) {
+        self.h.publish(&self.command_channels[arm], c);
     }
 
     /// Every arm's command for `arm_seq` (`velocities[i]` for arm i), then dispatch.
@@ -79,6 +83,35 @@ impl<M: Module> ArmRig<M> {
 
     pub fn bad_inputs(&self) -> i64 {
         self.h.context().counters().bad_inputs
+    }
+
+    /// The drivers' lockstep cost: `steps` seqs from 0, every arm answering each status at
+    /// once with `velocity` (reused commands: nothing but the driver is measured beyond
+    /// memq), one status per arm per step checked. Returns the wall time of the loop.
+    pub fn run_lockstep(&mut self, steps: i64, velocity: &[f64]) -> Result<Duration, String> {
+        let mut commands: Vec<ArmCommand> =
+            self.arms.iter().map(|a| command(a, 0, velocity)).collect();
+        let start = Instant::now();
+        let mut received = 0;
+        for k in 0..steps {
+            for (arm, c) in commands.iter_mut().enumerate() {
+                c.arm_seq = k;
+                c.seq = k;
+                self.send_command(arm, c);
+            }
+            if self.h.step().is_some() {
+                return Err(format!("the driver stopped at seq {k}"));
+            }
+            received += self.status.iter().map(|s| s.take().len()).sum::<usize>();
+        }
+        let elapsed = start.elapsed();
+        let expected = self.arms.len() * steps as usize;
+        if received != expected {
+            return Err(format!(
+                "{received} statuses after {steps} steps, not {expected}"
+            ));
+        }
+        Ok(elapsed)
     }
 }
 

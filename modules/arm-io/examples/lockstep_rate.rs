@@ -6,11 +6,10 @@
 //! `cargo run --release -p dualarm-arm-io --example lockstep_rate [-- STEPS]`
 
 use std::path::Path;
-use std::time::Instant;
 
 use dualarm_arm_io::ArmIo;
 use dualarm_arm_io::config::{Args, BusKind};
-use lcmtypes::dualarm::{ArmCommand, ArmStatus};
+use module_kit::arm_rig::ArmRig;
 use module_kit::{Harness, load_setup};
 
 fn run(steps: i64, candump: Option<&Path>) -> anyhow::Result<f64> {
@@ -21,52 +20,24 @@ fn run(steps: i64, candump: Option<&Path>) -> anyhow::Result<f64> {
         ..Args::default()
     };
     let (setup, _) = load_setup::<ArmIo>(&config, &args)?;
-    let mut h = Harness::<ArmIo>::new(setup)?;
-    let statuses = [
-        h.collect::<ArmStatus>("LEFT_ARM_STATUS"),
-        h.collect::<ArmStatus>("RIGHT_ARM_STATUS"),
+    let h = Harness::<ArmIo>::new(setup)?;
+    let channels = [
+        "LEFT_ARM_STATUS".to_string(),
+        "RIGHT_ARM_STATUS".to_string(),
     ];
+    let mut rig = ArmRig::new(h, &["left_arm", "right_arm"], &channels);
     let mut velocity = vec![0.0; 7];
     velocity[1] = 0.01;
-    let mut commands: Vec<(&str, ArmCommand)> = [
-        ("left_arm", "LEFT_ARM_COMMAND"),
-        ("right_arm", "RIGHT_ARM_COMMAND"),
-    ]
-    .into_iter()
-    .map(|(arm, channel)| {
-        let command = ArmCommand {
-            arm_name: arm.into(),
-            num_joints: 7,
-            velocity: velocity.clone(),
-            ..Default::default()
-        };
-        (channel, command)
-    })
-    .collect();
-    let start = Instant::now();
-    let mut received = 0;
-    for k in 0..steps {
-        for (channel, command) in &mut commands {
-            command.arm_seq = k;
-            command.seq = k;
-            h.publish(channel, command);
-        }
-        if h.step().is_some() {
-            anyhow::bail!("arm-io stopped at seq {k}");
-        }
-        for s in &statuses {
-            received += s.take().len();
-        }
-    }
-    let elapsed = start.elapsed().as_secs_f64();
+    let elapsed = rig
+        .run_lockstep(steps, &velocity)
+        .map_err(anyhow::Error::msg)?;
     anyhow::ensure!(
-        h.module().seq() == steps,
+        rig.h.module().seq() == steps,
         "seq {} after {steps} steps",
-        h.module().seq()
+        rig.h.module().seq()
     );
-    anyhow::ensure!(received == 2 * steps as usize, "{received} statuses");
-    h.terminate();
-    Ok(elapsed)
+    rig.h.terminate();
+    Ok(elapsed.as_secs_f64())
 }
 
 fn main() -> anyhow::Result<()> {

@@ -172,13 +172,13 @@ fn a_step_waits_for_both_arms_and_ignores_other_seqs() {
 fn bad_commands_are_counted_and_never_applied() {
     let mut r = Rig::lockstep();
     let mut nan = command("left_arm", 0, &v24(0.1, f64::NAN));
-    r.send_command(0, nan.clone());
+    r.send_command(0, &nan);
     r.send(0, 0, &[0.1, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0]); // joint 1 is braked
     r.send(0, 0, &v24(0.1, 0.1)[..6]);
-    r.send_command(0, command("right_arm", 0, &v24(0.1, 0.1)));
+    r.send_command(0, &command("right_arm", 0, &v24(0.1, 0.1)));
     nan.velocity = v24(0.1, 0.1).to_vec();
     nan.arm_seq = -1;
-    r.send_command(0, nan);
+    r.send_command(0, &nan);
     r.send(1, 0, &v24(0.1, 0.1));
     r.h.step();
     assert_eq!(r.bad_inputs(), 5);
@@ -372,7 +372,7 @@ fn a_safety_zero_answering_no_status_is_stale_in_lockstep() {
     let mut r = Rig::lockstep();
     let mut c = command("left_arm", -1, &[0.0; 7]);
     c.flags = ArmCommand::FLAG_SAFE_ZERO;
-    r.send_command(0, c);
+    r.send_command(0, &c);
     r.h.step();
     assert_eq!(r.counter(counters::STALE_COMMANDS), 1);
     assert_eq!(r.bad_inputs(), 0);

@@ -111,7 +111,7 @@ fn a_safety_zero_stops_at_once_whatever_seq_it_carries() {
     }
     let mut zero = command("left_arm", -1, &[0.0; 7]);
     zero.flags = ArmCommand::FLAG_SAFE_ZERO;
-    r.send_command(0, zero);
+    r.send_command(0, &zero);
     r.h.step();
     assert_eq!(r.counter(counters::SAFE_ZEROS), 1);
     r.advance(PERIOD);

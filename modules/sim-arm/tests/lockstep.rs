@@ -197,7 +197,7 @@ fn a_command_that_answers_no_status_is_never_stepped_with() {
     // A safety zero that answers no status: a lockstep arm cannot step with it (stale).
     let mut zero = command(ARMS[0], -1, &[0.0; 7]);
     zero.flags = ArmCommand::FLAG_SAFE_ZERO;
-    r.h.publish("LEFT_ARM_COMMAND", &zero);
+    r.send_command(0, &zero);
     r.h.step();
     assert_eq!(r.counter(counters::STALE_COMMANDS), 1);
     assert_eq!(
