@@ -90,9 +90,48 @@ pub fn monotonic_utime() -> i64 {
     us
 }
 
+/// Maps the runtime's [`Instant`]s to CLOCK_MONOTONIC µs (the clock other processes on the
+/// host stamp `host_utime` with): anchored once, then offsets of the instants. Under a
+/// [`ManualClock`] the differences are the manual clock's, so stamps stay deterministic in
+/// tests.
+#[derive(Debug, Clone, Copy)]
+pub struct MonotonicMicros {
+    origin: Instant,
+    origin_us: i64,
+}
+
+impl MonotonicMicros {
+    /// Anchors `now` (the runtime clock's) to CLOCK_MONOTONIC at this moment.
+    pub fn new(now: Instant) -> Self {
+        MonotonicMicros {
+            origin: now,
+            origin_us: monotonic_utime(),
+        }
+    }
+
+    /// `t` in CLOCK_MONOTONIC µs (an instant before the anchor maps to the anchor).
+    pub fn us(&self, t: Instant) -> i64 {
+        self.origin_us + t.saturating_duration_since(self.origin).as_micros() as i64
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn monotonic_micros_are_the_anchor_plus_the_instants_offset() {
+        let t0 = Instant::now();
+        let m = MonotonicMicros::new(t0);
+        let base = m.us(t0);
+        assert_eq!(m.us(t0 + Duration::from_micros(1500)), base + 1500);
+        assert_eq!(
+            m.us(t0 - Duration::from_millis(1)),
+            base,
+            "clamped at the anchor"
+        );
+        assert!((base - monotonic_utime()).abs() < 1_000_000);
+    }
 
     #[test]
     fn monotonic_utime_matches_instant_differences() {

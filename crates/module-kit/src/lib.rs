@@ -30,7 +30,7 @@ mod runtime;
 pub mod signals;
 pub mod timing;
 
-pub use clock::{Clock, ManualClock, MonotonicClock, monotonic_utime, wall_utime};
+pub use clock::{Clock, ManualClock, MonotonicClock, MonotonicMicros, monotonic_utime, wall_utime};
 pub use context::{Context, Counters, DEFAULT_QUEUE_CAPACITY};
 pub use harness::{Collected, Harness};
 pub use module::{Meta, Module};

@@ -42,7 +42,7 @@ use anyhow::{Context as _, bail};
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use lcmtypes::dualarm::{ArmCommand, ArmStatus};
 use module_kit::arm_command;
-use module_kit::{Context, Meta, Module, RunMode, Tick, TickerId};
+use module_kit::{Context, Meta, Module, MonotonicMicros, RunMode, Tick, TickerId};
 
 use crate::approach::{Approach, ArmMove, Confirmation, confirm_on_terminal};
 use crate::bus::logging::{FrameLog, LogClock, LoggingBus};
@@ -349,27 +349,6 @@ fn open_socketcan(iface: &str) -> anyhow::Result<Box<dyn CanBus>> {
 #[cfg(not(feature = "socketcan"))]
 fn open_socketcan(iface: &str) -> anyhow::Result<Box<dyn CanBus>> {
     bail!("{iface}: this build has no SocketCAN support (cargo feature `socketcan`)")
-}
-
-/// Maps the runtime's monotonic [`Instant`]s to CLOCK_MONOTONIC µs (what other processes on
-/// the host stamp `host_utime` with).
-#[derive(Debug, Clone, Copy)]
-struct MonotonicMicros {
-    origin: Instant,
-    origin_us: i64,
-}
-
-impl MonotonicMicros {
-    fn new(now: Instant) -> Self {
-        MonotonicMicros {
-            origin: now,
-            origin_us: module_kit::monotonic_utime(),
-        }
-    }
-
-    fn us(&self, t: Instant) -> i64 {
-        self.origin_us + t.saturating_duration_since(self.origin).as_micros() as i64
-    }
 }
 
 /// Waits until one of `fds` is readable, at most `timeout`.

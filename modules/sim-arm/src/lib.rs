@@ -44,7 +44,10 @@ use anyhow::bail;
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use lcmtypes::dualarm::{ArmCommand, ArmStatus};
 use module_kit::latency::RoundTrips;
-use module_kit::{Context, Meta, Module, NoArgs, RunMode, Tick, TickerId, Watchdog, WatchdogState};
+use module_kit::{
+    Context, Meta, Module, MonotonicMicros, NoArgs, RunMode, Tick, TickerId, Watchdog,
+    WatchdogState,
+};
 
 use arm::{ArmModel, CommandError};
 pub use config::{ArmSetup, Setup, SimArmConfig};
@@ -142,28 +145,6 @@ impl SimulatedArm {
         self.watchdog.reset();
         self.watchdog_expired = false;
         self.waiting = true;
-    }
-}
-
-/// Maps the runtime's monotonic [`Instant`]s to CLOCK_MONOTONIC µs (the clock other
-/// processes on the host stamp `host_utime` with). In tests the instants come from the
-/// manual clock, so differences are the manual clock's.
-#[derive(Debug, Clone, Copy)]
-struct MonotonicMicros {
-    origin: Instant,
-    origin_us: i64,
-}
-
-impl MonotonicMicros {
-    fn new(now: Instant) -> Self {
-        MonotonicMicros {
-            origin: now,
-            origin_us: module_kit::monotonic_utime(),
-        }
-    }
-
-    fn us(&self, t: Instant) -> i64 {
-        self.origin_us + t.saturating_duration_since(self.origin).as_micros() as i64
     }
 }
 
