@@ -7,6 +7,8 @@
 //! status it answers; a command that answers no status (`arm_seq` < 0) is never stepped with.
 //! [`Triage::account`] keeps the counters and reports the bad input the same way in every
 //! driver; what a zero means for the hardware stays the driver's.
+//! In lockstep, [`retries_exhausted`] and [`count_retry`] are the retry rule: re-publish a
+//! status whose commands are late, fault after `max_retries` (never before the first command).
 
 use lcmtypes::dualarm::ArmCommand;
 
@@ -14,6 +16,8 @@ use crate::{Context, RunMode};
 
 /// MODULE_STATUS counters every driver keeps for the commands [`Triage::account`] judges.
 pub mod counters {
+    /// Lockstep re-publications of a status whose commands did not arrive in time.
+    pub const RETRIES: &str = "retries";
     /// Commands for a seq other than the one awaited (lockstep), older than the latest
     /// accepted one (real time), or a lockstep safety zero that answers no status.
     pub const STALE_COMMANDS: &str = "stale_commands";
@@ -139,6 +143,36 @@ impl Triage {
     }
 }
 
+/// Lockstep: the retry timer expired for status `seq` with the commands of the `missing` arms
+/// not in after `retries` re-publications. The fault reason once `max_retries` is reached —
+/// never while an arm still waits for its first command (`starting`: the pipeline may take
+/// long to come up) — else None, and the driver re-publishes ([`count_retry`]).
+pub fn retries_exhausted<'a>(
+    seq: i64,
+    retries: i32,
+    max_retries: u32,
+    starting: bool,
+    missing: impl IntoIterator<Item = &'a str>,
+) -> Option<String> {
+    if starting || i64::from(retries) < i64::from(max_retries) {
+        return None;
+    }
+    let missing: Vec<&str> = missing.into_iter().collect();
+    Some(format!(
+        "no command for seq {seq} from {} after {retries} retries",
+        missing.join(", ")
+    ))
+}
+
+/// Counts a lockstep re-publication of status `seq`: the RETRIES counter and a debug line.
+/// Returns the status's new retry count.
+pub fn count_retry<M: 'static>(ctx: &mut Context<M>, seq: i64, retries: i32) -> i32 {
+    let retries = retries.saturating_add(1);
+    ctx.add_counter(counters::RETRIES, 1);
+    tracing::debug!(seq, retries, "status re-published");
+    retries
+}
+
 /// What `command` (already [`check`]ed) means in `mode`.
 pub fn triage(mode: RunMode, command: &ArmCommand) -> Triage {
     let safe_zero = command.flags & ArmCommand::FLAG_SAFE_ZERO != 0;
@@ -159,6 +193,20 @@ mod tests {
 
     fn braked_3(j: usize) -> bool {
         j != 2
+    }
+
+    #[test]
+    fn retries_run_out_only_after_max_retries_and_never_while_starting() {
+        assert_eq!(retries_exhausted(7, 2, 3, false, ["left"]), None);
+        assert_eq!(retries_exhausted(7, 3, 3, true, ["left"]), None, "starting");
+        assert_eq!(
+            retries_exhausted(7, 3, 3, false, ["left", "right"]).as_deref(),
+            Some("no command for seq 7 from left, right after 3 retries")
+        );
+        assert!(
+            retries_exhausted(7, 0, 0, false, ["left"]).is_some(),
+            "no retries allowed"
+        );
     }
 
     #[test]

@@ -83,9 +83,7 @@ pub mod counters {
     pub const FAULTS: &str = "faults";
     /// STACK_CONTROL resets (new runs).
     pub const RESETS: &str = "resets";
-    /// Lockstep re-publications of a status whose commands did not arrive in time.
-    pub const RETRIES: &str = "retries";
-    pub use module_kit::arm_command::counters::{SAFE_ZEROS, STALE_COMMANDS};
+    pub use module_kit::arm_command::counters::{RETRIES, SAFE_ZEROS, STALE_COMMANDS};
     /// Commands ignored during the start guard (real time).
     pub const GUARD_IGNORED: &str = "guard_ignored";
     /// Lines written to the `--candump` log, and failed writes.
@@ -863,19 +861,19 @@ impl ArmIo {
             return Ok(());
         }
         let starting = self.arms.iter().any(|a| a.waiting);
-        if !starting && self.retries >= self.max_retries as i32 {
-            let missing: Vec<&str> = self
-                .arms
-                .iter()
-                .filter(|a| a.pending.is_none())
-                .map(ArmUnit::name)
-                .collect();
-            let reason = format!(
-                "no command for seq {} from {} after {} retries",
-                self.seq,
-                missing.join(", "),
-                self.retries
-            );
+        let missing = self
+            .arms
+            .iter()
+            .filter(|a| a.pending.is_none())
+            .map(ArmUnit::name);
+        let exhausted = arm_command::retries_exhausted(
+            self.seq,
+            self.retries,
+            self.max_retries,
+            starting,
+            missing,
+        );
+        if let Some(reason) = exhausted {
             let t = self.sim_time.get();
             for unit in &mut self.arms {
                 unit.driver.halt(t);
@@ -888,13 +886,7 @@ impl ArmIo {
             self.restart_ticker(ctx, self.standing_ticker);
             return self.publish_all(ctx, 0);
         }
-        self.retries = self.retries.saturating_add(1);
-        ctx.add_counter(counters::RETRIES, 1);
-        tracing::debug!(
-            seq = self.seq,
-            retries = self.retries,
-            "status re-published"
-        );
+        self.retries = arm_command::count_retry(ctx, self.seq, self.retries);
         self.publish_all(ctx, ArmStatus::FLAG_RETRY)
     }
 

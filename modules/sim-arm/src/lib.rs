@@ -58,9 +58,7 @@ pub const STANDING_STATUS_PERIOD: Duration = Duration::from_millis(100);
 
 /// Names of the module-specific counters in MODULE_STATUS.
 pub mod counters {
-    /// Lockstep re-publications of a status whose commands did not arrive in time.
-    pub const RETRIES: &str = "retries";
-    pub use module_kit::arm_command::counters::{SAFE_ZEROS, STALE_COMMANDS};
+    pub use module_kit::arm_command::counters::{RETRIES, SAFE_ZEROS, STALE_COMMANDS};
     /// Commands dropped by `inject.ignore_first_command_for_seqs`.
     pub const INJECTED_DROPS: &str = "injected_drops";
     /// STACK_CONTROL resets (new runs).
@@ -331,19 +329,19 @@ impl SimArm {
             return Ok(());
         }
         let starting = self.arms.iter().any(|a| a.waiting);
-        if !starting && self.retries >= self.max_retries as i32 {
-            let missing: Vec<&str> = self
-                .arms
-                .iter()
-                .filter(|a| a.pending.is_none())
-                .map(|a| a.model.name())
-                .collect();
-            let reason = format!(
-                "no command for seq {} from {} after {} retries",
-                self.seq,
-                missing.join(", "),
-                self.retries
-            );
+        let missing = self
+            .arms
+            .iter()
+            .filter(|a| a.pending.is_none())
+            .map(|a| a.model.name());
+        let exhausted = arm_command::retries_exhausted(
+            self.seq,
+            self.retries,
+            self.max_retries,
+            starting,
+            missing,
+        );
+        if let Some(reason) = exhausted {
             ctx.latch_fault(&reason);
             self.fault = Some(reason);
             for arm in &mut self.arms {
@@ -353,13 +351,7 @@ impl SimArm {
             self.restart_standing_timer(ctx);
             return self.publish_all(ctx, 0);
         }
-        self.retries = self.retries.saturating_add(1);
-        ctx.add_counter(counters::RETRIES, 1);
-        tracing::debug!(
-            seq = self.seq,
-            retries = self.retries,
-            "status re-published"
-        );
+        self.retries = arm_command::count_retry(ctx, self.seq, self.retries);
         self.publish_all(ctx, ArmStatus::FLAG_RETRY)
     }
 
