@@ -20,6 +20,14 @@ use lcm::Lcm;
 /// The environment variable that carries the routes to every process of a launch.
 pub const ROUTES_ENV: &str = "DUALARM_LCM_ROUTES";
 
+/// A route that cannot be: the channel it names (as written) and why.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct RouteError {
+    pub channel: String,
+    pub message: String,
+}
+
 /// Channel → URL, exact names, in the order given.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Routes {
@@ -37,24 +45,36 @@ pub fn is_pattern(channel: &str) -> bool {
 }
 
 impl Routes {
-    /// Routes from (channel, URL) pairs; a channel given twice, an empty name, a pattern
-    /// or an empty URL is an error.
-    pub fn new(pairs: impl IntoIterator<Item = (String, String)>) -> Result<Routes, String> {
+    /// Routes from (channel, URL) pairs; a channel given twice, an empty name, a pattern,
+    /// a control channel ([`crate::channels::CONTROL`]) or an empty URL is an error.
+    pub fn new(pairs: impl IntoIterator<Item = (String, String)>) -> Result<Routes, RouteError> {
         let mut routes: Vec<(String, String)> = Vec::new();
         for (channel, url) in pairs {
             let (channel, url) = (channel.trim().to_string(), url.trim().to_string());
+            let refuse = |message: String| {
+                Err(RouteError {
+                    channel: channel.clone(),
+                    message,
+                })
+            };
             if channel.is_empty() || is_pattern(&channel) || channel.contains([';', '=']) {
-                return Err(format!(
+                return refuse(format!(
                     "route channel `{channel}` must be one channel name"
                 ));
             }
+            if crate::channels::CONTROL.contains(&channel.as_str()) {
+                return refuse(format!(
+                    "`{channel}` stays on the launch URL: the operator commands and `dualarm \
+                     status` listen there"
+                ));
+            }
             if url.is_empty() || url.contains(';') {
-                return Err(format!(
+                return refuse(format!(
                     "route of `{channel}`: URL `{url}` is empty or has a `;`"
                 ));
             }
             if routes.iter().any(|(c, _)| *c == channel) {
-                return Err(format!("channel `{channel}` is routed twice"));
+                return refuse(format!("channel `{channel}` is routed twice"));
             }
             routes.push((channel, url));
         }
@@ -72,7 +92,7 @@ impl Routes {
                     .ok_or_else(|| format!("route `{item}` is not CHANNEL=URL"))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        Routes::new(pairs)
+        Routes::new(pairs).map_err(|e| e.to_string())
     }
 
     /// The routes of `$DUALARM_LCM_ROUTES` (none when unset).
@@ -286,6 +306,11 @@ mod tests {
                 .contains("CHANNEL=URL")
         );
         assert!(Routes::parse("EE_STATE=").unwrap_err().contains("empty"));
+        for control in crate::channels::CONTROL {
+            let e = Routes::new([(control.to_string(), "memq://".to_string())]).unwrap_err();
+            assert_eq!(e.channel, control);
+            assert!(e.message.contains("stays on the launch URL"), "{e}");
+        }
         assert!(
             Routes::parse(".*=memq://")
                 .unwrap_err()

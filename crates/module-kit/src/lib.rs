@@ -51,6 +51,10 @@ pub mod channels {
     pub const PLANNER_STATUS: &str = "PLANNER_STATUS";
     pub const RESOLUTION_STATUS: &str = "RESOLUTION_STATUS";
 
+    /// The control plane: never routed away from the launch URL (bus::Routes refuses it),
+    /// so operator commands and `dualarm status` reach every process there.
+    pub const CONTROL: [&str; 4] = [MODULE_STATUS, STACK_CONTROL, LAUNCH_STATUS, LAUNCH_CONFIG];
+
     /// `<ARM>_STATUS` for an arm name from the robot description.
     pub fn arm_status(arm: &str) -> String {
         format!("{}_STATUS", arm.to_uppercase())

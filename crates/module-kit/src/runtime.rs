@@ -114,10 +114,10 @@ impl<M: Module> Runtime<M> {
         publish_starting(bus.default_instance(), &name).map_err(|e| Outcome::Fault(e.into()))?;
         let mut ctx = Context::new(name, mode, bus, clock);
         let inbox = ctx.inbox.clone();
+        // The control plane is never routed (bus::Routes refuses it): the default URL.
         let sub = ctx
             .bus
-            .for_subscription(channels::STACK_CONTROL)
-            .map_err(|e| Outcome::Fault(e.into()))?[0]
+            .default_instance()
             .subscribe(channels::STACK_CONTROL, move |_: &str, c: StackControl| {
                 inbox.borrow_mut().push_back(Incoming::Control(c))
             })
@@ -310,7 +310,7 @@ impl<M: Module> Runtime<M> {
         let msg = self.status_message();
         self.ctx
             .bus
-            .for_channel(channels::MODULE_STATUS)?
+            .default_instance()
             .publish(channels::MODULE_STATUS, &msg)?;
         self.published = Some((self.state(), self.ctx.held, self.ctx.last_error.clone()));
         self.ctx.status_dirty = false;

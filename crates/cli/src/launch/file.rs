@@ -10,14 +10,6 @@ use module_kit::RunMode;
 use module_kit::bus::Routes;
 use serde::Deserialize;
 
-/// The control plane: never routed away from the launch URL.
-const CONTROL_CHANNELS: [&str; 4] = [
-    module_kit::channels::MODULE_STATUS,
-    module_kit::channels::STACK_CONTROL,
-    module_kit::channels::LAUNCH_STATUS,
-    module_kit::channels::LAUNCH_CONFIG,
-];
-
 use crate::paths::{absolute, normalize};
 
 /// A launch file as written.
@@ -296,23 +288,9 @@ fn validate(
     }
     let lcm_routes = match Routes::new(file.lcm_routes.clone()) {
         Ok(r) if r.is_empty() => None,
-        Ok(r) => {
-            for (channel, _) in r.pairs() {
-                v.check(
-                    !CONTROL_CHANNELS.contains(&channel.as_str()),
-                    format!("lcm_routes.{channel}"),
-                    || {
-                        format!(
-                            "`{channel}` stays on lcm_url: the operator commands and `dualarm \
-                             status` listen there"
-                        )
-                    },
-                );
-            }
-            Some(r)
-        }
+        Ok(r) => Some(r),
         Err(e) => {
-            v.error("lcm_routes", e);
+            v.error(format!("lcm_routes.{}", e.channel), e.message);
             None
         }
     };
