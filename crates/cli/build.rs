@@ -7,17 +7,10 @@ use std::path::{Path, PathBuf};
 fn main() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../lcmtypes");
     println!("cargo::rerun-if-changed={}", dir.display());
-    let mut files: Vec<PathBuf> = match std::fs::read_dir(&dir) {
-        Ok(entries) => entries
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "lcm"))
-            .collect(),
-        Err(e) => {
-            eprintln!("error: reading {}: {e}", dir.display());
-            std::process::exit(1);
-        }
-    };
-    files.sort();
+    let files = lcmgen::lcm_files_in(&dir).unwrap_or_else(|e| {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    });
     let mut out =
         String::from("/// `(file name, text)` of every `lcmtypes/*.lcm`, sorted by name.\n");
     out.push_str("pub const LCM_SOURCES: &[(&str, &str)] = &[\n");

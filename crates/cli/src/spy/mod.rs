@@ -78,8 +78,12 @@ fn fnv1a(parts: &[&[u8]]) -> u64 {
 
 /// The cache key of the current sources.
 fn sources_hash() -> u64 {
-    let mut parts: Vec<&[u8]> = vec![CHECK_SOURCE.as_bytes()];
-    for (name, text) in LCM_SOURCES {
+    hash_sources(CHECK_SOURCE, LCM_SOURCES)
+}
+
+fn hash_sources(check_source: &str, lcm_sources: &[(&str, &str)]) -> u64 {
+    let mut parts: Vec<&[u8]> = vec![check_source.as_bytes()];
+    for (name, text) in lcm_sources {
         parts.push(name.as_bytes());
         parts.push(text.as_bytes());
     }
@@ -445,6 +449,16 @@ mod tests {
     #[test]
     fn the_cache_key_follows_every_source() {
         assert_ne!(fnv1a(&[b"ab", b"c"]), fnv1a(&[b"a", b"bc"]));
-        assert_eq!(sources_hash(), sources_hash());
+        let key = sources_hash();
+        assert_eq!(key, hash_sources(CHECK_SOURCE, LCM_SOURCES));
+        // Any edit of the checker or of one .lcm file (its text or its name) is a new key.
+        let mut edited: Vec<(&str, &str)> = LCM_SOURCES.to_vec();
+        let text = format!("{} ", edited[0].1);
+        edited[0].1 = &text;
+        assert_ne!(hash_sources(CHECK_SOURCE, &edited), key);
+        let mut renamed: Vec<(&str, &str)> = LCM_SOURCES.to_vec();
+        renamed[0].0 = "other.lcm";
+        assert_ne!(hash_sources(CHECK_SOURCE, &renamed), key);
+        assert_ne!(hash_sources("class X {}", LCM_SOURCES), key);
     }
 }
