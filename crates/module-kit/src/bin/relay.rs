@@ -115,25 +115,54 @@ fn publish_tagged(ctx: &mut Context<Msg>, outputs: &mut [Padded], tag: i64) -> a
 /// Tags a group remembers (joint-resolution keeps 64 states).
 const GROUP_HISTORY: usize = 64;
 
+/// One remembered tag: arrivals per input, and how often the group fired for it.
+struct TagSlot {
+    tag: Option<i64>,
+    counts: Vec<u32>,
+    fired: u32,
+}
+
 struct GroupState {
-    /// Per recent tag: arrivals per input, and how often the group fired for it.
-    tags: BTreeMap<i64, (Vec<u32>, u32)>,
+    /// The last GROUP_HISTORY tags, slot `tag mod GROUP_HISTORY` (allocated once: the bare
+    /// graph must not do work per message that the stack's modules do not).
+    slots: Vec<TagSlot>,
     inputs: usize,
     outputs: Vec<Padded>,
 }
 
 impl GroupState {
+    fn new(inputs: usize, outputs: Vec<Padded>) -> Self {
+        let slots = (0..GROUP_HISTORY)
+            .map(|_| TagSlot {
+                tag: None,
+                counts: vec![0; inputs],
+                fired: 0,
+            })
+            .collect();
+        GroupState {
+            slots,
+            inputs,
+            outputs,
+        }
+    }
+
     /// Counts an arrival; true when it completes one more set of `tag`.
     fn arrived(&mut self, input: usize, tag: i64) -> bool {
-        let n = self.inputs;
-        let (counts, fired) = self.tags.entry(tag).or_insert_with(|| (vec![0; n], 0));
-        counts[input] += 1;
-        let complete = counts.iter().all(|c| *c > *fired);
-        if complete {
-            *fired += 1;
+        let slot = &mut self.slots[tag.rem_euclid(GROUP_HISTORY as i64) as usize];
+        match slot.tag {
+            Some(t) if t == tag => {}
+            // Older than the history: forgotten, this arrival alone is the set so far.
+            Some(t) if t > tag => return self.inputs == 1,
+            _ => {
+                slot.tag = Some(tag);
+                slot.counts.fill(0);
+                slot.fired = 0;
+            }
         }
-        while self.tags.len() > GROUP_HISTORY {
-            self.tags.pop_first();
+        slot.counts[input] += 1;
+        let complete = slot.counts.iter().all(|c| *c > slot.fired);
+        if complete {
+            slot.fired += 1;
         }
         complete
     }
@@ -307,11 +336,7 @@ impl Module for Relay {
         let groups = c
             .groups
             .iter()
-            .map(|g| GroupState {
-                tags: BTreeMap::new(),
-                inputs: g.inputs.len(),
-                outputs: g.outputs.iter().map(Padded::new).collect(),
-            })
+            .map(|g| GroupState::new(g.inputs.len(), g.outputs.iter().map(Padded::new).collect()))
             .collect();
         let lockstep = ctx.mode() == RunMode::Lockstep;
         let source = c.source.as_ref().map(|s| {
@@ -404,11 +429,7 @@ mod tests {
     use super::*;
 
     fn group(inputs: usize) -> GroupState {
-        GroupState {
-            tags: BTreeMap::new(),
-            inputs,
-            outputs: Vec::new(),
-        }
+        GroupState::new(inputs, Vec::new())
     }
 
     #[test]
@@ -432,8 +453,9 @@ mod tests {
         for tag in 1..=GROUP_HISTORY as i64 {
             assert!(!g.arrived(0, tag));
         }
-        assert_eq!(g.tags.len(), GROUP_HISTORY);
         // Tag 0 was forgotten: its late partner starts a new set.
         assert!(!g.arrived(1, 0));
+        // The last GROUP_HISTORY tags are remembered.
+        assert!((1..=GROUP_HISTORY as i64).all(|tag| g.arrived(1, tag)));
     }
 }
