@@ -98,8 +98,8 @@ pub struct JointResolution {
     channels: Channels,
     command_channels: Vec<String>,
     /// A command that overtook its EE_STATE (they come from different processes, and
-    /// udpm keeps order per sender only): answered when that state arrives, or as before
-    /// (a safety zero if its state is still missing) when the next command comes first.
+    /// udpm keeps order per sender only): answered when that state or a newer one arrives,
+    /// or when the next command comes first (a safety zero if its state is still missing).
     pending: Option<EeVelocityCommand>,
     /// The newest EE_STATE seq received (kept or refused; not forgotten by a reset): a
     /// command up to it will find its state or never will.
@@ -250,7 +250,9 @@ impl Module for JointResolution {
                     Err(e) => ctx.bad_input(format_args!("EE_STATE seq {seq}: {e}")),
                 }
                 match self.pending.take() {
-                    Some(command) if command.seq == seq => self.on_command(ctx, &command),
+                    // A newer state means the waited-for one is lost (one sender, in order):
+                    // answer now (with its state if kept, else the no-state zero).
+                    Some(command) if command.seq <= seq => self.on_command(ctx, &command),
                     other => {
                         self.pending = other;
                         Ok(())

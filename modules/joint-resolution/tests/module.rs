@@ -370,6 +370,34 @@ fn a_command_without_its_state_gets_zero_with_arm_seq_minus_one() {
 }
 
 #[test]
+fn a_waiting_command_whose_state_was_overtaken_is_answered_at_the_newer_state() {
+    let s = scenario("dumbo-exp1");
+    for mode in [RunMode::Lockstep, RunMode::Realtime] {
+        let mut h = harness("dumbo-exp1", mode);
+        let out = Outputs::new(&h, &s);
+        send(&mut h, &initial_state(&s, 1), &[[0.01, 0.0, 0.0]; 2]);
+        out.one();
+        // Command 2 waits for state 2; state 3 comes instead (state 2 was lost): kinematics
+        // is one sender, so state 2 will not come. The answer goes out then, not a period
+        // later with the next command.
+        let v = [[0.0, 0.01, 0.0]; 2];
+        h.publish("EE_VELOCITY_COMMAND", &command(&initial_state(&s, 2), &v));
+        h.step();
+        assert!(out.is_empty(), "{mode:?}: waits for its state");
+        h.publish("EE_STATE", &initial_state(&s, 3));
+        h.step();
+        let (commands, status) = out.one();
+        assert_zero(
+            &commands,
+            &status,
+            ResolutionStatus::FLAG_NO_STATE,
+            ArmCommand::FLAG_SAFE_ZERO,
+        );
+        assert!(commands.iter().all(|c| c.seq == 2), "{mode:?}");
+    }
+}
+
+#[test]
 fn a_command_that_overtook_its_state_is_resolved_when_the_state_arrives() {
     let s = scenario("dumbo-exp1");
     for mode in [RunMode::Lockstep, RunMode::Realtime] {
