@@ -585,15 +585,13 @@ fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
             ms.p50_us as f64 / mr.p50_us.max(1) as f64,
             ms.p99_us as f64 / mr.p99_us.max(1) as f64
         );
-        let (bs, br) = (median_busy(&stack[k]), median_busy(&relay[k]));
-        if !bs.is_empty() && !br.is_empty() {
+        if !ms.busy.is_empty() && !mr.busy.is_empty() {
+            let (bs, br) = (busy_sum_us(&ms.busy), busy_sum_us(&mr.busy));
             println!(
-                "  {}: the processes' own busy time, sum of p50s: stack {:.1} µs, relay {:.1} µs \
+                "  {}: the processes' own busy time, sum of p50s: stack {bs:.1} µs, relay {br:.1} µs \
                  (difference {:.1} µs; p50 round-trip difference {} µs)",
                 transport_name(routed),
-                busy_sum_us(&bs),
-                busy_sum_us(&br),
-                busy_sum_us(&bs) - busy_sum_us(&br),
+                bs - br,
                 ms.p50_us - mr.p50_us
             );
         }

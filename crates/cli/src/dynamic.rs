@@ -135,11 +135,8 @@ impl Types {
 
     /// The type of a message, from its first 8 bytes.
     pub fn type_of(&self, data: &[u8]) -> Result<usize, DecodeError> {
-        let fingerprint = data
-            .get(..8)
-            .and_then(|b| <[u8; 8]>::try_from(b).ok())
-            .map(u64::from_be_bytes)
-            .ok_or(DecodeError::NoFingerprint(data.len()))?;
+        let fingerprint =
+            lcm_codec::peek_fingerprint(data).ok_or(DecodeError::NoFingerprint(data.len()))?;
         self.by_fingerprint
             .get(&fingerprint)
             .copied()

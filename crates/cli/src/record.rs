@@ -215,11 +215,10 @@ impl Recorder {
 }
 
 /// Waits until one of `fds` is readable or `timeout` passes (an error is a short wait: the
-/// loop reads the fds anyway).
-fn wait_readable(fds: &[i32], timeout: Duration) {
-    let mut pollfds = Vec::with_capacity(fds.len());
-    signals::readable(fds.iter().copied(), &mut pollfds);
-    let _ = signals::ppoll(&mut pollfds, timeout);
+/// loop reads the fds anyway). `pollfds` is reused: no allocation per wake-up.
+fn wait_readable(fds: &[i32], pollfds: &mut Vec<libc::pollfd>, timeout: Duration) {
+    signals::readable(fds.iter().copied(), pollfds);
+    let _ = signals::ppoll(pollfds, timeout);
 }
 
 fn record(
@@ -278,6 +277,7 @@ fn record(
     let started = Instant::now();
     // Until asked to stop, or until the launcher side is gone (the sender dropped).
     let fds: Vec<i32> = instances.iter().map(|l| l.fileno()).collect();
+    let mut pollfds = Vec::with_capacity(fds.len());
     let drain_all = || -> anyhow::Result<usize> {
         let mut n = 0;
         for l in &instances {
@@ -286,12 +286,12 @@ fn record(
         Ok(n)
     };
     while matches!(stop.try_recv(), Err(TryRecvError::Empty)) {
-        wait_readable(&fds, Duration::from_millis(50));
+        wait_readable(&fds, &mut pollfds, Duration::from_millis(50));
         drain_all()?;
     }
     let drain_end = Instant::now() + MAX_DRAIN;
     while Instant::now() < drain_end {
-        wait_readable(&fds, QUIET);
+        wait_readable(&fds, &mut pollfds, QUIET);
         if drain_all()? == 0 {
             break;
         }

@@ -8,12 +8,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, anyhow};
 use dualarm_config::{FileSet, Scenario, ScenarioFile};
-use lcm::{Event, EventLog};
+use lcm::EventLog;
 use lcmtypes::Message;
 use lcmtypes::dualarm::{ArmStatus, LaunchConfig};
 use module_kit::{RunMode, channels};
 
-use crate::launch::file::{LaunchFile, Mode};
+use crate::launch::file::LaunchFile;
 
 /// Every event of a log, in file order.
 pub fn events(path: &Path) -> anyhow::Result<EventLog> {
@@ -28,7 +28,9 @@ pub fn scan(path: &Path) -> anyhow::Result<(Option<LaunchConfig>, Option<RunMode
     for ev in events(path)? {
         if config.is_none() && ev.channel == channels::LAUNCH_CONFIG {
             config = LaunchConfig::decode(&ev.data).ok();
-        } else if mode.is_none() && ev.channel.ends_with("_STATUS") && is_arm_status(&ev) {
+        } else if mode.is_none()
+            && lcm_codec::peek_fingerprint(&ev.data) == Some(ArmStatus::FINGERPRINT)
+        {
             mode = ArmStatus::decode(&ev.data).ok().map(|s| {
                 if s.mode == ArmStatus::MODE_LOCKSTEP {
                     RunMode::Lockstep
@@ -42,10 +44,6 @@ pub fn scan(path: &Path) -> anyhow::Result<(Option<LaunchConfig>, Option<RunMode
         }
     }
     Ok((config, mode))
-}
-
-fn is_arm_status(ev: &Event) -> bool {
-    ev.data.get(..8) == Some(&ArmStatus::FINGERPRINT.to_be_bytes()[..])
 }
 
 /// One process of the recorded launch file.
@@ -93,10 +91,7 @@ impl RunConfig {
                 config: p.config.as_ref().map(PathBuf::from),
             })
             .collect();
-        let file_mode = launch.mode.map(|m| match m {
-            Mode::Lockstep => RunMode::Lockstep,
-            Mode::Realtime => RunMode::Realtime,
-        });
+        let file_mode = launch.mode.map(RunMode::from);
         Ok(RunConfig {
             launch_name: config.launch_name.clone(),
             launch_path: config.launch_path.clone(),
@@ -113,11 +108,6 @@ impl RunConfig {
     /// The recorded texts as a file set: loading through it never reads the disk.
     pub fn files(&self) -> FileSet {
         FileSet::from_texts(self.texts.clone())
-    }
-
-    /// The recorded texts, (path, text).
-    pub fn texts(&self) -> &[(PathBuf, String)] {
-        &self.texts
     }
 
     /// The process running `binary` (by file name: `dualarm-planner` also matches

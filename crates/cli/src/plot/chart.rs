@@ -105,8 +105,6 @@ pub enum Shape {
         color: RGBColor,
         size: u32,
     },
-    /// Text with its top-left corner at a data point.
-    Text { at: (f64, f64), text: String },
 }
 
 /// One set of axes.
@@ -174,7 +172,6 @@ impl Panel {
                     xs.add(at.0);
                     ys.add(at.1);
                 }
-                Shape::Text { .. } => {}
             }
         }
         self.x_range = xs.range(margin);
@@ -190,12 +187,6 @@ pub struct Figure {
     pub title: String,
     pub size: (u32, u32),
     pub rows: Vec<Vec<Panel>>,
-}
-
-impl Figure {
-    pub fn panels(&self) -> impl Iterator<Item = &Panel> {
-        self.rows.iter().flatten()
-    }
 }
 
 /// The smallest and largest finite values seen.
@@ -587,16 +578,6 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
                             }
                         });
                 }
-            }
-            Shape::Text { at, text } => {
-                if at.0 < x.0 || at.0 > x.1 || at.1 < y.0 || at.1 > y.1 {
-                    continue;
-                }
-                chart.draw_series(std::iter::once(Text::new(
-                    text.clone(),
-                    *at,
-                    ("sans-serif", 13).into_font().color(&DARK),
-                )))?;
             }
         }
     }

@@ -51,7 +51,6 @@ pub struct RunData {
     pub planner: Vec<PlannerStatus>,
     /// EE_VELOCITY_COMMAND host_utime by seq.
     pub ee_command_host: BTreeMap<i64, i64>,
-    pub resolution_statuses: usize,
     /// In robot arm order.
     pub arms: Vec<ArmData>,
     /// Messages on the stack's channels that did not decode.
@@ -97,7 +96,6 @@ impl RunData {
             state_receipts: Vec::new(),
             planner: Vec::new(),
             ee_command_host: BTreeMap::new(),
-            resolution_statuses: 0,
             arms: Vec::new(),
             decode_errors: 0,
         };
@@ -146,10 +144,7 @@ impl RunData {
                     }
                     Err(_) => count(false),
                 },
-                channels::RESOLUTION_STATUS => {
-                    count(ResolutionStatus::decode(&ev.data).is_ok());
-                    data.resolution_statuses += 1;
-                }
+                channels::RESOLUTION_STATUS => count(ResolutionStatus::decode(&ev.data).is_ok()),
                 _ => {
                     if let Some(i) = status_channels.iter().position(|c| c == ch) {
                         match ArmStatus::decode(&ev.data) {
