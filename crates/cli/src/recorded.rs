@@ -8,10 +8,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context as _, anyhow};
 use dualarm_config::{FileSet, Scenario, ScenarioFile};
+use dualarm_planner::PlannerModule;
 use lcm::EventLog;
 use lcmtypes::Message;
 use lcmtypes::dualarm::{ArmStatus, LaunchConfig};
-use module_kit::{RunMode, channels};
+use module_kit::{NoArgs, RunMode, channels, load_setup_from};
 
 use crate::launch::file::LaunchFile;
 
@@ -120,37 +121,26 @@ impl RunConfig {
         })
     }
 
-    /// The run's scenario: the one the planner's config names when there is a planner, else
-    /// the first recorded file that is a scenario.
+    /// The run's scenario: the one the planner's config names when there is a planner (its
+    /// config loaded as the planner loads it: an error there is an error here), else the
+    /// first recorded file that is a scenario.
     pub fn scenario(&self) -> anyhow::Result<Scenario> {
-        let from_planner = self
-            .process("dualarm-planner")
-            .and_then(|p| p.config.clone())
-            .and_then(|config| {
-                let text = self.text(&config)?;
-                let parsed: dualarm_planner::config::PlannerConfig =
-                    dualarm_config::load_str(&config, text).ok()?;
-                Some(dualarm_config::resolve_path(&config, &parsed.scenario))
-            });
-        let path = match from_planner {
-            Some(p) => p,
-            None => self
-                .texts
-                .iter()
-                .find(|(p, text)| dualarm_config::load_str::<ScenarioFile>(p, text).is_ok())
-                .map(|(p, _)| p.clone())
-                .ok_or_else(|| anyhow!("no scenario among the recorded config files"))?,
-        };
         let mut files = self.files();
-        Scenario::load(&mut files, &path).map_err(|e| anyhow!("the recorded scenario: {e}"))
-    }
-
-    fn text(&self, path: &Path) -> Option<&str> {
-        let path = dualarm_config::normalize_path(path);
-        self.texts
+        if let Some(config) = self
+            .process("dualarm-planner")
+            .and_then(|p| p.config.as_ref())
+        {
+            let setup = load_setup_from::<PlannerModule>(&mut files, config, &NoArgs {})
+                .map_err(|e| anyhow!("the recorded planner config: {e}"))?;
+            return Ok(setup.scenario);
+        }
+        let path = self
+            .texts
             .iter()
-            .find(|(p, _)| dualarm_config::normalize_path(p) == path)
-            .map(|(_, t)| t.as_str())
+            .find(|(p, text)| dualarm_config::load_str::<ScenarioFile>(p, text).is_ok())
+            .map(|(p, _)| p.clone())
+            .ok_or_else(|| anyhow!("no scenario among the recorded config files"))?;
+        Scenario::load(&mut files, &path).map_err(|e| anyhow!("the recorded scenario: {e}"))
     }
 }
 
