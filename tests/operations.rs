@@ -7,6 +7,8 @@ use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::rc::Rc;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use dualarm_stack::checks;
@@ -574,7 +576,52 @@ fn per_link_routes_change_the_transport_only() {
     let plain = exp1_with_routes(dir.path(), None);
     let routed = exp1_with_routes(dir.path(), Some([&urls[1], &urls[2], &urls[3], &urls[4]]));
     let (a, _) = record_lockstep(&plain, dir.path(), &urls[0]);
+    // What the launch URL carries during the routed run: the control plane only.
+    let stop = Arc::new(AtomicBool::new(false));
+    let listener = {
+        let (url, stop) = (urls[0].clone(), stop.clone());
+        std::thread::spawn(move || {
+            let lcm = Lcm::new(Some(&url)).unwrap();
+            let heard = Rc::new(RefCell::new(BTreeMap::<String, usize>::new()));
+            let h = heard.clone();
+            let sub = lcm
+                .subscribe_raw(".*", move |m| {
+                    *h.borrow_mut().entry(m.channel.to_string()).or_default() += 1
+                })
+                .unwrap();
+            sub.set_queue_capacity(0).unwrap();
+            while !stop.load(Ordering::Relaxed) {
+                lcm.handle_timeout(Duration::from_millis(20)).unwrap();
+            }
+            drop(sub);
+            heard.take()
+        })
+    };
     let (b, finished) = record_lockstep(&routed, dir.path(), &urls[0]);
+    stop.store(true, Ordering::Relaxed);
+    let on_launch_url = listener.join().unwrap();
+    assert!(
+        on_launch_url.get("MODULE_STATUS").is_some_and(|n| *n > 0),
+        "the listener hears the launch URL: {on_launch_url:?}"
+    );
+    let routed_names = [
+        "LEFT_ARM_STATUS",
+        "RIGHT_ARM_STATUS",
+        "EE_STATE",
+        "EE_VELOCITY_COMMAND",
+        "LEFT_ARM_COMMAND",
+        "RIGHT_ARM_COMMAND",
+        "PLANNER_STATUS",
+        "RESOLUTION_STATUS",
+    ];
+    let routed_heard: Vec<&String> = on_launch_url
+        .keys()
+        .filter(|c| routed_names.contains(&c.as_str()))
+        .collect();
+    assert!(
+        routed_heard.is_empty(),
+        "routed channels on the launch URL: {routed_heard:?}"
+    );
     assert!(
         finished
             .output()
