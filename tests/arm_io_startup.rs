@@ -186,8 +186,11 @@ fn stop_during_startup(slow: Slow, stop: Stop) {
             None
         }
         Stop::StackControl => {
+            // A stop to every stack (id 0): what a module obeys whatever its stack.
             let msg = StackControl {
                 utime: 0,
+                stack_id: 0,
+                command_id: 1,
                 command: StackControl::COMMAND_STOP,
                 target: String::new(),
                 reason: "test".into(),

@@ -12,6 +12,7 @@ fn arm(name: &str, sign: f64) -> EeArmState {
         arm_name: name.to_owned(),
         arm_seq: 120_000,
         arm_utime: 24_000_000,
+        arm_instance: 0x1234_5678_9abc,
         arm_flags: ArmStatus::FLAG_VELOCITY_LIMITED,
         position: [0.45 * sign, 0.12, 0.80],
         orientation: [0.92, 0.0, 0.38 * sign, 0.0],
@@ -28,6 +29,8 @@ fn arm(name: &str, sign: f64) -> EeArmState {
 fn ee_state() -> EeState {
     EeState {
         utime: 24_000_000,
+        stack_id: 0x0fed_cba9_8765,
+        instance: 0x2345_6789_abcd,
         seq: 120_000,
         host_utime: 1_765_000_000_000_000,
         num_arms: 2,

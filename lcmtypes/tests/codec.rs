@@ -48,6 +48,7 @@ fn arm(name: &str, joints: usize, k: f64) -> EeArmState {
         arm_name: name.to_owned(),
         arm_seq: 41,
         arm_utime: 1_000_000,
+        arm_instance: 9,
         arm_flags: ArmStatus::FLAG_VELOCITY_LIMITED,
         position: [0.1 * k, 0.2, 0.3],
         orientation: [1.0, 0.0, 0.0, 0.0],
@@ -61,6 +62,8 @@ fn arm(name: &str, joints: usize, k: f64) -> EeArmState {
 fn ee_state_round_trips_and_sizes_agree() {
     let s = EeState {
         utime: 123,
+        stack_id: -5,
+        instance: 6,
         seq: 7,
         host_utime: 456,
         num_arms: 2,
@@ -68,10 +71,10 @@ fn ee_state_round_trips_and_sizes_agree() {
     };
     let bytes = s.encode().unwrap();
     assert_eq!(bytes.len(), s.encoded_size());
-    // 28 fixed bytes, then per arm: 85 minimum + name + 7 joints + 6 x 7 Jacobian entries.
+    // 44 fixed bytes, then per arm: 93 minimum + name + 7 joints + 6 x 7 Jacobian entries.
     assert_eq!(
         bytes.len(),
-        8 + 28 + 2 * (85 + 8 * 7 + 8 * 42) + "left_arm".len() + "right_arm".len()
+        8 + 44 + 2 * (93 + 8 * 7 + 8 * 42) + "left_arm".len() + "right_arm".len()
     );
     assert_eq!(EeState::decode(&bytes).unwrap(), s);
     let mut buf = vec![0xaa; 3];
@@ -278,8 +281,9 @@ fn decode_errors_name_the_field() {
     }
     .encode()
     .unwrap();
-    // num_counters sits after utime(8) name(5) pid(4) state(1) held(1) uptime(8) 6 counters(48).
-    let at = 8 + 8 + 5 + 4 + 1 + 1 + 8 + 48;
+    // num_counters sits after utime(8) stack_id(8) name(5) host(5) pid(4) instance(8)
+    // state(1) held(1) uptime(8) 6 counters(48).
+    let at = 8 + 8 + 8 + 5 + 5 + 4 + 8 + 1 + 1 + 8 + 48;
     bytes[at..at + 4].copy_from_slice(&0x7fff_ffffi32.to_be_bytes());
     assert_eq!(
         ModuleStatus::decode(&bytes),

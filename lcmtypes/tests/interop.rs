@@ -90,7 +90,7 @@ fn rust_matches_the_model_for_every_type() {
         .filter(|m| m.0 == "dualarm.ee_state_t")
         .map(|m| m.2.len())
         .collect();
-    assert!(sizes.len() > 3 && sizes.contains(&(8 + 28)), "{sizes:?}");
+    assert!(sizes.len() > 3 && sizes.contains(&(8 + 44)), "{sizes:?}");
 }
 
 #[test]

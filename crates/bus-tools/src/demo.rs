@@ -48,8 +48,13 @@ fn typed<T: Message + PartialEq + 'static>(
 pub fn run(url: Option<&str>) -> anyhow::Result<()> {
     let lcm = Lcm::new(url).context("creating the LCM instance")?;
     println!("LCM URL: {}", lcm.url());
+    // A stack of the demo's own (nonzero, per process): every identity field goes round too.
+    let stack_id = 0x00de_40ff_0000_0000 | i64::from(std::process::id());
+    let instance = stack_id.rotate_left(17);
+    let host = "demo-host".to_string();
     let arm = EeArmState {
         arm_name: "left_arm".into(),
+        arm_instance: instance,
         position: [0.094569, 0.572825, 0.0],
         orientation: [1.0, 0.0, 0.0, 0.0],
         num_joints: 7,
@@ -62,6 +67,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_ARM_STATUS",
             ArmStatus {
+                stack_id,
+                instance,
                 arm_name: "left_arm".into(),
                 num_joints: 2,
                 position: vec![0.1, -0.2],
@@ -74,6 +81,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_ARM_COMMAND",
             ArmCommand {
+                stack_id,
+                instance,
                 arm_name: "left_arm".into(),
                 num_joints: 2,
                 velocity: vec![0.01, 0.0],
@@ -84,6 +93,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_EE_STATE",
             EeState {
+                stack_id,
+                instance,
                 num_arms: 1,
                 arms: vec![arm],
                 ..Default::default()
@@ -93,6 +104,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_EE_VELOCITY_COMMAND",
             EeVelocityCommand {
+                stack_id,
+                instance,
                 num_arms: 2,
                 velocity: vec![[0.1, 0.0, 0.0], [0.0, -0.1, 0.0]],
                 ..Default::default()
@@ -102,6 +115,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_PLANNER_STATUS",
             PlannerStatus {
+                stack_id,
+                instance,
                 num_agents: 2,
                 dim: 2,
                 goal_distance: vec![0.5, 0.5],
@@ -118,6 +133,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_RESOLUTION_STATUS",
             ResolutionStatus {
+                stack_id,
+                instance,
                 scale: 1.0,
                 num_arms: 1,
                 arms: vec![ResolutionArm {
@@ -131,7 +148,10 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_MODULE_STATUS",
             ModuleStatus {
+                stack_id,
                 name: "demo".into(),
+                host: host.clone(),
+                instance,
                 ..Default::default()
             },
         )?,
@@ -139,7 +159,13 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_LAUNCH_STATUS",
             LaunchStatus {
+                stack_id,
                 launch_name: "demo".into(),
+                launch_path: "launch/demo.ron".into(),
+                launch_digest: "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+                    .into(),
+                host,
+                instance,
                 num_processes: 1,
                 processes: vec![ProcessStatus {
                     name: "p".into(),
@@ -152,7 +178,10 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_LAUNCH_CONFIG",
             LaunchConfig {
+                stack_id,
                 launch_name: "demo".into(),
+                launch_digest: "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+                    .into(),
                 num_files: 1,
                 files: vec![ConfigFile {
                     path: "a.ron".into(),
@@ -165,6 +194,8 @@ pub fn run(url: Option<&str>) -> anyhow::Result<()> {
             &lcm,
             "DEMO_STACK_CONTROL",
             StackControl {
+                stack_id,
+                command_id: instance,
                 command: StackControl::COMMAND_HOLD,
                 reason: "demo".into(),
                 ..Default::default()

@@ -74,6 +74,9 @@ pub enum DecodeError {
     NoFingerprint(usize),
     #[error("fingerprint {0:#018x} is no stack type")]
     UnknownType(u64),
+    /// A type of the previous message set (`lcmtypes::legacy`): known, but not decoded.
+    #[error("{0}: {note}", note = lcmtypes::legacy::NOTE)]
+    OlderFormat(&'static str),
     #[error("{type_name}: truncated at byte {at} reading {field}")]
     Truncated {
         type_name: String,
@@ -137,10 +140,13 @@ impl Types {
     pub fn type_of(&self, data: &[u8]) -> Result<usize, DecodeError> {
         let fingerprint =
             lcm_codec::peek_fingerprint(data).ok_or(DecodeError::NoFingerprint(data.len()))?;
-        self.by_fingerprint
-            .get(&fingerprint)
-            .copied()
-            .ok_or(DecodeError::UnknownType(fingerprint))
+        match self.by_fingerprint.get(&fingerprint) {
+            Some(&i) => Ok(i),
+            None => Err(lcmtypes::legacy::older_format(data).map_or(
+                DecodeError::UnknownType(fingerprint),
+                DecodeError::OlderFormat,
+            )),
+        }
     }
 
     /// Decodes a whole message into its leaves. Every count is checked against the bytes left
@@ -371,6 +377,8 @@ mod tests {
         };
         let msg = EeState {
             utime: 123,
+            stack_id: 5,
+            instance: 6,
             seq: -4,
             host_utime: 9,
             num_arms: 2,
@@ -387,8 +395,8 @@ mod tests {
         );
         assert_eq!(value(&d.fields, "arms_1_position_1"), &Scalar::F64(2.5));
         assert_eq!(value(&d.fields, "arms_0_jacobian_5_1"), &Scalar::F64(-6.0));
-        // 4 top-level scalars; per arm 4 + 3 + 4 + 1 + 2 + 12.
-        assert_eq!(d.fields.len(), 4 + 2 * 26);
+        // 6 top-level scalars; per arm 5 + 3 + 4 + 1 + 2 + 12.
+        assert_eq!(d.fields.len(), 6 + 2 * 27);
         let mut keys: Vec<&Vec<u32>> = d.fields.iter().map(|f| &f.key).collect();
         let wire_order = keys.clone();
         keys.sort();
@@ -415,7 +423,9 @@ mod tests {
         ));
         // A count far beyond the message.
         let mut huge = bytes;
-        huge[32..36].copy_from_slice(&i32::MAX.to_be_bytes());
+        // num_arms, after the fingerprint and five int64 (utime, stack_id, instance, seq,
+        // host_utime).
+        huge[48..52].copy_from_slice(&i32::MAX.to_be_bytes());
         assert!(matches!(
             types.decode(&huge),
             Err(DecodeError::BadLength { .. })

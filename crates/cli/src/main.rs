@@ -9,6 +9,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use dualarm_bus_tools::{demo, spy};
 use dualarm_launcher::control::{self, Command as ControlCommand, ControlOptions};
 use dualarm_launcher::launch::{self, LaunchOptions};
+use dualarm_launcher::stack::StackChoice;
 use dualarm_launcher::{bench, console, status};
 use dualarm_offline::{export, plot, replay};
 use module_kit::RunMode;
@@ -50,8 +51,10 @@ Launch file (RON):
     ],
     exit_when: [GoalReached, Duration(30.0), Fault],   // also SimTime(seconds)
   )
-Modules get --config FILE --lcm-url URL --name NAME --mode MODE, then args; environment
-LCM_DEFAULT_URL, DUALARM_MODE, plus env. Logs: <log-dir>/<YYYYmmdd-HHMMSS>-<name>/.
+Modules get --config FILE --lcm-url URL --name NAME --mode MODE --stack-id ID, then args;
+environment LCM_DEFAULT_URL, DUALARM_MODE, DUALARM_STACK_ID, plus env. The stack id is
+random per launch (--stack-id forces one, --stack-id-from LOG takes a recorded run's): every
+process drops the messages of other stacks. Logs: <log-dir>/<YYYYmmdd-HHMMSS>-<name>/.
 
 Exit codes:
   0    success: goal reached, a time limit without GoalReached, every process exited 0
@@ -86,6 +89,12 @@ enum Command {
         /// Folder of the per-run log folders.
         #[arg(long, value_name = "DIR", default_value = "runs")]
         log_dir: PathBuf,
+        /// The launch's stack id (a nonzero 64-bit integer) [default: a random one].
+        #[arg(long, value_name = "ID", value_parser = module_kit::identity::parse_stack_id, allow_negative_numbers = true)]
+        stack_id: Option<i64>,
+        /// The stack id of the run recorded in this log (a replay of it through the bus).
+        #[arg(long, value_name = "LOG", conflicts_with = "stack_id")]
+        stack_id_from: Option<PathBuf>,
     },
     /// Stop the stack (STACK_CONTROL stop) and wait for the launcher to finish.
     Stop(ControlArgs),
@@ -103,6 +112,9 @@ enum Command {
         /// LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default].
         #[arg(long, value_name = "URL")]
         lcm_url: Option<String>,
+        /// Only this stack [default: every stack heard, each apart].
+        #[arg(long, value_name = "ID", allow_negative_numbers = true)]
+        stack_id: Option<i64>,
     },
     /// Pipeline benchmarks: lockstep throughput and real-time latency of the stack next to a
     /// bare relay graph (launch/bench/), medians over the runs.
@@ -207,6 +219,15 @@ struct ControlArgs {
     /// stop: how long to wait for the launcher to finish, in seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     timeout: f64,
+    /// The stack commanded (`dualarm status` shows it); 0: every stack on the bus, which
+    /// modules obey for a stop only.
+    #[arg(
+        long,
+        value_name = "ID",
+        default_value_t = 0,
+        allow_negative_numbers = true
+    )]
+    stack_id: i64,
 }
 
 #[derive(Args)]
@@ -265,6 +286,7 @@ fn control(command: ControlCommand, a: ControlArgs) -> anyhow::Result<i32> {
         target: a.target,
         lcm_url: a.lcm_url,
         timeout: Duration::from_secs_f64(a.timeout.max(0.0)),
+        stack_id: a.stack_id,
     })
 }
 
@@ -280,6 +302,8 @@ fn main() -> std::process::ExitCode {
             record,
             quiet,
             log_dir,
+            stack_id,
+            stack_id_from,
         } => launch::main(&LaunchOptions {
             file,
             check,
@@ -291,12 +315,21 @@ fn main() -> std::process::ExitCode {
             record,
             quiet,
             log_dir,
+            stack: match (stack_id, stack_id_from) {
+                (Some(id), _) => StackChoice::Given(id),
+                (None, Some(log)) => StackChoice::FromLog(log),
+                (None, None) => StackChoice::Random,
+            },
         }),
         Command::Stop(a) => control(ControlCommand::Stop, a),
         Command::Hold(a) => control(ControlCommand::Hold, a),
         Command::Resume(a) => control(ControlCommand::Resume, a),
         Command::Reset(a) => control(ControlCommand::Reset, a),
-        Command::Status { watch, lcm_url } => status::run(lcm_url.as_deref(), watch),
+        Command::Status {
+            watch,
+            lcm_url,
+            stack_id,
+        } => status::run(lcm_url.as_deref(), watch, stack_id),
         Command::Bench(a) => bench::run(&bench::BenchOptions {
             runs: a.runs,
             seconds: a.seconds,

@@ -650,6 +650,7 @@ fn export_round_trips_the_numbers_and_texts_of_a_message() {
         arm_name: "left_arm".into(),
         arm_seq: i64::MAX,
         arm_utime: i64::MIN,
+        arm_instance: -99,
         arm_flags: -7,
         position: [tricky[0], tricky[1], tricky[2]],
         orientation: [tricky[3], tricky[4], tricky[5], tricky[6]],
@@ -659,6 +660,8 @@ fn export_round_trips_the_numbers_and_texts_of_a_message() {
     };
     let state = EeState {
         utime: 1_700_000_000_123_456,
+        stack_id: i64::MIN + 1,
+        instance: 77,
         seq: 42,
         host_utime: 9,
         num_arms: 1,
@@ -718,6 +721,9 @@ fn export_round_trips_the_numbers_and_texts_of_a_message() {
     assert_eq!(h[0], "log_utime");
     assert_eq!(cell(&h, r, "log_utime"), "1000");
     assert_eq!(cell(&h, r, "utime"), "1700000000123456");
+    assert_eq!(cell(&h, r, "stack_id"), (i64::MIN + 1).to_string());
+    assert_eq!(cell(&h, r, "instance"), "77");
+    assert_eq!(cell(&h, r, "arms_0_arm_instance"), "-99");
     assert_eq!(cell(&h, r, "arms_0_arm_seq"), i64::MAX.to_string());
     assert_eq!(cell(&h, r, "arms_0_arm_utime"), i64::MIN.to_string());
     assert_eq!(cell(&h, r, "arms_0_arm_name"), "left_arm");

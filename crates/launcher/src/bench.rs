@@ -377,6 +377,8 @@ fn measure(
     };
     let stop = StackControl {
         utime: wall_utime(),
+        stack_id: lcmtypes::header::EVERY_STACK,
+        command_id: module_kit::identity::random_id(),
         command: StackControl::COMMAND_STOP,
         target: String::new(),
         reason: "bench run done".into(),

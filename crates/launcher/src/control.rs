@@ -9,6 +9,7 @@ use anyhow::Context as _;
 use lcm::Lcm;
 use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus, StackControl};
 use module_kit::channels;
+use module_kit::identity::random_id;
 use module_kit::wall_utime;
 
 use crate::status::{Heard, listen, module_state_name, process_state_name, pump};
@@ -49,6 +50,8 @@ pub struct ControlOptions {
     pub lcm_url: Option<String>,
     /// How long `stop` waits for the launcher to finish.
     pub timeout: Duration,
+    /// The stack commanded; 0: every stack on the bus (modules obey only a stop from it).
+    pub stack_id: i64,
 }
 
 /// Copies sent, and the spacing between them (~200 ms in all).
@@ -63,8 +66,18 @@ const LAUNCHER_SILENT: Duration = Duration::from_secs(3);
 const ACK_WAIT: Duration = Duration::from_secs(3);
 const RESET_LISTEN: Duration = Duration::from_millis(1200);
 
-/// Sends the command; returns the exit code (0 done, 1 not confirmed in time).
+/// Sends the command; returns the exit code (0 done, 1 not confirmed in time, 2 a command
+/// other than stop without a stack id).
 pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
+    // Modules obey only a stop from "every stack"; anything else needs its stack.
+    if opts.command != Command::Stop && opts.stack_id == lcmtypes::header::EVERY_STACK {
+        eprintln!(
+            "error: {} needs the stack's id: --stack-id ID (`dualarm status` shows it); only a \
+             stop goes to every stack",
+            opts.command.name()
+        );
+        return Ok(2);
+    }
     let lcm = Lcm::new(opts.lcm_url.as_deref()).context("creating the LCM instance")?;
     let (heard, _subs) = listen(&lcm)?;
     // The launcher's status times, to tell "finished" from "gone quiet".
@@ -77,6 +90,9 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
     let started = Instant::now();
     let msg = StackControl {
         utime: wall_utime(),
+        stack_id: opts.stack_id,
+        // One id for every copy: each module acts on the command once.
+        command_id: random_id(),
         command: opts.command.code(),
         target: opts.target.clone().unwrap_or_default(),
         reason: opts.reason.clone(),

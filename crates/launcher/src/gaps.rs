@@ -8,11 +8,6 @@
 
 use std::collections::BTreeMap;
 
-use lcm_codec::Message;
-use lcmtypes::dualarm::{
-    ArmCommand, ArmStatus, EeState, EeVelocityCommand, PlannerStatus, ResolutionStatus,
-};
-
 /// What one channel's seqs looked like.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SeqStats {
@@ -67,24 +62,11 @@ impl GapTracker {
     }
 }
 
-/// Fingerprints of the types that start with `int64 utime; int64 seq`.
-const SEQ_TYPES: [u64; 6] = [
-    ArmStatus::FINGERPRINT,
-    ArmCommand::FINGERPRINT,
-    EeState::FINGERPRINT,
-    EeVelocityCommand::FINGERPRINT,
-    PlannerStatus::FINGERPRINT,
-    ResolutionStatus::FINGERPRINT,
-];
-
-/// The `seq` of a raw message of a seq-carrying type (fingerprint, utime, seq are its first
-/// 24 bytes), without decoding the rest. `None` for other types or short data.
+/// The `seq` of a raw message of a seq-carrying type (after its fingerprint, utime,
+/// stack_id and instance: `lcmtypes::header`), without decoding the rest. `None` for other
+/// types or short data.
 pub fn peek_seq(data: &[u8]) -> Option<i64> {
-    let fingerprint = u64::from_be_bytes(data.get(..8)?.try_into().ok()?);
-    if !SEQ_TYPES.contains(&fingerprint) {
-        return None;
-    }
-    Some(i64::from_be_bytes(data.get(16..24)?.try_into().ok()?))
+    lcmtypes::header::seq(data)
 }
 
 #[cfg(test)]
@@ -146,9 +128,13 @@ mod tests {
 
     #[test]
     fn peek_reads_seq_of_seq_types_only() {
+        use lcm_codec::Message;
+        use lcmtypes::dualarm::{ArmStatus, PlannerStatus};
         let st = ArmStatus {
             seq: 42,
             utime: 7,
+            stack_id: 8,
+            instance: 9,
             ..Default::default()
         };
         assert_eq!(peek_seq(&st.encode().unwrap()), Some(42));

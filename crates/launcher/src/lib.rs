@@ -13,7 +13,8 @@
 //! (prefixed child lines, the progress line, tracing); [`control`] is `dualarm
 //! stop|hold|resume|reset`; [`status`] is `dualarm status`; [`bench`] is `dualarm bench` (the
 //! pipeline benchmarks against bare relay graphs, each run a child `dualarm launch`);
-//! [`paths`] has the lexical path helpers.
+//! [`stack`] is the launch's stack identity (its stack id, the launch file's digest, other
+//! stacks heard); [`paths`] has the lexical path helpers.
 
 pub mod bench;
 pub mod console;
@@ -23,6 +24,7 @@ pub mod launch;
 pub mod monitor;
 pub mod paths;
 pub mod record;
+pub mod stack;
 pub mod status;
 pub mod summary;
 

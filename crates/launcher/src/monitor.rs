@@ -1,15 +1,21 @@
 //! What the launcher learns from the bus during a run: module statuses, operator commands,
 //! planner and arm statistics, loop rate. Plain data updated from raw messages, so the
 //! summary ([`crate::summary`]) is a pure function of it and tests feed it encoded messages.
+//! Only the launch's own stack counts: another stack's messages are counted by stack id
+//! ([`BusStats::other_stacks`]) and otherwise ignored, and each operator command is taken
+//! once however many copies arrive.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
 
 use lcm::Message;
 use lcmtypes::dualarm::{ArmStatus, ModuleStatus, PlannerStatus, StackControl};
+use lcmtypes::header;
 use module_kit::channels;
+use module_kit::identity::{SeenCommands, control_admitted};
 
 use crate::gaps::{GapTracker, peek_seq};
+use crate::stack::OtherStacks;
 
 /// The channels the launcher listens to (one subscription; arm statuses by fingerprint).
 pub const MONITOR_CHANNELS: &str =
@@ -145,6 +151,15 @@ impl ArmStats {
 /// Everything the launcher collected from the bus.
 #[derive(Debug, Default)]
 pub struct BusStats {
+    /// The launch's stack: only its messages count. (`Default`: 0, for tests whose
+    /// messages leave the stack id unset.)
+    pub stack_id: i64,
+    /// Messages of other stacks, ignored, by stack id.
+    pub other_stacks: OtherStacks,
+    /// Stacks heard for the first time since the launcher last took them (to warn once).
+    pub new_other_stacks: Vec<i64>,
+    /// Operator commands taken already (their copies are not).
+    seen_commands: SeenCommands,
     pub modules: BTreeMap<String, ModuleSeen>,
     /// When each instance's first Running status arrived (one drain may hold several
     /// statuses of a module: a short Running must not be missed). By pid, so that another
@@ -165,12 +180,36 @@ pub struct BusStats {
 }
 
 impl BusStats {
+    /// Statistics of the stack `stack_id`.
+    pub fn new(stack_id: i64) -> BusStats {
+        BusStats {
+            stack_id,
+            ..Default::default()
+        }
+    }
+
     /// Observes one raw message from [`MONITOR_CHANNELS`].
     pub fn observe(&mut self, channel: &str, data: &[u8], now: Instant) {
         let fingerprint = data
             .get(..8)
             .and_then(|b| b.try_into().ok())
             .map(u64::from_be_bytes);
+        let stack = fingerprint
+            .filter(|f| header::STACK_TYPES.contains(f))
+            .and_then(|_| header::stack_id(data));
+        if let Some(id) = stack
+            && id != self.stack_id
+        {
+            // A stop to every stack (id 0) is the one message of no stack the launch obeys.
+            let stop_to_all = fingerprint == Some(StackControl::FINGERPRINT)
+                && StackControl::decode(data).is_ok_and(|c| control_admitted(&c, self.stack_id));
+            if !stop_to_all {
+                if self.other_stacks.heard(id) {
+                    self.new_other_stacks.push(id);
+                }
+                return;
+            }
+        }
         if let Some(seq) = peek_seq(data) {
             self.gaps.observe(channel, seq);
         }
@@ -180,7 +219,11 @@ impl BusStats {
                 Err(_) => self.decode_errors += 1,
             },
             channels::STACK_CONTROL => match StackControl::decode(data) {
-                Ok(c) => self.controls.push(c),
+                Ok(c) => {
+                    if self.seen_commands.first_time(c.command_id) {
+                        self.controls.push(c);
+                    }
+                }
                 Err(_) => self.decode_errors += 1,
             },
             channels::PLANNER_STATUS => match PlannerStatus::decode(data) {

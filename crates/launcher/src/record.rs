@@ -123,6 +123,10 @@ fn check_message(channel: &str, data: &[u8]) -> Check {
         Some(LaunchStatus::FINGERPRINT) => decodes::<LaunchStatus>(data),
         Some(LaunchConfig::FINGERPRINT) => decodes::<LaunchConfig>(data),
         Some(StackControl::FINGERPRINT) => decodes::<StackControl>(data),
+        // An older dualarm on the bus: named, not decoded (never as today's types).
+        _ if let Some(old) = lcmtypes::legacy::older_format(data) => {
+            Err(format!("{old}: {}", lcmtypes::legacy::LIVE_NOTE))
+        }
         _ => match expected_type(channel) {
             Some(_) => Err(format!(
                 "not the channel's type (fingerprint {})",
@@ -342,10 +346,20 @@ mod tests {
         r.observe("EE_STATE", &ModuleStatus::default().encode().unwrap());
         // Somebody else's traffic.
         r.observe("PING", b"hello");
-        assert_eq!(r.events, 8);
+        // A message of the message set before stack ids: a decode error that says so.
+        let (old, name) = lcmtypes::legacy::OLDER_FORMAT[0];
+        let mut bytes = ModuleStatus::default().encode().unwrap();
+        bytes[..8].copy_from_slice(&old.to_be_bytes());
+        r.observe("OLD_CHANNEL", &bytes);
+        let why = r.channels["OLD_CHANNEL"].last_decode_error.clone().unwrap();
+        assert!(
+            why.contains(name) && why.contains("before stack ids"),
+            "{why}"
+        );
+        assert_eq!(r.events, 9);
         let arm = &r.gaps.channels["LEFT_ARM_STATUS"];
         assert_eq!((arm.missing, arm.repeats), (1, 1));
-        assert_eq!(r.decode_errors, 2);
+        assert_eq!(r.decode_errors, 3);
         assert_eq!(r.channels["PLANNER_STATUS"].decode_errors, 1);
         assert!(
             r.channels["EE_STATE"]

@@ -1,6 +1,7 @@
 //! `dualarm status`: what the bus says about a run, procman-style: each launched process
 //! (LAUNCH_STATUS) joined with its latest MODULE_STATUS; modules running without a launcher
-//! are listed too.
+//! are listed too. Per stack: every stack heard on the bus is shown apart under its stack id
+//! (`--stack-id` shows one), a launch's processes joined only with its own stack's modules.
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -55,11 +56,40 @@ pub fn module_state_name(code: i8) -> &'static str {
     module_kit::State::from_code(code).map_or("?", |s| s.name())
 }
 
-/// What was heard on the bus.
+/// What was heard on the bus (of one stack, for [`listen_stacks`]).
 #[derive(Debug, Default, Clone)]
 pub struct Heard {
+    /// The stack heard ([`listen_stacks`]; `None` from [`listen`], which mixes them).
+    pub stack_id: Option<i64>,
     pub launch: Option<LaunchStatus>,
     pub modules: BTreeMap<String, ModuleStatus>,
+}
+
+/// Every stack heard, by stack id.
+pub type Stacks = BTreeMap<i64, Heard>;
+
+fn stack_entry(stacks: &mut Stacks, id: i64) -> &mut Heard {
+    stacks.entry(id).or_insert_with(|| Heard {
+        stack_id: Some(id),
+        ..Default::default()
+    })
+}
+
+/// Subscribes to LAUNCH_STATUS and MODULE_STATUS, each filed under its stack id.
+pub fn listen_stacks(lcm: &Lcm) -> anyhow::Result<(Rc<RefCell<Stacks>>, Vec<lcm::Subscription>)> {
+    let stacks = Rc::new(RefCell::new(Stacks::new()));
+    let s = stacks.clone();
+    let launch = lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, l: LaunchStatus| {
+        let id = l.stack_id;
+        stack_entry(&mut s.borrow_mut(), id).launch = Some(l);
+    })?;
+    let s = stacks.clone();
+    let modules = lcm.subscribe(channels::MODULE_STATUS, move |_: &str, m: ModuleStatus| {
+        stack_entry(&mut s.borrow_mut(), m.stack_id)
+            .modules
+            .insert(m.name.clone(), m);
+    })?;
+    Ok((stacks, vec![launch, modules]))
 }
 
 /// Subscribes to LAUNCH_STATUS and MODULE_STATUS; the returned subscriptions keep it alive.
@@ -127,10 +157,16 @@ pub fn render(heard: &Heard) -> String {
     let mut listed: Vec<&str> = Vec::new();
     match &heard.launch {
         Some(l) => {
+            let host = if l.host.is_empty() {
+                String::new()
+            } else {
+                format!(" on {}", l.host)
+            };
             let _ = write!(
                 out,
-                "launch {} (launcher pid {}): {}",
+                "launch {} (stack {}, launcher pid {}{host}): {}",
                 l.launch_name,
+                l.stack_id,
                 l.pid,
                 launch_state_name(l.state)
             );
@@ -184,10 +220,10 @@ pub fn render(heard: &Heard) -> String {
         let _ = writeln!(
             out,
             "{}",
-            if heard.launch.is_some() {
-                "modules not in the launch:"
-            } else {
-                "modules:"
+            match (&heard.launch, heard.stack_id) {
+                (Some(_), _) => "modules not in the launch:".to_string(),
+                (None, Some(id)) => format!("modules of stack {id} (no launcher seen):"),
+                (None, None) => "modules:".to_string(),
             }
         );
         let _ = writeln!(out, "{:<18} {:>7}  | {header_module}", "NAME", "PID");
@@ -201,24 +237,58 @@ pub fn render(heard: &Heard) -> String {
     out
 }
 
-/// `dualarm status [--watch]`.
-pub fn run(lcm_url: Option<&str>, watch: bool) -> anyhow::Result<i32> {
+/// Every stack heard, each as [`render`] shows it (`only`: that stack alone).
+pub fn render_stacks(stacks: &Stacks, only: Option<i64>) -> String {
+    let shown: Vec<&Heard> = stacks
+        .iter()
+        .filter(|(id, _)| only.is_none_or(|o| o == **id))
+        .map(|(_, h)| h)
+        .collect();
+    match (shown.as_slice(), only) {
+        ([], Some(id)) => {
+            format!("stack {id}: nothing heard (no LAUNCH_STATUS, no MODULE_STATUS)\n")
+        }
+        ([], None) => render(&Heard::default()),
+        ([one], _) => render(one),
+        (many, _) => {
+            let ids: Vec<String> = many
+                .iter()
+                .filter_map(|h| h.stack_id)
+                .map(|id| id.to_string())
+                .collect();
+            let mut out = format!("{} stacks on the bus: {}\n", many.len(), ids.join(", "));
+            for h in many {
+                out.push('\n');
+                out.push_str(&render(h));
+            }
+            out
+        }
+    }
+}
+
+/// `dualarm status [--watch] [--stack-id ID]`.
+pub fn run(lcm_url: Option<&str>, watch: bool, stack_id: Option<i64>) -> anyhow::Result<i32> {
     let lcm = Lcm::new(lcm_url).context("creating the LCM instance")?;
-    let (heard, _subs) = listen(&lcm)?;
+    let (stacks, _subs) = listen_stacks(&lcm)?;
+    let waiting = |stacks: &Stacks| {
+        stacks
+            .iter()
+            .any(|(id, h)| stack_id.is_none_or(|o| o == *id) && missing_module(h))
+    };
     if !watch {
         let start = Instant::now();
         pump(&lcm, start + LISTEN)?;
         // A plain program has no MODULE_STATUS: this only waits up to LISTEN_MAX.
-        while missing_module(&heard.borrow()) && start.elapsed() < LISTEN_MAX {
+        while waiting(&stacks.borrow()) && start.elapsed() < LISTEN_MAX {
             pump(&lcm, Instant::now() + Duration::from_millis(100))?;
         }
-        print!("{}", render(&heard.borrow()));
+        print!("{}", render_stacks(&stacks.borrow(), stack_id));
         return Ok(0);
     }
     let tty = std::io::stdout().is_terminal();
     loop {
         pump(&lcm, Instant::now() + Duration::from_secs(1))?;
-        let text = render(&heard.borrow());
+        let text = render_stacks(&stacks.borrow(), stack_id);
         if tty {
             // Home and clear: a refreshing screen like `watch`.
             print!("\x1b[H\x1b[2J{text}");
@@ -237,6 +307,7 @@ mod tests {
     #[test]
     fn a_launch_is_joined_with_its_modules() {
         let mut heard = Heard {
+            stack_id: None,
             launch: Some(LaunchStatus {
                 launch_name: "sim".into(),
                 pid: 100,
@@ -284,7 +355,7 @@ mod tests {
         }
         let text = render(&heard);
         assert!(
-            text.starts_with("launch sim (launcher pid 100): Running"),
+            text.starts_with("launch sim (stack 0, launcher pid 100): Running"),
             "{text}"
         );
         let kin = text.lines().find(|l| l.starts_with("kinematics")).unwrap();
@@ -301,6 +372,50 @@ mod tests {
         assert!(text.contains("counters: retries=3"), "{text}");
         assert!(text.contains("modules not in the launch:"), "{text}");
         assert!(text.contains("last error: oops"), "{text}");
+    }
+
+    #[test]
+    fn every_stack_is_shown_apart_under_its_stack_id() {
+        let mut stacks = Stacks::new();
+        let module = |stack_id, name: &str| ModuleStatus {
+            stack_id,
+            name: name.into(),
+            state: ModuleStatus::STATE_RUNNING,
+            ..Default::default()
+        };
+        stack_entry(&mut stacks, 7).launch = Some(LaunchStatus {
+            stack_id: 7,
+            launch_name: "exp1".into(),
+            host: "robot-pc".into(),
+            pid: 10,
+            num_processes: 1,
+            processes: vec![ProcessStatus {
+                name: "planner".into(),
+                pid: 11,
+                state: ProcessStatus::STATE_RUNNING,
+                ..Default::default()
+            }],
+            ..Default::default()
+        });
+        for (id, name) in [(7, "planner"), (9, "planner")] {
+            stack_entry(&mut stacks, id)
+                .modules
+                .insert(name.into(), module(id, name));
+        }
+        let text = render_stacks(&stacks, None);
+        assert!(text.starts_with("2 stacks on the bus: 7, 9"), "{text}");
+        assert!(
+            text.contains("launch exp1 (stack 7, launcher pid 10 on robot-pc): Starting"),
+            "{text}"
+        );
+        // Stack 9's planner is not taken for the launch's: it is listed under its own stack.
+        assert!(
+            text.contains("modules of stack 9 (no launcher seen):"),
+            "{text}"
+        );
+        let only = render_stacks(&stacks, Some(9));
+        assert!(!only.contains("exp1") && only.contains("stack 9"), "{only}");
+        assert!(render_stacks(&stacks, Some(8)).contains("stack 8: nothing heard"));
     }
 
     #[test]

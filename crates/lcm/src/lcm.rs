@@ -275,6 +275,16 @@ impl Lcm {
         )
     }
 
+    /// Subscribes a raw handler that may refuse a message as undecodable: an `Err` is
+    /// counted like a typed subscription's decode error (on the subscription and in
+    /// [`Lcm::decode_errors`]). For handlers that look at the bytes before decoding them.
+    pub fn subscribe_raw_checked<F>(&self, channel_regex: &str, handler: F) -> Result<Subscription>
+    where
+        F: FnMut(&RawMessage<'_>) -> std::result::Result<(), DecodeError> + 'static,
+    {
+        self.subscribe_inner(channel_regex, Box::new(handler))
+    }
+
     /// Subscribes a typed handler. Messages that fail to decode are counted on the
     /// subscription (and in [`Lcm::decode_errors`]) and never reach the handler.
     pub fn subscribe<T, F>(&self, channel_regex: &str, mut handler: F) -> Result<Subscription>

@@ -209,9 +209,12 @@ struct ArmState {
 }
 
 impl ArmState {
-    fn new(config: EndpointArm, mode: i8) -> Self {
+    /// `stack_id` and `instance`: the driver's, carried by every status it publishes.
+    fn new(config: EndpointArm, mode: i8, stack_id: i64, instance: i64) -> Self {
         let n = config.actuated.len();
         let status = ArmStatus {
+            stack_id,
+            instance,
             arm_name: config.name.clone(),
             mode,
             num_joints: n as i32,
@@ -335,7 +338,7 @@ impl ArmEndpoint {
             arms: config
                 .arms
                 .into_iter()
-                .map(|a| ArmState::new(a, config.status_mode))
+                .map(|a| ArmState::new(a, config.status_mode, ctx.stack_id(), ctx.instance()))
                 .collect(),
             mode,
             period_us: config.period_us,

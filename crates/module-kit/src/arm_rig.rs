@@ -119,6 +119,9 @@ impl<M: Module> ArmRig<M> {
 pub fn command(arm: &str, arm_seq: i64, velocity: &[f64]) -> ArmCommand {
     ArmCommand {
         utime: 0,
+        // The harness publishes it as a member of the driver's stack.
+        stack_id: 0,
+        instance: 0,
         seq: arm_seq,
         arm_seq,
         host_utime: 0,
@@ -141,8 +144,11 @@ pub fn assert_close(a: &[f64], b: &[f64], tol: f64, what: &str) {
     }
 }
 
-/// A status with its non-deterministic diagnostics (host_utime, command_age) blanked.
+/// A status with what differs between runs blanked: its diagnostics (host_utime,
+/// command_age) and its identity (stack_id, instance: random per harness).
 pub fn deterministic(mut s: ArmStatus) -> ArmStatus {
+    s.stack_id = 0;
+    s.instance = 0;
     s.host_utime = 0;
     s.command_age = 0.0;
     s

@@ -1,6 +1,6 @@
 //! What a module sees of the runtime: publishing, subscribing, time, tickers, counters.
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::collections::VecDeque;
 use std::fmt::Display;
 use std::os::fd::RawFd;
@@ -11,8 +11,10 @@ use lcm::{Lcm, Message, RawMessage, Subscription};
 
 use crate::bus::Bus;
 use lcmtypes::dualarm::StackControl;
+use lcmtypes::header;
 
 use crate::clock::Clock;
+use crate::identity::{Admission, Identity, LiveInstances, admit};
 use crate::timing::{Ticker, TickerId};
 use crate::{Error, Meta, RunMode};
 
@@ -41,6 +43,11 @@ pub struct Counters {
 /// The runtime as a module sees it.
 pub struct Context<Msg> {
     pub(crate) name: String,
+    pub(crate) identity: Identity,
+    /// Messages of another stack dropped by the subscriptions (MODULE_STATUS `foreign_stack`).
+    pub(crate) foreign_stack: Rc<Cell<u64>>,
+    /// The own stack's instances, from its MODULE_STATUS (the runtime subscribes it).
+    pub(crate) live: Rc<RefCell<LiveInstances>>,
     pub(crate) mode: RunMode,
     pub(crate) bus: Bus,
     pub(crate) clock: Rc<dyn Clock>,
@@ -63,9 +70,18 @@ pub struct Context<Msg> {
 }
 
 impl<Msg: 'static> Context<Msg> {
-    pub(crate) fn new(name: String, mode: RunMode, bus: Bus, clock: Rc<dyn Clock>) -> Self {
+    pub(crate) fn new(
+        name: String,
+        identity: Identity,
+        mode: RunMode,
+        bus: Bus,
+        clock: Rc<dyn Clock>,
+    ) -> Self {
         Context {
             name,
+            identity,
+            foreign_stack: Rc::new(Cell::new(0)),
+            live: Rc::new(RefCell::new(LiveInstances::default())),
             mode,
             bus,
             clock,
@@ -92,6 +108,39 @@ impl<Msg: 'static> Context<Msg> {
         &self.name
     }
 
+    /// The stack this process belongs to (`--stack-id`; a standalone module without it is a
+    /// stack of its own). Every stack message it publishes carries it.
+    pub fn stack_id(&self) -> i64 {
+        self.identity.stack_id
+    }
+
+    /// This process's instance: random, nonzero, new at every start (MODULE_STATUS
+    /// `instance`, and the `instance` of every seq-carrying message it publishes).
+    pub fn instance(&self) -> i64 {
+        self.identity.instance
+    }
+
+    /// This process's host name (MODULE_STATUS `host`).
+    pub fn host(&self) -> &str {
+        &self.identity.host
+    }
+
+    /// Whether `instance` is a live process of this stack: its MODULE_STATUS heard within
+    /// the last 3 s ([`crate::identity::LIVE_WITHIN`]) with a state other than Stopped.
+    pub fn is_live_instance(&self, instance: i64) -> bool {
+        self.live.borrow().is_live(instance, self.now())
+    }
+
+    /// Every live instance of this stack ([`Context::is_live_instance`]), sorted.
+    pub fn live_instances(&self) -> Vec<i64> {
+        self.live.borrow().live(self.now())
+    }
+
+    /// Messages of another stack the subscriptions dropped so far.
+    pub fn foreign_stack_messages(&self) -> u64 {
+        self.foreign_stack.get()
+    }
+
     /// Lockstep or real time (`--mode`, `DUALARM_MODE`).
     pub fn mode(&self) -> RunMode {
         self.mode
@@ -115,24 +164,44 @@ impl<Msg: 'static> Context<Msg> {
 
     /// Subscribes to typed messages; `map` turns each into the module's input type.
     /// Messages that fail to decode are counted (MODULE_STATUS decode_errors), not delivered.
+    /// A stack type's messages of another stack are dropped before decoding (from its stack
+    /// id at bytes 16..24, after the fingerprint: one that is not the type's is a decode
+    /// error), counted as `foreign_stack`; a type without a stack id (not of this message
+    /// set) is delivered as it is.
     pub fn subscribe<T, F>(&mut self, channel: &str, map: F) -> Result<(), Error>
     where
         T: Message + 'static,
         F: Fn(T) -> Msg + 'static,
     {
         let map = Rc::new(map);
+        let filtered = header::STACK_TYPES.contains(&T::FINGERPRINT);
         for lcm in self.bus.for_subscription(channel)? {
             let inbox = self.inbox.clone();
             let clock = self.clock.clone();
             let map = map.clone();
-            let sub = lcm.subscribe(channel, move |ch: &str, msg: T| {
+            let foreign = self.foreign_stack.clone();
+            let own = self.identity.stack_id;
+            let sub = lcm.subscribe_raw_checked(channel, move |m| {
+                if filtered && header::fingerprint(m.data) == Some(T::FINGERPRINT) {
+                    match admit(m.data, own) {
+                        Admission::Own => {}
+                        Admission::Foreign => {
+                            foreign.set(foreign.get() + 1);
+                            return Ok(());
+                        }
+                        // The decoder names the truncation.
+                        Admission::Short => return T::decode(m.data).map(|_| ()),
+                    }
+                }
+                let msg = T::decode(m.data)?;
                 let meta = Meta {
-                    channel: ch.to_string(),
+                    channel: m.channel.to_string(),
                     received: clock.now(),
                 };
                 inbox
                     .borrow_mut()
                     .push_back(Incoming::Module(map(msg), meta));
+                Ok(())
             })?;
             sub.set_queue_capacity(self.queue_capacity)?;
             self.subscriptions.push(sub);
@@ -140,7 +209,9 @@ impl<Msg: 'static> Context<Msg> {
         Ok(())
     }
 
-    /// Subscribes raw bytes; `map` may drop a message by returning `None`.
+    /// Subscribes raw bytes; `map` may drop a message by returning `None`. The stack filter
+    /// comes first, as for every stack message: bytes 16..24 must be the own stack id (else
+    /// counted as `foreign_stack`, dropped); a message shorter than that is a decode error.
     pub fn subscribe_raw<F>(&mut self, channel: &str, map: F) -> Result<(), Error>
     where
         F: FnMut(&RawMessage<'_>) -> Option<Msg> + 'static,
@@ -150,7 +221,23 @@ impl<Msg: 'static> Context<Msg> {
             let inbox = self.inbox.clone();
             let clock = self.clock.clone();
             let map = map.clone();
-            let sub = lcm.subscribe_raw(channel, move |m| {
+            let foreign = self.foreign_stack.clone();
+            let own = self.identity.stack_id;
+            let sub = lcm.subscribe_raw_checked(channel, move |m| {
+                match admit(m.data, own) {
+                    Admission::Own => {}
+                    Admission::Foreign => {
+                        foreign.set(foreign.get() + 1);
+                        return Ok(());
+                    }
+                    Admission::Short => {
+                        return Err(lcm::DecodeError::Truncated {
+                            offset: m.data.len(),
+                            needed: header::STACK_ID.end - m.data.len(),
+                            remaining: 0,
+                        });
+                    }
+                }
                 // Not re-entered: liblcm dispatches one message at a time on this thread.
                 let msg = (map.borrow_mut())(m);
                 if let Some(msg) = msg {
@@ -160,6 +247,7 @@ impl<Msg: 'static> Context<Msg> {
                     };
                     inbox.borrow_mut().push_back(Incoming::Module(msg, meta));
                 }
+                Ok(())
             })?;
             sub.set_queue_capacity(self.queue_capacity)?;
             self.subscriptions.push(sub);

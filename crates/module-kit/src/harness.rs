@@ -7,8 +7,10 @@ use std::time::Duration;
 
 use lcm::{Lcm, Message, Subscription};
 use lcmtypes::dualarm::{ModuleStatus, StackControl};
+use lcmtypes::header;
 
 use crate::clock::{Clock, ManualClock};
+use crate::identity::{Identity, random_id};
 use crate::runtime::{Exit, Outcome, Runtime};
 use crate::{Context, Module, RunMode, channels, load_setup};
 
@@ -50,6 +52,10 @@ fn collect_on<T: Message + Clone + 'static>(lcm: &Lcm, channel: &str) -> Collect
 
 /// A module under test. The module's runtime is the one real processes use; only the
 /// provider (`memq://`), the clock and the shutdown trigger differ.
+///
+/// The module is given a stack of its own (a random stack id, [`Harness::stack_id`]; or a
+/// chosen one, [`Harness::in_stack`]); the test is a member of it: [`Harness::publish`]
+/// writes that stack id into every stack message, [`Harness::publish_foreign`] another.
 pub struct Harness<M: Module> {
     rt: Runtime<M>,
     lcm: Rc<Lcm>,
@@ -83,7 +89,17 @@ impl<M: Module> Harness<M> {
     /// manual time. A fault on the way is the error; a clean stop on the way (a module that
     /// ends by itself) leaves the harness with its [`Harness::exit`].
     pub fn with_mode(setup: M::Setup, name: &str, mode: RunMode) -> anyhow::Result<Self> {
-        let mut h = Self::starting(setup, name, mode)?;
+        Self::in_stack(setup, name, mode, random_id())
+    }
+
+    /// [`Harness::with_mode`] in the stack `stack_id` (a replay adopts the recorded one).
+    pub fn in_stack(
+        setup: M::Setup,
+        name: &str,
+        mode: RunMode,
+        stack_id: i64,
+    ) -> anyhow::Result<Self> {
+        let mut h = Self::starting_in(setup, name, mode, stack_id)?;
         h.run_until_ready(READY_WITHIN)?;
         Ok(h)
     }
@@ -91,6 +107,16 @@ impl<M: Module> Harness<M> {
     /// Creates the module (publishes Starting, `new`) and starts it, and returns at once: a
     /// module that deferred its readiness is still Starting.
     pub fn starting(setup: M::Setup, name: &str, mode: RunMode) -> anyhow::Result<Self> {
+        Self::starting_in(setup, name, mode, random_id())
+    }
+
+    /// [`Harness::starting`] in the stack `stack_id`.
+    pub fn starting_in(
+        setup: M::Setup,
+        name: &str,
+        mode: RunMode,
+        stack_id: i64,
+    ) -> anyhow::Result<Self> {
         let lcm = Rc::new(Lcm::new(Some("memq://"))?);
         let clock = ManualClock::new();
         // Subscribed before the module exists, so the Starting status is seen too.
@@ -98,6 +124,7 @@ impl<M: Module> Harness<M> {
         let mut rt = match Runtime::<M>::create(
             setup,
             name.to_string(),
+            Identity::new(Some(stack_id)),
             mode,
             crate::bus::Bus::single(lcm.clone()),
             Rc::new(clock.clone()),
@@ -179,9 +206,28 @@ impl<M: Module> Harness<M> {
         self.rt.state()
     }
 
-    /// Publishes a message for the module (delivered at the next step).
+    /// The module's stack id (what [`Harness::publish`] writes into stack messages).
+    pub fn stack_id(&self) -> i64 {
+        self.rt.ctx.stack_id()
+    }
+
+    /// The module's instance (MODULE_STATUS `instance`).
+    pub fn instance(&self) -> i64 {
+        self.rt.ctx.instance()
+    }
+
+    /// Publishes a message for the module (delivered at the next step), as a member of its
+    /// stack: a stack type gets the module's stack id (the test need not set it).
     pub fn publish<T: Message>(&self, channel: &str, msg: &T) {
-        self.lcm.publish(channel, msg).expect("memq publish");
+        self.publish_foreign(channel, msg, self.stack_id());
+    }
+
+    /// Publishes a message as a member of stack `stack_id` (another stack's message, or
+    /// stack id 0: "every stack"); a type without a stack id goes out as it is.
+    pub fn publish_foreign<T: Message>(&self, channel: &str, msg: &T, stack_id: i64) {
+        let mut bytes = msg.encode().expect("a test message that encodes");
+        header::set_stack_id(&mut bytes, stack_id);
+        self.publish_raw(channel, &bytes);
     }
 
     /// Publishes raw bytes (malformed input tests).
@@ -211,16 +257,28 @@ impl<M: Module> Harness<M> {
         out
     }
 
-    /// Sends STACK_CONTROL (target "" = every module).
+    /// Sends one operator command to the module's stack (target "" = every module), with a
+    /// command id of its own.
     pub fn control(&self, command: i8, target: &str, reason: &str) {
+        self.control_copies(command, target, reason, 1);
+    }
+
+    /// Sends `copies` copies of one operator command (one command id), as `dualarm reset`
+    /// does for delivery; returns the command id.
+    pub fn control_copies(&self, command: i8, target: &str, reason: &str, copies: usize) -> i64 {
         let msg = StackControl {
             utime: 0,
+            stack_id: self.stack_id(),
+            command_id: random_id(),
             command,
             target: target.into(),
             reason: reason.into(),
             sender: "harness".into(),
         };
-        self.publish(channels::STACK_CONTROL, &msg);
+        for _ in 0..copies {
+            self.publish(channels::STACK_CONTROL, &msg);
+        }
+        msg.command_id
     }
 
     /// Dispatches until nothing is pending at the current time. Returns the exit once the

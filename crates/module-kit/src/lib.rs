@@ -17,7 +17,11 @@
 //! [`arm_endpoint`] is the arm drivers' side of the `<ARM>_STATUS`/`<ARM>_COMMAND` contract,
 //! written once (sim-arm and arm-io are [`arm_endpoint::ArmDevice`]s behind it), with the
 //! command checks of [`arm_command`]; [`arm_rig`] drives either driver on the harness, and
-//! [`arm_contract`] is the contract's test suite that both drivers' tests run.
+//! [`arm_contract`] is the contract's test suite that both drivers' tests run. [`identity`]
+//! is who a process is on the bus (stack id, instance, host) and the rules that follow: every
+//! subscription drops another stack's messages before decoding them (MODULE_STATUS counter
+//! `foreign_stack`), STACK_CONTROL acts once per command id, and the context knows the live
+//! instances of its stack.
 
 pub mod arm_command;
 pub mod arm_contract;
@@ -27,6 +31,7 @@ pub mod bus;
 pub mod clock;
 mod context;
 mod harness;
+pub mod identity;
 pub mod latency;
 mod module;
 pub mod process;

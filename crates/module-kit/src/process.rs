@@ -10,6 +10,7 @@ use dualarm_config::{ConfigError, FileSet};
 use lcm::Lcm;
 
 use crate::bus::{Bus, Routes};
+use crate::identity::Identity;
 use crate::runtime::{Outcome, Runtime, fault_before_start};
 use crate::signals::{self, SignalFd, signal_name};
 use crate::{Module, MonotonicClock, NoTools};
@@ -36,6 +37,11 @@ pub struct CommonArgs {
     /// How time runs: lockstep (simulated time, driven by sim-arm's ticks) or realtime.
     #[arg(long, value_enum, env = "DUALARM_MODE", default_value = "lockstep")]
     pub mode: RunMode,
+    /// The stack this module belongs to (a nonzero 64-bit integer; `dualarm launch` passes
+    /// its own): messages of every other stack are dropped [default: $DUALARM_STACK_ID, else
+    /// a random one: a stack of its own].
+    #[arg(long, value_name = "ID", env = crate::identity::STACK_ID_ENV, value_parser = crate::identity::parse_stack_id)]
+    pub stack_id: Option<i64>,
 }
 
 /// How time runs in the stack (docs/architecture.md#seq-and-time).
@@ -188,25 +194,40 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
         }
     };
     let bus = Bus::new(lcm.clone(), &routes);
+    let identity = Identity::new(common.stack_id);
     let mut rt = match Runtime::<M>::create(
         setup,
         name.clone(),
+        identity.clone(),
         common.mode,
         bus,
         Rc::new(MonotonicClock),
     ) {
         Ok(rt) => rt,
-        Err(Outcome::Fault(e)) => return fault_before_start(&lcm, &name, &e).code,
+        Err(Outcome::Fault(e)) => return fault_before_start(&lcm, &name, &identity, &e).code,
         Err(Outcome::Stop(_)) => return 0,
     };
+    let own = if common.stack_id.is_some() {
+        ""
+    } else {
+        " (a stack of its own: no --stack-id)"
+    };
     if routes.is_empty() {
-        tracing::info!(lcm_url = lcm.url(), mode = common.mode.as_str(), "started");
+        tracing::info!(
+            lcm_url = lcm.url(),
+            mode = common.mode.as_str(),
+            stack_id = identity.stack_id,
+            instance = identity.instance,
+            "started{own}"
+        );
     } else {
         tracing::info!(
             lcm_url = lcm.url(),
             routes = %routes.to_env(),
             mode = common.mode.as_str(),
-            "started"
+            stack_id = identity.stack_id,
+            instance = identity.instance,
+            "started{own}"
         );
     }
     rt.measure_busy();

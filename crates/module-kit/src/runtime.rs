@@ -3,12 +3,13 @@
 use std::rc::Rc;
 use std::time::{Duration, Instant};
 
-use lcm::Lcm;
+use lcm::{Lcm, Message};
 use lcmtypes::dualarm::{ModuleStatus, StackControl};
 
 use crate::bus::Bus;
 use crate::clock::{Clock, wall_utime};
 use crate::context::{Context, Incoming};
+use crate::identity::{Admission, FOREIGN_STACK, Identity, SeenCommands, admit, control_admitted};
 use crate::latency::Histogram;
 use crate::timing::{Tick, TickerId};
 use crate::{Error, Module, RunMode, channels};
@@ -87,44 +88,80 @@ pub(crate) struct Runtime<M: Module> {
     stopped: bool,
     /// Busy time per wake-up that handled anything (ns), when measured ([`Runtime::measure_busy`]).
     busy: Option<Histogram>,
+    /// Operator commands already acted on (their copies are not).
+    seen_commands: SeenCommands,
 }
 
-/// Publishes MODULE_STATUS Starting for `name` (before the module exists).
-fn publish_starting(lcm: &Lcm, name: &str) -> Result<(), Error> {
-    let msg = ModuleStatus {
+/// A MODULE_STATUS of `identity` with only the identity fields and `state` filled.
+fn bare_status(identity: &Identity, name: &str, state: State) -> ModuleStatus {
+    ModuleStatus {
         utime: wall_utime(),
+        stack_id: identity.stack_id,
         name: name.to_string(),
+        host: identity.host.clone(),
         pid: std::process::id() as i32,
-        state: State::Starting.code(),
+        instance: identity.instance,
+        state: state.code(),
         ..Default::default()
-    };
-    lcm.publish(channels::MODULE_STATUS, &msg)?;
-    Ok(())
+    }
 }
 
 impl<M: Module> Runtime<M> {
-    /// Publishes Starting, subscribes STACK_CONTROL, and calls `M::new`.
+    /// Publishes Starting, subscribes STACK_CONTROL (own stack, or a stop to every stack)
+    /// and MODULE_STATUS (the own stack's live instances), and calls `M::new`.
     pub(crate) fn create(
         setup: M::Setup,
         name: String,
+        identity: Identity,
         mode: RunMode,
         bus: Bus,
         clock: Rc<dyn Clock>,
     ) -> Result<Self, Outcome> {
-        publish_starting(bus.default_instance(), &name).map_err(|e| Outcome::Fault(e.into()))?;
-        let mut ctx = Context::new(name, mode, bus, clock);
-        let inbox = ctx.inbox.clone();
+        let fault = |e: lcm::Error| Outcome::Fault(e.into());
+        bus.default_instance()
+            .publish(
+                channels::MODULE_STATUS,
+                &bare_status(&identity, &name, State::Starting),
+            )
+            .map_err(fault)?;
+        let mut ctx = Context::new(name, identity, mode, bus, clock);
+        let own = ctx.identity.stack_id;
         // The control plane is never routed (bus::Routes refuses it): the default URL, polled
         // and drained even when the module itself subscribes nothing there.
         let control = ctx
             .bus
             .for_subscription(channels::STACK_CONTROL)
-            .map_err(|e| Outcome::Fault(e.into()))?;
-        let sub = control[0]
+            .map_err(fault)?[0]
+            .clone();
+        let (inbox, foreign) = (ctx.inbox.clone(), ctx.foreign_stack.clone());
+        let sub = control
             .subscribe(channels::STACK_CONTROL, move |_: &str, c: StackControl| {
-                inbox.borrow_mut().push_back(Incoming::Control(c))
+                if control_admitted(&c, own) {
+                    inbox.borrow_mut().push_back(Incoming::Control(c))
+                } else {
+                    foreign.set(foreign.get() + 1);
+                }
             })
-            .map_err(|e| Outcome::Fault(e.into()))?;
+            .map_err(fault)?;
+        ctx.subscriptions.push(sub);
+        let (live, foreign, clock) = (
+            ctx.live.clone(),
+            ctx.foreign_stack.clone(),
+            ctx.clock.clone(),
+        );
+        let sub = control
+            .subscribe_raw_checked(channels::MODULE_STATUS, move |m| {
+                if admit(m.data, own) == Admission::Foreign
+                    && lcmtypes::header::fingerprint(m.data) == Some(ModuleStatus::FINGERPRINT)
+                {
+                    foreign.set(foreign.get() + 1);
+                    return Ok(());
+                }
+                let status = ModuleStatus::decode(m.data)?;
+                live.borrow_mut().observe(&status, clock.now());
+                Ok(())
+            })
+            .map_err(fault)?;
         ctx.subscriptions.push(sub);
         let module = M::new(setup, &mut ctx).map_err(Outcome::Fault)?;
         let now = ctx.now();
@@ -137,6 +174,7 @@ impl<M: Module> Runtime<M> {
             published: None,
             stopped: false,
             busy: None,
+            seen_commands: SeenCommands::default(),
         })
     }
 
@@ -242,6 +280,10 @@ impl<M: Module> Runtime<M> {
         if !c.target.is_empty() && c.target != self.ctx.name {
             return Ok(None);
         }
+        // The operator command acts once; its copies (sent for delivery) do not.
+        if !self.seen_commands.first_time(c.command_id) {
+            return Ok(None);
+        }
         let why = if c.reason.is_empty() {
             String::new()
         } else {
@@ -289,10 +331,14 @@ impl<M: Module> Runtime<M> {
     fn status_message(&self) -> ModuleStatus {
         let c = &self.ctx.counters;
         let now = self.ctx.now();
+        let id = &self.ctx.identity;
         ModuleStatus {
             utime: wall_utime(),
+            stack_id: id.stack_id,
             name: self.ctx.name.clone(),
+            host: id.host.clone(),
             pid: std::process::id() as i32,
+            instance: id.instance,
             state: self.state().code(),
             held: self.ctx.held,
             uptime: now.saturating_duration_since(self.started).as_secs_f64(),
@@ -322,6 +368,9 @@ impl<M: Module> Runtime<M> {
                     .set_counter(name, value.min(i64::MAX as u64) as i64);
             }
         }
+        let foreign = self.ctx.foreign_stack.get();
+        self.ctx
+            .set_counter(FOREIGN_STACK, foreign.min(i64::MAX as u64) as i64);
         let msg = self.status_message();
         self.ctx
             .bus
@@ -386,16 +435,17 @@ impl<M: Module> Runtime<M> {
 }
 
 /// Shutdown for a module that failed before it existed (config or `new` error).
-pub(crate) fn fault_before_start(lcm: &Lcm, name: &str, error: &anyhow::Error) -> Exit {
+pub(crate) fn fault_before_start(
+    lcm: &Lcm,
+    name: &str,
+    identity: &Identity,
+    error: &anyhow::Error,
+) -> Exit {
     let text = format!("{error:#}");
     tracing::error!("fault: {text}");
     let msg = ModuleStatus {
-        utime: wall_utime(),
-        name: name.to_string(),
-        pid: std::process::id() as i32,
-        state: State::Faulted.code(),
         last_error: text.clone(),
-        ..Default::default()
+        ..bare_status(identity, name, State::Faulted)
     };
     let _ = lcm.publish(channels::MODULE_STATUS, &msg);
     Exit {

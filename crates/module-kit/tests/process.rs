@@ -98,11 +98,45 @@ fn relay_process_runs_relays_and_stops_on_stack_control() {
         "never reached Running"
     );
 
-    lcm.publish_raw("PING", b"hello").unwrap();
+    // Started without --stack-id: a stack of its own, which it says in MODULE_STATUS.
+    let stack = status
+        .borrow()
+        .iter()
+        .find(|s| s.name == "relay1")
+        .map(|s| (s.stack_id, s.instance))
+        .unwrap();
+    assert!(
+        stack.0 != 0 && stack.1 != 0,
+        "stack id and instance: {stack:?}"
+    );
+    // A raw message of a stack: anything, with the stack id at bytes 16..24.
+    let ping = |stack_id: i64| {
+        let mut b = b"hello from a test, padded".to_vec();
+        b[16..24].copy_from_slice(&stack_id.to_be_bytes());
+        b
+    };
+    lcm.publish_raw("PING", &ping(stack.0.wrapping_add(1)))
+        .unwrap();
+    lcm.publish_raw("PING", b"short").unwrap();
+    lcm.publish_raw("PING", &ping(stack.0)).unwrap();
     assert!(wait_for(&lcm, Duration::from_secs(5), || !pongs
         .borrow()
         .is_empty()));
-    assert_eq!(pongs.borrow()[0], b"hello");
+    assert_eq!(
+        pongs.borrow()[0],
+        ping(stack.0),
+        "only its own stack's is relayed"
+    );
+    let counted = || {
+        status.borrow().iter().any(|s| {
+            s.name == "relay1" && counter(s, "foreign_stack") == Some(1) && s.decode_errors == 1
+        })
+    };
+    assert!(
+        wait_for(&lcm, Duration::from_secs(3), counted),
+        "the other stack's message counted as foreign_stack, the short one as a decode error"
+    );
+    assert_eq!(pongs.borrow().len(), 1);
 
     let stop = StackControl {
         command: StackControl::COMMAND_STOP,
@@ -151,6 +185,9 @@ fn relay_process_stops_on_sigterm() {
     assert_eq!(last.state, ModuleStatus::STATE_STOPPED);
 }
 
+/// The relays' stack: they hear only each other's messages of it.
+const RELAY_STACK: i64 = 4242;
+
 fn spawn_relay(url: &str, cfg: &std::path::Path, name: &str, text: &str) -> Guard {
     std::fs::write(cfg, text).unwrap();
     let child = Command::new(env!("CARGO_BIN_EXE_dualarm-relay"))
@@ -161,6 +198,8 @@ fn spawn_relay(url: &str, cfg: &std::path::Path, name: &str, text: &str) -> Guar
             url,
             "--name",
             name,
+            "--stack-id",
+            &RELAY_STACK.to_string(),
         ])
         .spawn()
         .unwrap();
@@ -208,7 +247,7 @@ fn a_relay_group_answers_a_relay_source_seq_by_seq_in_lockstep() {
         &url,
         &dir.path().join("source.ron"),
         "source",
-        "(source: (outputs: [(channel: \"A\", size: 16), (channel: \"B\", size: 24)], \
+        "(source: (outputs: [(channel: \"A\", size: 24), (channel: \"B\", size: 40)], \
          inputs: [\"C\"], rate: 1000, retry_timeout: 0.2))",
     );
     // The source's counters: 200 seqs answered, every one measured.
@@ -235,7 +274,12 @@ fn a_relay_group_answers_a_relay_source_seq_by_seq_in_lockstep() {
         .iter()
         .map(|d| {
             assert_eq!(d.len(), 32, "C is padded to its size");
-            assert!(d[8..].iter().all(|b| *b == 0));
+            assert_eq!(
+                d[16..24],
+                RELAY_STACK.to_be_bytes(),
+                "the stack id at 16..24"
+            );
+            assert!(d[8..16].iter().chain(&d[24..]).all(|b| *b == 0));
             i64::from_be_bytes(d[..8].try_into().unwrap())
         })
         .collect();

@@ -11,7 +11,8 @@
 //! quoted when it holds a comma, a quote, a line break or edge spaces (RFC 4180).
 //!
 //! Messages are decoded by fingerprint with the schema embedded from `lcmtypes/*.lcm`; a
-//! message of no stack type, or one that does not decode, is counted and skipped.
+//! message of no stack type, or one that does not decode, is counted and skipped, and one of
+//! the previous message set (before stack ids) is named as such, counted and skipped.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -33,6 +34,8 @@ pub struct ChannelExport {
     /// Messages of another type than the channel's first, or of no stack type.
     pub skipped: usize,
     pub undecodable: usize,
+    /// Messages of the previous message set (before stack ids): not exported.
+    pub older_format: usize,
 }
 
 /// Pass 1's view of a channel: its type and the union of its columns.
@@ -41,6 +44,7 @@ struct Layout {
     columns: BTreeMap<Vec<u32>, String>,
     skipped: usize,
     undecodable: usize,
+    older_format: usize,
 }
 
 /// A channel name as a file name.
@@ -85,6 +89,7 @@ pub fn export(log: &Path, dir: &Path) -> anyhow::Result<BTreeMap<String, Channel
             columns: BTreeMap::new(),
             skipped: 0,
             undecodable: 0,
+            older_format: 0,
         });
         match types.decode(&ev.data) {
             Ok(d) if layout.type_index.is_none_or(|t| t == d.type_index) => {
@@ -94,6 +99,7 @@ pub fn export(log: &Path, dir: &Path) -> anyhow::Result<BTreeMap<String, Channel
                 }
             }
             Ok(_) | Err(dynamic::DecodeError::UnknownType(_)) => layout.skipped += 1,
+            Err(dynamic::DecodeError::OlderFormat(_)) => layout.older_format += 1,
             Err(_) => layout.undecodable += 1,
         }
     }
@@ -127,6 +133,7 @@ pub fn export(log: &Path, dir: &Path) -> anyhow::Result<BTreeMap<String, Channel
             columns: layout.columns.len() + 1,
             skipped: layout.skipped,
             undecodable: layout.undecodable,
+            older_format: layout.older_format,
             rows: 0,
         };
         if let Some(type_index) = layout.type_index {
@@ -205,6 +212,13 @@ pub fn run(log: &Path, dir: &Path) -> anyhow::Result<i32> {
         if e.undecodable > 0 {
             notes.push_str(&format!("  ({} undecodable skipped)", e.undecodable));
         }
+        if e.older_format > 0 {
+            notes.push_str(&format!(
+                "  ({} {}: not exported)",
+                e.older_format,
+                lcmtypes::legacy::NOTE
+            ));
+        }
         let file = if e.rows > 0 || e.type_name != "(none)" {
             e.file.display().to_string()
         } else {
@@ -216,6 +230,15 @@ pub fn run(log: &Path, dir: &Path) -> anyhow::Result<i32> {
         );
     }
     let rows: usize = exports.values().map(|e| e.rows).sum();
+    let older: usize = exports.values().map(|e| e.older_format).sum();
+    if older > 0 {
+        eprintln!(
+            "export: warning: {}: {older} messages {}: not exported (read them with the \
+             dualarm version that recorded them)",
+            log.display(),
+            lcmtypes::legacy::NOTE
+        );
+    }
     println!(
         "exported {rows} messages of {} channels to {}",
         exports.len(),

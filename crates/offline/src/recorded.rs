@@ -2,7 +2,8 @@
 //! holds the launch file's text and the text of every config file the modules read, keyed by
 //! its path relative to the launch file's folder. [`RunConfig`] serves those texts back
 //! ([`FileSet::from_texts`]), so plot and replay use exactly what the run used, not what is
-//! on the disk now.
+//! on the disk now. A log recorded with the previous message set (before stack ids) is named
+//! as such ([`lcmtypes::legacy`]), never read as if it were of today's types.
 
 use std::path::{Path, PathBuf};
 
@@ -11,8 +12,8 @@ use dualarm_config::{FileSet, Scenario, ScenarioFile};
 use dualarm_launcher::launch::file::LaunchFile;
 use dualarm_planner::Planner;
 use lcm::LogReader;
-use lcmtypes::Message;
 use lcmtypes::dualarm::{ArmStatus, LaunchConfig};
+use lcmtypes::{Message, legacy};
 use module_kit::{NoArgs, RunMode, channels, load_setup_from};
 
 /// Every readable event of a log, in file order: damage (bad lengths, garbage, a cut-off
@@ -39,18 +40,35 @@ pub fn warn_damage(tool: &str, reader: &LogReader) {
     }
 }
 
-/// The first LAUNCH_CONFIG that decodes, and the run mode seen in the arm statuses (the
-/// launch file's mode can be overridden on the command line, so the arms' word counts).
-pub fn scan(path: &Path) -> anyhow::Result<(Option<LaunchConfig>, Option<RunMode>)> {
-    let mut config = None;
-    let mut mode = None;
+/// What [`scan`] found.
+#[derive(Debug, Clone, Default)]
+pub struct Scan {
+    /// The first LAUNCH_CONFIG that decodes.
+    pub config: Option<LaunchConfig>,
+    /// The run mode seen in the arm statuses (the launch file's mode can be overridden on
+    /// the command line, so the arms' word counts).
+    pub mode: Option<RunMode>,
+    /// Messages of the previous message set (before stack ids) read before the scan ended.
+    pub older_format: u64,
+}
+
+/// The first LAUNCH_CONFIG that decodes and the run mode (reading until both are known).
+pub fn scan(path: &Path) -> anyhow::Result<Scan> {
+    let mut found = Scan::default();
+    let Scan {
+        config,
+        mode,
+        older_format,
+    } = &mut found;
     for ev in events(path)? {
-        if config.is_none() && ev.channel == channels::LAUNCH_CONFIG {
-            config = LaunchConfig::decode(&ev.data).ok();
+        if legacy::older_format(&ev.data).is_some() {
+            *older_format += 1;
+        } else if config.is_none() && ev.channel == channels::LAUNCH_CONFIG {
+            *config = LaunchConfig::decode(&ev.data).ok();
         } else if mode.is_none()
             && lcm_codec::peek_fingerprint(&ev.data) == Some(ArmStatus::FINGERPRINT)
         {
-            mode = ArmStatus::decode(&ev.data).ok().map(|s| {
+            *mode = ArmStatus::decode(&ev.data).ok().map(|s| {
                 if s.mode == ArmStatus::MODE_LOCKSTEP {
                     RunMode::Lockstep
                 } else {
@@ -62,7 +80,17 @@ pub fn scan(path: &Path) -> anyhow::Result<(Option<LaunchConfig>, Option<RunMode
             break;
         }
     }
-    Ok((config, mode))
+    Ok(found)
+}
+
+/// The error for a log of the previous message set, if `older` of its messages are.
+pub fn older_format_error(path: &Path, older: u64) -> anyhow::Error {
+    anyhow!(
+        "{}: {older} messages {} (their fingerprints are the old types'): this version of \
+         dualarm does not decode them; read the log with the dualarm version that recorded it",
+        path.display(),
+        legacy::NOTE
+    )
 }
 
 /// One process of the recorded launch file.
@@ -80,6 +108,8 @@ pub struct RecordedProcess {
 pub struct RunConfig {
     pub launch_name: String,
     pub launch_path: String,
+    /// The stack the run was (a replay's modules adopt it, so they take its messages).
+    pub stack_id: i64,
     pub processes: Vec<RecordedProcess>,
     pub mode: RunMode,
     texts: Vec<(PathBuf, String)>,
@@ -88,14 +118,20 @@ pub struct RunConfig {
 impl RunConfig {
     /// Reads the configuration recorded in the log at `path`.
     pub fn from_log(path: &Path) -> anyhow::Result<RunConfig> {
-        let (config, mode) = scan(path)?;
-        let config = config.ok_or_else(|| {
-            anyhow!(
-                "{}: no LAUNCH_CONFIG in the log (record with `dualarm launch --record`)",
-                path.display()
-            )
-        })?;
-        RunConfig::from_message(&config, mode)
+        let found = scan(path)?;
+        let config = match found.config {
+            Some(c) => c,
+            None if found.older_format > 0 => {
+                return Err(older_format_error(path, found.older_format));
+            }
+            None => {
+                return Err(anyhow!(
+                    "{}: no LAUNCH_CONFIG in the log (record with `dualarm launch --record`)",
+                    path.display()
+                ));
+            }
+        };
+        RunConfig::from_message(&config, found.mode)
     }
 
     pub fn from_message(config: &LaunchConfig, mode: Option<RunMode>) -> anyhow::Result<Self> {
@@ -114,6 +150,7 @@ impl RunConfig {
         Ok(RunConfig {
             launch_name: config.launch_name.clone(),
             launch_path: config.launch_path.clone(),
+            stack_id: config.stack_id,
             processes,
             mode: mode.or(file_mode).unwrap_or(RunMode::Lockstep),
             texts: config

@@ -16,7 +16,10 @@
 //! safe zero of a module's stop) are counted, not compared, and a seq first seen after the
 //! launcher began stopping the run is not held against either side: which of those a module
 //! still handled before its SIGTERM is the bus's race, not the controller's computation.
-//! `host_utime` (a wall clock, diagnostics only) is not compared, nor are messages of no state
+//! The replay's modules run in the recorded stack (its stack id from LAUNCH_CONFIG), so they
+//! take the recorded messages as a live stack would, and drop those of any other stack.
+//! `host_utime` (a wall clock, diagnostics only) is not compared, nor the publisher's
+//! identity (`stack_id`, `instance`: another process in another run), nor are messages of no state
 //! (seq < 0: the planner's Waiting status). A pair that differs is compared field by field
 //! ([`dualarm_bus_tools::dynamic`]): the largest |difference| of a floating-point field per channel is
 //! printed with its seq and field, and the first integer, flag or text field that differs. A
@@ -53,10 +56,11 @@ pub struct ReplayOptions {
     pub against: Option<PathBuf>,
 }
 
-/// An answer message: its seq and its wall-clock field.
+/// An answer message: its seq, and the fields that differ between runs of one computation.
 trait Answer: Message + Clone + 'static {
     fn seq(&self) -> i64;
-    fn clear_host_utime(&mut self);
+    /// Clears the wall-clock field and the publisher's identity.
+    fn clear_run_fields(&mut self);
 }
 
 macro_rules! answer {
@@ -65,12 +69,17 @@ macro_rules! answer {
             fn seq(&self) -> i64 {
                 self.seq
             }
-            fn clear_host_utime(&mut self) {
+            fn clear_run_fields(&mut self) {
                 self.host_utime = 0;
+                self.stack_id = 0;
+                self.instance = 0;
             }
         }
     )*};
 }
+
+/// Fields of an answer that are not its computation's: never compared.
+const NOT_COMPARED: [&str; 3] = ["host_utime", "stack_id", "instance"];
 answer!(
     EeVelocityCommand,
     PlannerStatus,
@@ -78,10 +87,10 @@ answer!(
     ArmCommand
 );
 
-/// The encoding without the wall-clock field: equal bytes, equal answers.
+/// The encoding without the wall-clock field and the identity: equal bytes, equal answers.
 fn normalized<T: Answer>(msg: &T) -> anyhow::Result<(i64, Vec<u8>)> {
     let mut m = msg.clone();
-    m.clear_host_utime();
+    m.clear_run_fields();
     Ok((m.seq(), m.encode().context("re-encoding an answer")?))
 }
 
@@ -185,7 +194,7 @@ fn differences(types: &Types, a: &[u8], b: &[u8]) -> anyhow::Result<Difference> 
     let mut seen = BTreeSet::new();
     for f in &da.fields {
         seen.insert(f.name.as_str());
-        if f.name == "host_utime" {
+        if NOT_COMPARED.contains(&f.name.as_str()) {
             continue;
         }
         let Some(other) = fields_b.get(f.name.as_str()) else {
@@ -411,8 +420,10 @@ fn build_modules(config: &RunConfig) -> anyhow::Result<(Modules, Vec<Channel>, S
     })?;
     let planner_setup = setup::<Planner>(config, planner_process)?;
     let pc = planner_setup.channels.clone();
-    let planner = Harness::<Planner>::with_mode(planner_setup, &planner_process.name, config.mode)
-        .with_context(|| format!("starting the planner `{}`", planner_process.name))?;
+    let stack = config.stack_id;
+    let planner =
+        Harness::<Planner>::in_stack(planner_setup, &planner_process.name, config.mode, stack)
+            .with_context(|| format!("starting the planner `{}`", planner_process.name))?;
     let ee_command = planner.collect::<EeVelocityCommand>(&pc.command);
     let planner_status = planner.collect::<PlannerStatus>(&pc.status);
     let mut outputs = vec![
@@ -428,8 +439,9 @@ fn build_modules(config: &RunConfig) -> anyhow::Result<(Modules, Vec<Channel>, S
             let arm_channels: Vec<String> =
                 s.arms.iter().map(|a| a.command_channel.clone()).collect();
             let rc = s.channels.clone();
-            let harness = Harness::<JointResolution>::with_mode(s, &process.name, config.mode)
-                .with_context(|| format!("starting joint-resolution `{}`", process.name))?;
+            let harness =
+                Harness::<JointResolution>::in_stack(s, &process.name, config.mode, stack)
+                    .with_context(|| format!("starting joint-resolution `{}`", process.name))?;
             outputs.push(Channel::new(&rc.resolution_status, Kind::ResolutionStatus));
             for c in &arm_channels {
                 outputs.push(Channel::new(c, Kind::ArmCommand));

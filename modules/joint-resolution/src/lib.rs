@@ -214,7 +214,15 @@ impl Module for JointResolution {
         for counter in counters::ALL {
             ctx.set_counter(counter, 0);
         }
-        let engine = Engine::new(setup, ctx.mode() == RunMode::Realtime);
+        let mut engine = Engine::new(setup, ctx.mode() == RunMode::Realtime);
+        // The identity of every publication, set once in the reused messages.
+        for c in engine.commands_mut() {
+            c.stack_id = ctx.stack_id();
+            c.instance = ctx.instance();
+        }
+        let status = engine.status_mut();
+        status.stack_id = ctx.stack_id();
+        status.instance = ctx.instance();
         Ok(JointResolution {
             engine,
             channels,

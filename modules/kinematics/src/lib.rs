@@ -156,6 +156,7 @@ impl ArmModel {
         }
         entry.arm_seq = status.seq;
         entry.arm_utime = status.utime;
+        entry.arm_instance = status.instance;
         entry.arm_flags = status.flags;
         entry.position = position;
         entry.orientation = orientation;
@@ -469,6 +470,8 @@ impl Module for Kinematics {
             ctx.set_counter(counter, 0);
         }
         let out = EeState {
+            stack_id: ctx.stack_id(),
+            instance: ctx.instance(),
             num_arms: arms.len() as i32,
             arms: arms.iter().map(ArmModel::empty_entry).collect(),
             ..Default::default()

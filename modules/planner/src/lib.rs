@@ -162,11 +162,17 @@ impl Module for Planner {
             goal_tolerance: planner.params().options.goal_tolerance,
             positions: vec![0.0; n * dim],
             command: EeVelocityCommand {
+                stack_id: ctx.stack_id(),
+                instance: ctx.instance(),
                 num_arms: n as i32,
                 velocity: vec![[0.0; 3]; n],
                 ..Default::default()
             },
-            status: PlannerStatus::default(),
+            status: PlannerStatus {
+                stack_id: ctx.stack_id(),
+                instance: ctx.instance(),
+                ..Default::default()
+            },
             planner,
             arm_names,
             dim,
@@ -499,6 +505,8 @@ impl Planner {
     fn publish_waiting(&mut self, ctx: &mut Context<Msg>) -> anyhow::Result<()> {
         let status = PlannerStatus {
             utime: 0,
+            stack_id: ctx.stack_id(),
+            instance: ctx.instance(),
             seq: -1,
             host_utime: monotonic_utime(),
             state: PlannerStatus::STATE_WAITING,

@@ -84,12 +84,13 @@ impl Rig {
                 ..Default::default()
             })
             .collect::<Vec<_>>();
+        // The harness writes the module's stack id into it.
         EeState {
             utime,
             seq,
-            host_utime: 0,
             num_arms: arms.len() as i32,
             arms,
+            ..Default::default()
         }
     }
 

@@ -252,6 +252,8 @@ pub struct CheckedChannel {
     pub messages: u64,
     pub undecodable: u64,
     pub first_error: String,
+    /// Untyped because of the previous message set (before stack ids): that type's name.
+    pub older_format: Option<&'static str>,
 }
 
 /// Parses a `RESULT` line of SpyCheck.
@@ -262,7 +264,13 @@ fn parse_result(line: &str) -> Option<CheckedChannel> {
     let messages = w.next()?.parse().ok()?;
     let undecodable = w.next()?.parse().ok()?;
     let first_error = w.next().unwrap_or("").to_string();
+    // SpyCheck names the fingerprint it has no class for.
+    let older_format = first_error
+        .strip_prefix("no class for fingerprint 0x")
+        .and_then(|hex| u64::from_str_radix(hex.trim(), 16).ok())
+        .and_then(lcmtypes::legacy::older_type);
     Some(CheckedChannel {
+        older_format,
         channel,
         type_name,
         messages,
@@ -354,8 +362,21 @@ fn check(types: &JavaTypes, url: &str, seconds: f64) -> anyhow::Result<i32> {
         if undecodable > 0 {
             why.push(format!("{undecodable} messages failed to decode"));
         }
-        if !untyped.is_empty() {
-            why.push(format!("no type found for {}", untyped.join(", ")));
+        let (older, unknown): (Vec<&CheckedChannel>, Vec<&CheckedChannel>) = results
+            .iter()
+            .filter(|r| r.type_name.is_none())
+            .partition(|r| r.older_format.is_some());
+        if !unknown.is_empty() {
+            let names: Vec<&str> = unknown.iter().map(|r| r.channel.as_str()).collect();
+            why.push(format!("no type found for {}", names.join(", ")));
+        }
+        if !older.is_empty() {
+            let names: Vec<&str> = older.iter().map(|r| r.channel.as_str()).collect();
+            why.push(format!(
+                "{} messages {}",
+                names.join(", "),
+                lcmtypes::legacy::LIVE_NOTE
+            ));
         }
         println!("spy --check: FAILED: {}", why.join("; "));
         return Ok(1);
@@ -379,12 +400,14 @@ fn print_check(results: &[CheckedChannel]) {
         "channel", "type", "messages", "undecodable"
     );
     for r in results {
+        let type_name = match (&r.type_name, r.older_format) {
+            (Some(t), _) => t.clone(),
+            (None, Some(old)) => format!("(older format: {old})"),
+            (None, None) => "(no type)".to_string(),
+        };
         let mut line = format!(
             "  {:<width$}  {:<32}  {:>9}  {:>11}",
-            r.channel,
-            r.type_name.as_deref().unwrap_or("(no type)"),
-            r.messages,
-            r.undecodable
+            r.channel, type_name, r.messages, r.undecodable
         );
         if !r.first_error.is_empty() {
             line.push_str(&format!("  first error: {}", r.first_error));
@@ -443,6 +466,13 @@ mod tests {
         let r = parse_result("RESULT\tFOO\t-\t3\t3\tno class for fingerprint 0x1").unwrap();
         assert_eq!(r.type_name, None);
         assert_eq!(r.first_error, "no class for fingerprint 0x1");
+        assert_eq!(r.older_format, None);
+        // A type of the message set before stack ids is named.
+        let (fingerprint, name) = lcmtypes::legacy::OLDER_FORMAT[0];
+        let line = format!(
+            "RESULT\tLEFT_ARM_STATUS\t-\t2\t2\tno class for fingerprint 0x{fingerprint:016x}"
+        );
+        assert_eq!(parse_result(&line).unwrap().older_format, Some(name));
         assert!(parse_result("LISTENING x").is_none());
     }
 

@@ -205,6 +205,8 @@ impl TestModule {
         let margin = 0.5 - 0.2 * progress;
         let status = PlannerStatus {
             utime: (t * 1e6) as i64,
+            stack_id: ctx.stack_id(),
+            instance: ctx.instance(),
             seq: self.planner_seq,
             state: if faulted {
                 PlannerStatus::STATE_FAULTED
@@ -265,6 +267,8 @@ impl TestModule {
         for name in &a.names {
             let status = ArmStatus {
                 utime: self.arm_seq * 1000,
+                stack_id: ctx.stack_id(),
+                instance: ctx.instance(),
                 seq: self.arm_seq,
                 arm_name: name.clone(),
                 mode: ArmStatus::MODE_LOCKSTEP,

@@ -31,6 +31,7 @@ use crate::launch::runner::{RunSetup, Runner};
 use crate::launch::signals::SignalFd;
 use crate::launch::spawn::RunEnv;
 use crate::paths::relative_to;
+use crate::stack::StackChoice;
 use crate::summary::render;
 
 /// `dualarm launch` as parsed from the command line.
@@ -45,6 +46,8 @@ pub struct LaunchOptions {
     pub quiet: bool,
     /// Parent of the per-run log folders.
     pub log_dir: PathBuf,
+    /// The stack id of the launch (`--stack-id`, `--stack-id-from LOG`; else random).
+    pub stack: StackChoice,
 }
 
 /// `--lcm-url`, else the file's, else `$LCM_DEFAULT_URL`, else liblcm's default.
@@ -98,10 +101,18 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
             return Ok(exit_codes::INVALID);
         }
     };
+    let stack_id = match opts.stack.resolve() {
+        Ok(id) => id,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return Ok(exit_codes::INVALID);
+        }
+    };
     let env = RunEnv {
         lcm_url: lcm_url(opts, &launch),
         mode: mode(opts, &launch),
         routes,
+        stack_id,
     };
     if opts.check {
         return check_only(&launch, &env);
@@ -134,11 +145,12 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
     console.configure(opts.quiet, width);
     console.set_log(File::create(run_dir.join("launcher.log")).ok());
     console.line(&format!(
-        "[dualarm] {}: {} processes on {} ({}), logs in {}",
+        "[dualarm] {}: {} processes on {} ({}), stack {}, logs in {}",
         launch.name,
         launch.processes.len(),
         env.lcm_url,
         env.mode.as_str(),
+        env.stack_id,
         run_dir.display()
     ));
     if !env.routes.is_empty() {

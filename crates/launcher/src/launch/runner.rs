@@ -83,6 +83,8 @@ pub struct Runner<'a> {
     failure: Option<anyhow::Error>,
     /// The supervisor said [`Action::Finish`].
     finished: bool,
+    /// The launcher's own identity in LAUNCH_STATUS (the stack id is `setup.env`'s).
+    identity: module_kit::identity::Identity,
 }
 
 fn exit_code_of(status: std::process::ExitStatus) -> i32 {
@@ -98,7 +100,7 @@ impl<'a> Runner<'a> {
         // scheduler stall of this machine overflowed the default one (missing seqs).
         let lcm = Lcm::new(Some(&with_receive_buffer(&setup.env.lcm_url)))
             .with_context(|| format!("LCM on {}", setup.env.lcm_url))?;
-        let bus = Rc::new(RefCell::new(BusStats::default()));
+        let bus = Rc::new(RefCell::new(BusStats::new(setup.env.stack_id)));
         let b = bus.clone();
         let sub = lcm.subscribe_raw(MONITOR_CHANNELS, move |m| {
             b.borrow_mut().observe(m.channel, m.data, Instant::now())
@@ -135,8 +137,10 @@ impl<'a> Runner<'a> {
         };
         let launch_config = LaunchConfig {
             utime: 0,
+            stack_id: setup.env.stack_id,
             launch_name: launch.name.clone(),
             launch_path: launch.path.display().to_string(),
+            launch_digest: crate::stack::launch_digest(launch.text.as_bytes()),
             launch_text: launch.text.clone(),
             lcm_url: setup.env.lcm_url.clone(),
             num_files: setup.files.len() as i32,
@@ -144,7 +148,9 @@ impl<'a> Runner<'a> {
         };
         let (reader_tx, reader_rx) = crossbeam_channel::unbounded();
         let t0 = Instant::now();
+        let identity = module_kit::identity::Identity::new(Some(setup.env.stack_id));
         Ok(Runner {
+            identity,
             launch,
             setup,
             supervisor: Supervisor::new(launch, t0),
@@ -258,6 +264,7 @@ impl<'a> Runner<'a> {
                     Err(e) => self.fail(e),
                 }
             }
+            self.warn_other_stacks();
             let mut events = Vec::new();
             while let Some(sig) = self.signals.read() {
                 if sig != libc::SIGCHLD {
@@ -286,6 +293,17 @@ impl<'a> Runner<'a> {
                 self.publish_warned = Some(now);
             }
             self.progress_if_due(now);
+        }
+    }
+
+    /// Another stack on the bus: its messages are ignored, but the operator should know.
+    fn warn_other_stacks(&mut self) {
+        let fresh = std::mem::take(&mut self.bus.borrow_mut().new_other_stacks);
+        for id in fresh {
+            tracing::warn!(
+                "another stack (stack id {id}) is on the bus: its messages are ignored, but \
+                 two stacks on one URL load each other's processes (`dualarm status` shows it)"
+            );
         }
     }
 
@@ -441,9 +459,14 @@ impl<'a> Runner<'a> {
             .collect();
         LaunchStatus {
             utime: wall_utime(),
+            stack_id: self.setup.env.stack_id,
             launch_name: self.launch.name.clone(),
+            launch_path: self.launch_config.launch_path.clone(),
+            launch_digest: self.launch_config.launch_digest.clone(),
             run_dir: self.setup.run_dir.display().to_string(),
+            host: self.identity.host.clone(),
             pid: std::process::id() as i32,
+            instance: self.identity.instance,
             state,
             stop_reason,
             num_processes: processes.len() as i32,

@@ -25,11 +25,14 @@ pub struct RunEnv {
     pub mode: RunMode,
     /// Channels on URLs of their own (`DUALARM_LCM_ROUTES`); empty: none.
     pub routes: Routes,
+    /// The launch's stack: every process's (`--stack-id`, `DUALARM_STACK_ID`).
+    pub stack_id: i64,
 }
 
-/// The command for `p`: `--config <path> --lcm-url <url> --name <name> --mode <mode>`, then
-/// its `args` (a plain program gets only its `args`). `LCM_DEFAULT_URL` and `DUALARM_MODE`
-/// are set, the rest of the environment (`RUST_LOG`, ...) is inherited, then `env`.
+/// The command for `p`: `--config <path> --lcm-url <url> --name <name> --mode <mode>
+/// --stack-id <id>`, then its `args` (a plain program gets only its `args`).
+/// `LCM_DEFAULT_URL`, `DUALARM_MODE` and `DUALARM_STACK_ID` are set, the rest of the
+/// environment (`RUST_LOG`, ...) is inherited, then `env`.
 pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
     let mut cmd = Command::new(&p.binary);
     if p.module {
@@ -37,14 +40,16 @@ pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
             cmd.arg("--config").arg(config);
         }
         cmd.args(["--lcm-url", &run.lcm_url, "--name", &p.name])
-            .args(["--mode", run.mode.as_str()]);
+            .args(["--mode", run.mode.as_str()])
+            .args(["--stack-id", &run.stack_id.to_string()]);
         if check_config {
             cmd.args(["--check-config", "--print-files"]);
         }
     }
     cmd.args(&p.args)
         .env("LCM_DEFAULT_URL", &run.lcm_url)
-        .env("DUALARM_MODE", run.mode.as_str());
+        .env("DUALARM_MODE", run.mode.as_str())
+        .env(module_kit::identity::STACK_ID_ENV, run.stack_id.to_string());
     if run.routes.is_empty() {
         cmd.env_remove(ROUTES_ENV);
     } else {

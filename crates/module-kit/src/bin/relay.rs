@@ -5,9 +5,10 @@
 //! Three kinds of work, any mix in one process:
 //! - `routes`: each message on `from` is republished unchanged on `to`.
 //! - `groups`: a message's first 8 bytes are its tag (big-endian i64: the seq of the status
-//!   it derives from). Once a message with the same tag has arrived on every input of a
+//!   it derives from); like every stack message it carries the stack id at bytes 16..24
+//!   (the runtime drops other stacks' messages before the relay sees them). Once a message with the same tag has arrived on every input of a
 //!   group (in any order, among the last 64 tags), the group publishes each of its outputs:
-//!   the tag, zero-padded to `size` bytes; a complete set sent again (a lockstep retry) is
+//!   the tag and the stack id, zero-padded to `size` bytes; a complete set sent again (a lockstep retry) is
 //!   answered again. A stack module's fan-in (kinematics waits for both arm statuses of a
 //!   seq, joint-resolution pairs a command with its kept state) without its computation.
 //! - `source`: the stand-in for sim-arm. Publishes its outputs tagged with seq k; lockstep
@@ -25,6 +26,9 @@ use serde::Deserialize;
 
 /// Bytes of the tag at the start of every grouped or sourced message.
 const TAG: usize = 8;
+/// The shortest output: the tag, then up to the stack id's end (bytes 16..24), as in
+/// every stack message.
+const MIN_SIZE: usize = lcmtypes::header::STACK_ID.end;
 /// Round-trip counters are refreshed every this many seqs (and at the stop).
 const REPORT_EVERY: i64 = 100;
 
@@ -39,7 +43,7 @@ struct Route {
 #[serde(deny_unknown_fields)]
 struct Output {
     channel: String,
-    /// Bytes published (at least the 8 of the tag).
+    /// Bytes published (at least 24: the tag, and the stack id at 16..24).
     size: usize,
 }
 
@@ -85,8 +89,6 @@ enum Msg {
     Route(usize, Vec<u8>),
     /// Tagged input channel index, tag.
     Tagged(usize, i64),
-    /// A tagged input shorter than its tag.
-    Short(usize),
 }
 
 /// A preallocated padded message.
@@ -96,10 +98,13 @@ struct Padded {
 }
 
 impl Padded {
-    fn new(o: &Output) -> Padded {
+    /// Zeros, with the stack id in its place (set once: only the tag changes).
+    fn new(o: &Output, stack_id: i64) -> Padded {
+        let mut bytes = vec![0; o.size];
+        bytes[lcmtypes::header::STACK_ID].copy_from_slice(&stack_id.to_be_bytes());
         Padded {
             channel: o.channel.clone(),
-            bytes: vec![0; o.size],
+            bytes,
         }
     }
 }
@@ -185,7 +190,6 @@ struct Relay {
     routes: Vec<(String, String)>,
     /// Per tagged input channel.
     fan_out: Vec<FanOut>,
-    channel_names: Vec<String>,
     groups: Vec<GroupState>,
     source: Option<SourceState>,
 }
@@ -223,9 +227,9 @@ fn check_outputs(v: &mut dualarm_config::Validator<'_>, key: String, outputs: &[
     });
     for (j, o) in outputs.iter().enumerate() {
         v.check(
-            (TAG..=60_000).contains(&o.size),
+            (MIN_SIZE..=60_000).contains(&o.size),
             format!("{key}.outputs[{j}].size"),
-            || format!("must be in [{TAG}, 60000] bytes, got {}", o.size),
+            || format!("must be in [{MIN_SIZE}, 60000] bytes, got {}", o.size),
         );
     }
 }
@@ -288,6 +292,7 @@ impl Module for Relay {
 
     fn new(c: RelayConfig, ctx: &mut Context<Self::Msg>) -> anyhow::Result<Self> {
         ctx.set_queue_capacity(c.queue_capacity);
+        let stack_id = ctx.stack_id();
         for (i, r) in c.routes.iter().enumerate() {
             ctx.subscribe_raw(&r.from, move |m| Some(Msg::Route(i, m.data.to_vec())))?;
         }
@@ -322,21 +327,19 @@ impl Module for Relay {
             }
         }
         for (ch, name) in channel_names.iter().enumerate() {
+            // The runtime's stack filter passes only messages of at least 24 bytes.
             ctx.subscribe_raw(name, move |m| {
-                Some(match m.data.get(..TAG) {
-                    Some(tag) => {
-                        let mut b = [0u8; TAG];
-                        b.copy_from_slice(tag);
-                        Msg::Tagged(ch, i64::from_be_bytes(b))
-                    }
-                    None => Msg::Short(ch),
-                })
+                let tag = m.data.get(..TAG)?.try_into().ok()?;
+                Some(Msg::Tagged(ch, i64::from_be_bytes(tag)))
             })?;
         }
         let groups = c
             .groups
             .iter()
-            .map(|g| GroupState::new(g.inputs.len(), g.outputs.iter().map(Padded::new).collect()))
+            .map(|g| {
+                let outputs = g.outputs.iter().map(|o| Padded::new(o, stack_id)).collect();
+                GroupState::new(g.inputs.len(), outputs)
+            })
             .collect();
         let lockstep = ctx.mode() == RunMode::Lockstep;
         let source = c.source.as_ref().map(|s| {
@@ -346,7 +349,7 @@ impl Module for Relay {
                 Duration::from_secs_f64(1.0 / s.rate)
             };
             SourceState {
-                outputs: s.outputs.iter().map(Padded::new).collect(),
+                outputs: s.outputs.iter().map(|o| Padded::new(o, stack_id)).collect(),
                 answered: vec![false; s.inputs.len()],
                 seq: 0,
                 round_trips: RoundTrips::new(s.inputs.len()),
@@ -357,7 +360,6 @@ impl Module for Relay {
         Ok(Relay {
             routes: c.routes.into_iter().map(|r| (r.from, r.to)).collect(),
             fan_out,
-            channel_names,
             groups,
             source,
         })
@@ -375,13 +377,6 @@ impl Module for Relay {
             Msg::Route(route, data) => {
                 let to = &self.routes[route].1;
                 ctx.publish_raw(to, &data)?;
-                return Ok(());
-            }
-            Msg::Short(ch) => {
-                ctx.bad_input(format_args!(
-                    "{}: shorter than its tag",
-                    self.channel_names[ch]
-                ));
                 return Ok(());
             }
             Msg::Tagged(ch, tag) => (ch, tag),

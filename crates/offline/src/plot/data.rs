@@ -55,6 +55,8 @@ pub struct RunData {
     pub arms: Vec<ArmData>,
     /// Messages on the stack's channels that did not decode.
     pub decode_errors: usize,
+    /// Messages of the previous message set (before stack ids), skipped.
+    pub older_format: usize,
 }
 
 impl RunData {
@@ -98,6 +100,7 @@ impl RunData {
             ee_command_host: BTreeMap::new(),
             arms: Vec::new(),
             decode_errors: 0,
+            older_format: 0,
         };
         let mut last_state_seq = i64::MIN;
         let mut seen_planner: BTreeMap<(i32, i64), ()> = BTreeMap::new();
@@ -112,6 +115,10 @@ impl RunData {
         let mut events = recorded::events(path)?;
         for ev in &mut events {
             let ch = ev.channel.as_str();
+            if lcmtypes::legacy::older_format(&ev.data).is_some() {
+                data.older_format += 1;
+                continue;
+            }
             match ch {
                 channels::EE_STATE => {
                     data.state_receipts.push(ev.timestamp);

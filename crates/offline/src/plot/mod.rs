@@ -27,6 +27,13 @@ pub fn default_out(log: &Path) -> PathBuf {
 /// Writes every figure of the run; returns the files written.
 pub fn plot(log: &Path, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
     let data = data::RunData::read(log)?;
+    if data.older_format > 0 {
+        eprintln!(
+            "plot: {} messages {} were skipped",
+            data.older_format,
+            lcmtypes::legacy::NOTE
+        );
+    }
     if data.decode_errors > 0 {
         eprintln!(
             "plot: {} messages on stack channels did not decode and were skipped",

@@ -157,6 +157,7 @@ pub fn ee_state(s: &Scenario, seq: i64, q: &[Vec<f64>]) -> EeState {
                 arm_name: arm.name().to_string(),
                 arm_seq: arm_seq(seq, i),
                 arm_utime: arm_utime(seq, i),
+                arm_instance: 0,
                 arm_flags: 0,
                 position: [p.x, p.y, p.z],
                 orientation: [r.w, r.i, r.j, r.k],
@@ -166,8 +167,11 @@ pub fn ee_state(s: &Scenario, seq: i64, q: &[Vec<f64>]) -> EeState {
             }
         })
         .collect();
+    // Stack id and instance unset: the harness publishes it as a member of the stack.
     EeState {
         utime: arms.iter().map(|a| a.arm_utime).max().unwrap_or(0),
+        stack_id: 0,
+        instance: 0,
         seq,
         host_utime: 0,
         num_arms: arms.len() as i32,
@@ -179,6 +183,8 @@ pub fn ee_state(s: &Scenario, seq: i64, q: &[Vec<f64>]) -> EeState {
 pub fn command(state: &EeState, velocity: &[[f64; 3]]) -> EeVelocityCommand {
     EeVelocityCommand {
         utime: state.utime,
+        stack_id: 0,
+        instance: 0,
         seq: state.seq,
         host_utime: 0,
         num_arms: velocity.len() as i32,
