@@ -88,6 +88,8 @@ impl Module for Echo {
         self.watchdog.feed(meta.received);
         let v: Vec<f64> = c.velocity[0].iter().map(|x| x * self.gain).collect();
         let out = ArmCommand {
+            stack_id: ctx.stack_id(),
+            instance: ctx.instance(),
             seq: c.seq,
             num_joints: 3,
             velocity: v,
@@ -308,4 +310,135 @@ impl EncodeForTest for ArmCommand {
     fn encode_for_test(&self) -> Vec<u8> {
         lcmtypes::Message::encode(self).unwrap()
     }
+}
+
+fn counter(s: &ModuleStatus, name: &str) -> Option<i64> {
+    let i = s.counter_name.iter().position(|n| n == name)?;
+    Some(s.counter_value[i])
+}
+
+#[test]
+fn another_stacks_messages_are_dropped_unread_and_counted() {
+    let (mut h, log) = harness();
+    let out = h.collect::<ArmCommand>("OUT");
+    let other = h.stack_id().wrapping_add(1);
+    h.publish_foreign("IN", &command(1, [1.0; 3]), other);
+    h.publish_foreign("IN", &command(2, [1.0; 3]), 0);
+    // Of another stack, and a flag that would fault the module had it been decoded.
+    let mut poison = command(3, [1.0; 3]);
+    poison.flags = 99;
+    h.publish_foreign("IN", &poison, other);
+    // The right type, cut before its stack id: a decode error.
+    let bytes = lcmtypes::Message::encode(&command(4, [1.0; 3])).unwrap();
+    h.publish_raw("IN", &bytes[..20]);
+    // Operator commands of another stack; hold and reset of "every stack" (id 0).
+    let foreign_control = |command, stack_id| StackControl {
+        stack_id,
+        command_id: 1000 + stack_id,
+        command,
+        ..Default::default()
+    };
+    h.publish_foreign(
+        "STACK_CONTROL",
+        &foreign_control(StackControl::COMMAND_STOP, other),
+        other,
+    );
+    h.publish_foreign(
+        "STACK_CONTROL",
+        &foreign_control(StackControl::COMMAND_HOLD, 0),
+        0,
+    );
+    h.publish_foreign(
+        "STACK_CONTROL",
+        &foreign_control(StackControl::COMMAND_RESET, 0),
+        0,
+    );
+    assert!(h.step().is_none(), "another stack's stop is not obeyed");
+    assert!(out.is_empty(), "nothing of another stack reaches the module");
+    assert!(!h.context().is_held());
+    assert_eq!(log.borrow().resets, 0);
+    // Its own stack's message goes through, with the module's identity on its answer.
+    h.publish("IN", &command(5, [1.0; 3]));
+    h.step();
+    let got = out.take();
+    assert_eq!(got.len(), 1);
+    assert_eq!((got[0].seq, got[0].stack_id), (5, h.stack_id()));
+    assert_eq!(got[0].instance, h.instance());
+    h.advance(Duration::from_millis(1001));
+    let s = last_status(&h);
+    assert_eq!(counter(&s, "foreign_stack"), Some(6), "{s:?}");
+    assert_eq!((s.messages_in, s.decode_errors), (1, 1));
+    assert_eq!((s.stack_id, s.instance), (h.stack_id(), h.instance()));
+    assert!(s.instance != 0 && s.stack_id != 0);
+    assert_eq!(s.host, module_kit::identity::host_name());
+    // A stop to every stack is obeyed.
+    h.publish_foreign(
+        "STACK_CONTROL",
+        &foreign_control(StackControl::COMMAND_STOP, 0),
+        0,
+    );
+    assert_eq!(h.step().map(|e| e.code), Some(0));
+}
+
+#[test]
+fn copies_of_one_operator_command_act_once() {
+    let (mut h, log) = harness();
+    h.control_copies(StackControl::COMMAND_RESET, "", "one reset", 4);
+    h.step();
+    assert_eq!(log.borrow().resets, 1, "four copies, one reset");
+    h.control_copies(StackControl::COMMAND_RESET, "", "another", 4);
+    h.step();
+    assert_eq!(log.borrow().resets, 2, "a new command id is a new command");
+    // Hold, resume, hold: each once, whatever the copies.
+    for command in [
+        StackControl::COMMAND_HOLD,
+        StackControl::COMMAND_RESUME,
+        StackControl::COMMAND_HOLD,
+    ] {
+        h.control_copies(command, "", "", 3);
+        h.step();
+    }
+    let l = log.borrow();
+    assert_eq!((l.holds, l.resumes), (2, 1));
+    drop(l);
+    // A sender that sets no command id: every copy acts.
+    let unnumbered = StackControl {
+        command: StackControl::COMMAND_RESET,
+        ..Default::default()
+    };
+    h.publish("STACK_CONTROL", &unnumbered);
+    h.publish("STACK_CONTROL", &unnumbered);
+    h.step();
+    assert_eq!(log.borrow().resets, 4);
+}
+
+#[test]
+fn the_live_instances_are_its_stacks_running_ones() {
+    let (mut h, _) = harness();
+    // It hears its own status.
+    h.advance(Duration::from_millis(1001));
+    assert!(h.context().is_live_instance(h.instance()));
+    let status = |instance, state| ModuleStatus {
+        name: "other".into(),
+        instance,
+        state,
+        ..Default::default()
+    };
+    h.publish("MODULE_STATUS", &status(55, ModuleStatus::STATE_RUNNING));
+    h.publish("MODULE_STATUS", &status(56, ModuleStatus::STATE_FAULTED));
+    h.publish_foreign(
+        "MODULE_STATUS",
+        &status(66, ModuleStatus::STATE_RUNNING),
+        h.stack_id().wrapping_add(1),
+    );
+    h.step();
+    assert!(h.context().is_live_instance(55) && h.context().is_live_instance(56));
+    assert!(!h.context().is_live_instance(66), "another stack's");
+    h.publish("MODULE_STATUS", &status(56, ModuleStatus::STATE_STOPPED));
+    h.step();
+    assert!(!h.context().is_live_instance(56), "it said Stopped");
+    // Silent for more than 3 s: no longer live (the module itself goes on publishing).
+    h.advance(Duration::from_millis(3100));
+    assert!(!h.context().is_live_instance(55));
+    assert_eq!(h.context().live_instances(), vec![h.instance()]);
 }

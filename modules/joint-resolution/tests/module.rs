@@ -825,7 +825,9 @@ fn module_status_shows_the_counters() {
             .position(|n| n == name)
             .map(|i| m.counter_value[i])
     };
-    assert_eq!(m.num_counters as usize, counters::ALL.len());
+    // Its own counters and the runtime's foreign_stack.
+    assert_eq!(m.num_counters as usize, counters::ALL.len() + 1);
+    assert_eq!(value(module_kit::identity::FOREIGN_STACK), Some(0));
     assert_eq!(value(counters::RESOLVED), Some(1));
     assert_eq!(value(counters::SCALED), Some(1));
     assert_eq!(value(counters::NO_STATE), Some(0));

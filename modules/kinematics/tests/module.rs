@@ -529,7 +529,12 @@ fn bad_inputs_are_counted_skipped_and_the_next_valid_set_is_served() {
     };
     rig.h
         .publish_raw(&left, &wrong_type.encode().expect("encodes"));
-    let mut truncated = rig.status(0, 0, 0, &q0).encode().expect("encodes");
+    // A status of the module's stack, cut short.
+    let status = ArmStatus {
+        stack_id: rig.h.stack_id(),
+        ..rig.status(0, 0, 0, &q0)
+    };
+    let mut truncated = status.encode().expect("encodes");
     truncated.truncate(truncated.len() / 2);
     rig.h.publish_raw(&left, &truncated);
     rig.h.step();

@@ -545,10 +545,11 @@ fn realtime_mode_answers_the_same_as_lockstep() {
         real.h.advance(Duration::from_millis(37));
         let (mut a, mut sa) = lock.send_at(k, T0_US + k * PERIOD_US, &p0);
         let (mut b, mut sb) = real.send_at(k, T0_US + k * PERIOD_US, &p0);
-        a.host_utime = 0;
-        b.host_utime = 0;
-        sa.host_utime = 0;
-        sb.host_utime = 0;
+        // Not the computation's: the wall clock, and each harness's stack and instance.
+        for (c, s) in [(&mut a, &mut sa), (&mut b, &mut sb)] {
+            (c.host_utime, c.stack_id, c.instance) = (0, 0, 0);
+            (s.host_utime, s.stack_id, s.instance) = (0, 0, 0);
+        }
         assert_eq!((a, sa), (b, sb));
     }
 }
@@ -762,4 +763,25 @@ fn huge_positions_publish_only_finite_values() {
             "{what}"
         );
     }
+}
+
+#[test]
+fn copies_of_one_reset_start_one_run() {
+    let mut r = Rig::new("thesis-sim");
+    let p0 = r.start();
+    r.send_at(1, T0_US, &p0);
+    // `dualarm reset` sends four copies of one command for delivery.
+    r.h.control_copies(StackControl::COMMAND_RESET, "", "operator", 4);
+    assert!(r.h.step().is_none());
+    let waiting = r.statuses.take();
+    assert_eq!(waiting.len(), 1, "one reset announced: {waiting:?}");
+    assert_eq!(waiting[0].run, 1);
+    let (_, s) = r.send_at(2, T0_US + PERIOD_US, &p0);
+    assert_eq!(s.run, 1, "run + 1, once");
+    assert_eq!(r.h.context().counter(counters::RUNS), 2);
+    // The next reset (its own command id) is the next run.
+    r.h.control_copies(StackControl::COMMAND_RESET, "", "operator", 4);
+    r.h.step();
+    let (_, s) = r.send_at(3, T0_US + 2 * PERIOD_US, &p0);
+    assert_eq!(s.run, 2);
 }

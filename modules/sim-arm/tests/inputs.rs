@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use common::*;
 use lcmtypes::Message;
-use lcmtypes::dualarm::{ArmStatus, StackControl};
+use lcmtypes::dualarm::{ArmCommand, ArmStatus, StackControl};
 use module_kit::State;
 
 const V: [f64; 7] = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7];
@@ -99,8 +99,13 @@ fn garbage_and_wrong_types_are_decode_errors() {
     // A valid message of another type (wrong fingerprint).
     let status = ArmStatus::default().encode().expect("encode");
     r.h.publish_raw(left, &status);
-    // A truncated command.
-    let good = command("left_arm", 0, &V).encode().expect("encode");
+    // A truncated command of the driver's stack.
+    let good = ArmCommand {
+        stack_id: r.h.stack_id(),
+        ..command("left_arm", 0, &V)
+    }
+    .encode()
+    .expect("encode");
     r.h.publish_raw(left, &good[..good.len() - 3]);
     assert!(r.h.step().is_none());
     assert_eq!(r.h.module().seq(), 0);

@@ -172,6 +172,28 @@ fn a_step_after_retries_hold_or_reset_integrates_from_where_the_arm_stood() {
 }
 
 #[test]
+fn copies_of_one_reset_start_one_run() {
+    let mut r = thesis();
+    r.answer(0, &VL, &VR);
+    r.answer(1, &VL, &VR);
+    r.h.control_copies(lcmtypes::dualarm::StackControl::COMMAND_RESET, "", "", 4);
+    r.h.step();
+    assert_eq!(r.counter(counters::RESETS), 1, "four copies, one reset");
+    // The new run's first step goes from the initial joints, once.
+    let k = r.h.module().seq();
+    r.answer(k, &VL, &VR);
+    let first: Vec<f64> = thesis_q0()[0]
+        .iter()
+        .zip(VL)
+        .map(|(q, v)| q + v * T)
+        .collect();
+    assert_close(&r.last(0).position, &first, 1e-15, "first step of the new run");
+    r.h.control_copies(lcmtypes::dualarm::StackControl::COMMAND_RESET, "", "", 4);
+    r.h.step();
+    assert_eq!(r.counter(counters::RESETS), 2);
+}
+
+#[test]
 fn a_dropped_command_is_recovered_by_the_retry_and_the_run_goes_on() {
     let mut c = Custom::new("thesis-sim");
     c.drop_seqs = vec![1];
