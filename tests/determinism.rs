@@ -70,8 +70,9 @@ fn record(launch: &Path, dir: &Path, name: &str) -> RunLog {
     RunLog::read(&log).unwrap()
 }
 
-/// Per channel, the first message of each seq with its wall-clock and retry bookkeeping
-/// cleared, encoded: what the control loop computed, seq by seq.
+/// Per channel, the first message of each seq with its wall-clock and retry bookkeeping and
+/// the run's identity (stack id, the publishers' instances: random per launch) cleared,
+/// encoded: what the control loop computed, seq by seq.
 fn content(run: &RunLog) -> BTreeMap<String, BTreeMap<i64, Vec<u8>>> {
     let mut out: BTreeMap<String, BTreeMap<i64, Vec<u8>>> = BTreeMap::new();
     let mut put = |ch: &str, seq: i64, bytes: Vec<u8>| {
@@ -84,6 +85,8 @@ fn content(run: &RunLog) -> BTreeMap<String, BTreeMap<i64, Vec<u8>>> {
         for s in list {
             let mut s = s.clone();
             s.host_utime = 0;
+            (s.stack_id, s.instance) = (0, 0);
+            (s.stack_id, s.instance) = (0, 0);
             s.command_age = 0.0;
             s.retries = 0;
             s.flags &= !lcmtypes::dualarm::ArmStatus::FLAG_RETRY;
@@ -94,30 +97,37 @@ fn content(run: &RunLog) -> BTreeMap<String, BTreeMap<i64, Vec<u8>>> {
         for c in list {
             let mut c = c.clone();
             c.host_utime = 0;
+            (c.stack_id, c.instance) = (0, 0);
+            (c.stack_id, c.instance) = (0, 0);
             put(&format!("{arm} command"), c.arm_seq, c.encode().unwrap());
         }
     }
     for s in &run.ee_state {
         let mut s = s.clone();
         s.host_utime = 0;
+        (s.stack_id, s.instance) = (0, 0);
         for a in &mut s.arms {
             a.arm_flags &= !lcmtypes::dualarm::ArmStatus::FLAG_RETRY;
+            a.arm_instance = 0;
         }
         put("EE_STATE", s.seq, s.encode().unwrap());
     }
     for c in &run.ee_command {
         let mut c = c.clone();
         c.host_utime = 0;
+        (c.stack_id, c.instance) = (0, 0);
         put("EE_VELOCITY_COMMAND", c.seq, c.encode().unwrap());
     }
     for p in &run.planner {
         let mut p = p.clone();
         p.host_utime = 0;
+        (p.stack_id, p.instance) = (0, 0);
         put("PLANNER_STATUS", p.seq, p.encode().unwrap());
     }
     for r in &run.resolution {
         let mut r = r.clone();
         r.host_utime = 0;
+        (r.stack_id, r.instance) = (0, 0);
         put("RESOLUTION_STATUS", r.seq, r.encode().unwrap());
     }
     out

@@ -219,8 +219,9 @@ struct ControlArgs {
     /// stop: how long to wait for the launcher to finish, in seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
     timeout: f64,
-    /// The stack commanded (`dualarm status` shows it); 0: every stack on the bus, which
-    /// modules obey for a stop only.
+    /// The stack commanded (`dualarm status` shows it). Without it (or 0) a stop goes to
+    /// every stack on the bus, and hold, resume and reset to the one stack heard on it
+    /// (none or several: exit 2, naming them).
     #[arg(
         long,
         value_name = "ID",

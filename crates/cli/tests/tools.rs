@@ -955,3 +955,142 @@ fn export_replay_and_plot_on_damaged_logs_exit_with_a_warning_or_an_error_never_
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// the README's bus replay
+
+/// The stack ids of the stack messages in a log (LAUNCH_STATUS and MODULE_STATUS of the run).
+fn module_stacks(path: &Path) -> Vec<i64> {
+    let mut ids: Vec<i64> = events(path)
+        .iter()
+        .filter(|e| e.channel == "MODULE_STATUS")
+        .filter_map(|e| ModuleStatus::decode(&e.data).ok())
+        .map(|s| s.stack_id)
+        .collect();
+    ids.sort_unstable();
+    ids.dedup();
+    ids
+}
+
+/// README "Debugging a run": a recorded thesis-sim run's EE_STATE played by the stock
+/// lcm-logplayer into `launch/replay.ron` launched with `--stack-id-from` the log. The replay
+/// stack takes the log's stack id, so its planner answers the played states (a stack of its
+/// own would drop every one as `foreign_stack`) and the run ends at the goal, as recorded.
+#[test]
+fn the_bus_replay_with_lcm_logplayer_adopts_the_logs_stack() {
+    ensure_modules();
+    let dir = tempfile::tempdir().unwrap();
+    let run_log = dir.path().join("run.lcmlog");
+    let (code, out, err) = run(
+        &[
+            "launch",
+            repo().join("launch/sim.ron").to_str().unwrap(),
+            "--record",
+            run_log.to_str().unwrap(),
+            "--lcm-url",
+            &unique_url(),
+            "--quiet",
+            "--log-dir",
+            dir.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(180),
+    );
+    assert_eq!(code, 0, "recording thesis-sim\n{out}\n{err}");
+    let recorded = module_stacks(&run_log);
+    assert_eq!(recorded.len(), 1, "one stack recorded: {recorded:?}");
+
+    let url = unique_url();
+    let bus = Lcm::new(Some(&url)).unwrap();
+    let running = std::rc::Rc::new(std::cell::RefCell::new(Vec::<ModuleStatus>::new()));
+    let r = running.clone();
+    let _sub = bus
+        .subscribe("MODULE_STATUS", move |_: &str, s: ModuleStatus| {
+            r.borrow_mut().push(s)
+        })
+        .unwrap();
+    let replayed = dir.path().join("replayed.lcmlog");
+    let (stdout, stderr) = (dir.path().join("stdout"), dir.path().join("stderr"));
+    let mut launcher = Guarded::spawn(
+        Command::new(dualarm())
+            .args(["launch", repo().join("launch/replay.ron").to_str().unwrap()])
+            .args([
+                "--lcm-url",
+                &url,
+                "--stack-id-from",
+                run_log.to_str().unwrap(),
+            ])
+            .args([
+                "--record",
+                replayed.to_str().unwrap(),
+                "--quiet",
+                "--log-dir",
+            ])
+            .arg(dir.path())
+            .current_dir(dir.path())
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(File::create(&stdout).unwrap())
+            .stderr(File::create(&stderr).unwrap()),
+    );
+    // "once it reports 2 of 2 processes Running".
+    let end = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < end {
+        bus.handle_timeout(Duration::from_millis(50)).unwrap();
+        let r = running.borrow();
+        let up = ["planner", "joint-resolution"].iter().all(|name| {
+            r.iter().any(|s| {
+                s.name == *name
+                    && s.state == ModuleStatus::STATE_RUNNING
+                    && s.stack_id == recorded[0]
+            })
+        });
+        if up {
+            break;
+        }
+    }
+    assert!(
+        Instant::now() < end,
+        "the replay stack's modules are not Running with the log's stack id {}: {:?}",
+        recorded[0],
+        running
+            .borrow()
+            .iter()
+            .map(|s| (&s.name, s.stack_id))
+            .collect::<Vec<_>>()
+    );
+    let mut player = Guarded::spawn(
+        Command::new("lcm-logplayer")
+            .args(["-e", "^EE_STATE$", "-l", &url])
+            .arg(&run_log)
+            .stdout(Stdio::null()),
+    );
+    assert_eq!(player.wait(Duration::from_secs(120), "lcm-logplayer"), 0);
+    let code = launcher.wait(Duration::from_secs(60), "the replay launch");
+    let said = || {
+        format!(
+            "{}\n{}",
+            std::fs::read_to_string(&stdout).unwrap_or_default(),
+            std::fs::read_to_string(&stderr).unwrap_or_default()
+        )
+    };
+    assert_eq!(code, 0, "the replay ends at GoalReached\n{}", said());
+    assert_eq!(
+        module_stacks(&replayed),
+        recorded,
+        "one stack, the recorded one"
+    );
+    let answers = events(&replayed)
+        .iter()
+        .filter(|e| e.channel == "EE_VELOCITY_COMMAND")
+        .count();
+    let states = events(&run_log)
+        .iter()
+        .filter(|e| e.channel == "EE_STATE")
+        .count();
+    // UDP on a loaded machine may drop a few played states; nearly all are answered.
+    assert!(
+        answers * 100 >= states * 99,
+        "{answers} answers to {states} played states\n{}",
+        said()
+    );
+}

@@ -12,7 +12,11 @@ use module_kit::channels;
 use module_kit::identity::random_id;
 use module_kit::wall_utime;
 
-use crate::status::{Heard, listen, module_state_name, process_state_name, pump};
+use lcmtypes::header::EVERY_STACK;
+
+use crate::status::{
+    Heard, listen_stack, listen_stacks, module_state_name, process_state_name, pump,
+};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Command {
@@ -66,20 +70,28 @@ const LAUNCHER_SILENT: Duration = Duration::from_secs(3);
 const ACK_WAIT: Duration = Duration::from_secs(3);
 const RESET_LISTEN: Duration = Duration::from_millis(1200);
 
+/// How long hold/resume/reset without `--stack-id` listen for the stacks on the bus: longer
+/// than the 1 Hz period of LAUNCH_STATUS and MODULE_STATUS.
+const STACK_LISTEN: Duration = Duration::from_millis(1500);
+
 /// Sends the command; returns the exit code (0 done, 1 not confirmed in time, 2 a command
-/// other than stop without a stack id).
+/// other than stop that finds no single stack to address).
 pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
-    // Modules obey only a stop from "every stack"; anything else needs its stack.
-    if opts.command != Command::Stop && opts.stack_id == lcmtypes::header::EVERY_STACK {
-        eprintln!(
-            "error: {} needs the stack's id: --stack-id ID (`dualarm status` shows it); only a \
-             stop goes to every stack",
-            opts.command.name()
-        );
-        return Ok(2);
-    }
     let lcm = Lcm::new(opts.lcm_url.as_deref()).context("creating the LCM instance")?;
-    let (heard, _subs) = listen(&lcm)?;
+    // Modules obey only a stop from "every stack"; anything else goes to one stack: the
+    // one given, else the only one on the bus.
+    let stack_id = if opts.command != Command::Stop && opts.stack_id == EVERY_STACK {
+        match the_one_stack(&lcm, opts.command)? {
+            Ok(id) => id,
+            Err(problem) => {
+                eprintln!("error: {problem}");
+                return Ok(2);
+            }
+        }
+    } else {
+        opts.stack_id
+    };
+    let (heard, _subs) = listen_stack(&lcm, (stack_id != EVERY_STACK).then_some(stack_id))?;
     // The launcher's status times, to tell "finished" from "gone quiet".
     let last_launch = std::rc::Rc::new(std::cell::Cell::new(None::<Instant>));
     let l = last_launch.clone();
@@ -90,7 +102,7 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
     let started = Instant::now();
     let msg = StackControl {
         utime: wall_utime(),
-        stack_id: opts.stack_id,
+        stack_id,
         // One id for every copy: each module acts on the command once.
         command_id: random_id(),
         command: opts.command.code(),
@@ -132,6 +144,52 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
             Ok(0)
         }
     }
+}
+
+/// The stack id of the one stack heard on the bus within [`STACK_LISTEN`], or what to tell
+/// the operator: no stack, or several (each named by its launch and host, or its modules).
+fn the_one_stack(lcm: &Lcm, command: Command) -> anyhow::Result<Result<i64, String>> {
+    let (stacks, _subs) = listen_stacks(lcm)?;
+    pump(lcm, Instant::now() + STACK_LISTEN)?;
+    let stacks = stacks.borrow();
+    let ids: Vec<i64> = stacks
+        .keys()
+        .copied()
+        .filter(|&id| id != EVERY_STACK)
+        .collect();
+    Ok(match ids.as_slice() {
+        [id] => Ok(*id),
+        [] => Err(format!(
+            "{}: no stack heard on the bus within {:.1} s (nothing to address; --stack-id ID \
+             names one)",
+            command.name(),
+            STACK_LISTEN.as_secs_f64()
+        )),
+        _ => {
+            let named: Vec<String> = ids
+                .iter()
+                .map(|id| {
+                    let h = &stacks[id];
+                    let what = match &h.launch {
+                        Some(l) => {
+                            format!("launch {} on {} (pid {})", l.launch_name, l.host, l.pid)
+                        }
+                        None => format!(
+                            "modules {}",
+                            h.modules.keys().cloned().collect::<Vec<_>>().join(", ")
+                        ),
+                    };
+                    format!("stack {id}: {what}")
+                })
+                .collect();
+            Err(format!(
+                "{}: {} stacks on the bus, choose one with --stack-id ID:\n  {}",
+                command.name(),
+                ids.len(),
+                named.join("\n  ")
+            ))
+        }
+    })
 }
 
 fn list_or_none(names: &[String]) -> String {

@@ -94,14 +94,30 @@ pub fn listen_stacks(lcm: &Lcm) -> anyhow::Result<(Rc<RefCell<Stacks>>, Vec<lcm:
 
 /// Subscribes to LAUNCH_STATUS and MODULE_STATUS; the returned subscriptions keep it alive.
 pub fn listen(lcm: &Lcm) -> anyhow::Result<(Rc<RefCell<Heard>>, Vec<lcm::Subscription>)> {
-    let heard = Rc::new(RefCell::new(Heard::default()));
+    listen_stack(lcm, None)
+}
+
+/// [`listen`] to one stack's statuses only (`None`: every stack's, mixed).
+pub fn listen_stack(
+    lcm: &Lcm,
+    stack: Option<i64>,
+) -> anyhow::Result<(Rc<RefCell<Heard>>, Vec<lcm::Subscription>)> {
+    let heard = Rc::new(RefCell::new(Heard {
+        stack_id: stack,
+        ..Default::default()
+    }));
+    let ours = move |id: i64| stack.is_none_or(|s| s == id);
     let h = heard.clone();
     let launch = lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, s: LaunchStatus| {
-        h.borrow_mut().launch = Some(s)
+        if ours(s.stack_id) {
+            h.borrow_mut().launch = Some(s)
+        }
     })?;
     let h = heard.clone();
     let modules = lcm.subscribe(channels::MODULE_STATUS, move |_: &str, s: ModuleStatus| {
-        h.borrow_mut().modules.insert(s.name.clone(), s);
+        if ours(s.stack_id) {
+            h.borrow_mut().modules.insert(s.name.clone(), s);
+        }
     })?;
     Ok((heard, vec![launch, modules]))
 }

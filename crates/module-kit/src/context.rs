@@ -210,8 +210,10 @@ impl<Msg: 'static> Context<Msg> {
     }
 
     /// Subscribes raw bytes; `map` may drop a message by returning `None`. The stack filter
-    /// comes first, as for every stack message: bytes 16..24 must be the own stack id (else
-    /// counted as `foreign_stack`, dropped); a message shorter than that is a decode error.
+    /// comes first for every message of a stack type (its fingerprint one of
+    /// [`header::STACK_TYPES`]): bytes 16..24 must be the own stack id (else counted as
+    /// `foreign_stack`, dropped), and such a message cut before them is a decode error. Bytes
+    /// of any other kind (no stack type: a relay's test payload) go to `map` as they are.
     pub fn subscribe_raw<F>(&mut self, channel: &str, map: F) -> Result<(), Error>
     where
         F: FnMut(&RawMessage<'_>) -> Option<Msg> + 'static,
@@ -224,7 +226,10 @@ impl<Msg: 'static> Context<Msg> {
             let foreign = self.foreign_stack.clone();
             let own = self.identity.stack_id;
             let sub = lcm.subscribe_raw_checked(channel, move |m| {
+                let stack_type =
+                    header::fingerprint(m.data).is_some_and(|f| header::STACK_TYPES.contains(&f));
                 match admit(m.data, own) {
+                    _ if !stack_type => {}
                     Admission::Own => {}
                     Admission::Foreign => {
                         foreign.set(foreign.get() + 1);

@@ -354,7 +354,10 @@ fn another_stacks_messages_are_dropped_unread_and_counted() {
         0,
     );
     assert!(h.step().is_none(), "another stack's stop is not obeyed");
-    assert!(out.is_empty(), "nothing of another stack reaches the module");
+    assert!(
+        out.is_empty(),
+        "nothing of another stack reaches the module"
+    );
     assert!(!h.context().is_held());
     assert_eq!(log.borrow().resets, 0);
     // Its own stack's message goes through, with the module's identity on its answer.

@@ -109,23 +109,28 @@ fn relay_process_runs_relays_and_stops_on_stack_control() {
         stack.0 != 0 && stack.1 != 0,
         "stack id and instance: {stack:?}"
     );
-    // A raw message of a stack: anything, with the stack id at bytes 16..24.
+    // A raw message of a stack type: its fingerprint, then anything, the stack id at bytes
+    // 16..24. A payload of no stack type is relayed as it is.
+    let fingerprint = lcmtypes::header::STACK_TYPES[0].to_be_bytes();
     let ping = |stack_id: i64| {
-        let mut b = b"hello from a test, padded".to_vec();
+        let mut b = b"fingerprhello from a test, padded".to_vec();
+        b[..8].copy_from_slice(&fingerprint);
         b[16..24].copy_from_slice(&stack_id.to_be_bytes());
         b
     };
     lcm.publish_raw("PING", &ping(stack.0.wrapping_add(1)))
         .unwrap();
-    lcm.publish_raw("PING", b"short").unwrap();
+    lcm.publish_raw("PING", &ping(stack.0)[..12]).unwrap();
     lcm.publish_raw("PING", &ping(stack.0)).unwrap();
-    assert!(wait_for(&lcm, Duration::from_secs(5), || !pongs
+    lcm.publish_raw("PING", b"not a stack type").unwrap();
+    assert!(wait_for(&lcm, Duration::from_secs(5), || pongs
         .borrow()
-        .is_empty()));
+        .len()
+        >= 2));
     assert_eq!(
-        pongs.borrow()[0],
-        ping(stack.0),
-        "only its own stack's is relayed"
+        *pongs.borrow(),
+        [ping(stack.0), b"not a stack type".to_vec()],
+        "its own stack's is relayed, and the payload of no stack type"
     );
     let counted = || {
         status.borrow().iter().any(|s| {
@@ -134,9 +139,9 @@ fn relay_process_runs_relays_and_stops_on_stack_control() {
     };
     assert!(
         wait_for(&lcm, Duration::from_secs(3), counted),
-        "the other stack's message counted as foreign_stack, the short one as a decode error"
+        "the other stack's message counted as foreign_stack, the cut one as a decode error"
     );
-    assert_eq!(pongs.borrow().len(), 1);
+    assert_eq!(pongs.borrow().len(), 2);
 
     let stop = StackControl {
         command: StackControl::COMMAND_STOP,

@@ -782,6 +782,11 @@ fn copies_of_one_reset_start_one_run() {
     // The next reset (its own command id) is the next run.
     r.h.control_copies(StackControl::COMMAND_RESET, "", "operator", 4);
     r.h.step();
+    assert_eq!(
+        r.statuses.take().len(),
+        1,
+        "the second reset announced once"
+    );
     let (_, s) = r.send_at(3, T0_US + 2 * PERIOD_US, &p0);
     assert_eq!(s.run, 2);
 }

@@ -187,7 +187,12 @@ fn copies_of_one_reset_start_one_run() {
         .zip(VL)
         .map(|(q, v)| q + v * T)
         .collect();
-    assert_close(&r.last(0).position, &first, 1e-15, "first step of the new run");
+    assert_close(
+        &r.last(0).position,
+        &first,
+        1e-15,
+        "first step of the new run",
+    );
     r.h.control_copies(lcmtypes::dualarm::StackControl::COMMAND_RESET, "", "", 4);
     r.h.step();
     assert_eq!(r.counter(counters::RESETS), 2);
