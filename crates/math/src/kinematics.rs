@@ -10,7 +10,8 @@
 //! (1..=[`MAX_JOINTS`]) for callers that learn N at run time (robot files);
 //! [`dispatch_chain!`](crate::dispatch_chain) hands the statically sized chain inside it to
 //! generic code. [`finite_difference_jacobian`] is the numerical reference the analytic
-//! Jacobian is tested against.
+//! Jacobian is tested against. [`DhChain::joint_frames`] gives every joint's [`Frame`] (what
+//! link geometry attached to the joints needs, `crate::distance`) in a pass of its own.
 //!
 //! Convention: each row is `T = Rx(α) · Tx(a) · Rz(θ) · Tz(d)`, rows are chained base rows,
 //! joints 1..N, tool. Everything is SI: radians and metres.
@@ -146,17 +147,57 @@ struct JointConst {
     offset: f64,
 }
 
+impl JointConst {
+    /// The frame after this joint's row, from the frame before it and sin, cos of θ.
+    #[inline(always)]
+    fn step(&self, f: &Frame, s: f64, c: f64) -> Frame {
+        let (y1, z1) = self.twist.apply(f.y, f.z);
+        // Tx(a) runs along x (kept by Rx), Tz(d) along the new z (kept by Rz): the joint
+        // axis is z1 through p + a·x, and the frame origin p + a·x + d·z1 lies on it.
+        Frame {
+            p: f.p + f.x * self.a + z1 * self.d,
+            x: f.x * c + y1 * s,
+            y: y1 * c - f.x * s,
+            z: z1,
+        }
+    }
+}
+
 /// A rigid transform kept as rotation columns and translation: the forward pass composes
-/// columns directly, which is cheaper than general 4 × 4 (or quaternion) products.
+/// columns directly, which is cheaper than general 4 × 4 (or quaternion) products. `x`, `y`, `z`
+/// are the frame's axes and `p` its origin, all in the world frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Frame {
-    x: Vector3<f64>,
-    y: Vector3<f64>,
-    z: Vector3<f64>,
-    p: Vector3<f64>,
+pub struct Frame {
+    pub x: Vector3<f64>,
+    pub y: Vector3<f64>,
+    pub z: Vector3<f64>,
+    pub p: Vector3<f64>,
+}
+
+impl Default for Frame {
+    /// The identity (the world frame itself).
+    fn default() -> Self {
+        Frame {
+            x: Vector3::x(),
+            y: Vector3::y(),
+            z: Vector3::z(),
+            p: Vector3::zeros(),
+        }
+    }
 }
 
 impl Frame {
+    /// World coordinates of the point with coordinates `v` in this frame.
+    #[inline(always)]
+    pub fn point(&self, v: &Vector3<f64>) -> Vector3<f64> {
+        self.p + self.x * v.x + self.y * v.y + self.z * v.z
+    }
+
+    /// The same transform as an isometry.
+    pub fn to_isometry(&self) -> Isometry3<f64> {
+        to_isometry(&Matrix3::from_columns(&[self.x, self.y, self.z]), self.p)
+    }
+
     fn from_isometry(t: &Isometry3<f64>) -> Self {
         let r = t.rotation.to_rotation_matrix().into_inner();
         Frame {
@@ -242,26 +283,47 @@ impl<const N: usize> DhChain<N> {
             *t = qi + j.offset;
         }
         let (sin, cos) = sin_cos_array(&theta);
-        let Frame {
-            mut x,
-            mut y,
-            mut z,
-            mut p,
-        } = self.base_frame;
+        let mut f = self.base_frame;
         for (i, j) in self.consts.iter().enumerate() {
-            let (s, c) = (sin[i], cos[i]);
-            let (y1, z1) = j.twist.apply(y, z);
-            // Tx(a) runs along x (kept by Rx), Tz(d) along the new z (kept by Rz): the joint
-            // axis is z1 through p + a·x, and the frame origin p + a·x + d·z1 lies on it.
-            p += x * j.a + z1 * j.d;
-            let x2 = x * c + y1 * s;
-            y = y1 * c - x * s;
-            x = x2;
-            z = z1;
-            axes[i] = z;
-            origins[i] = p;
+            f = j.step(&f, sin[i], cos[i]);
+            axes[i] = f.z;
+            origins[i] = f.p;
         }
-        Frame { x, y, z, p }
+        f
+    }
+
+    /// Every joint frame at `q`: `joints[i]` is the frame after joint i + 1's row (its z axis is
+    /// that joint's axis, its origin on it), in the world frame. The base frame is
+    /// [`DhChain::base_frame`], the tool frame [`DhChain::tool_frame`] of `joints[N - 1]`. A
+    /// separate pass from [`DhChain::fk_jacobian`] (which keeps only axes and origins), so that
+    /// path is not slowed by storing rotations it does not need.
+    pub fn joint_frames(&self, q: &SVector<f64, N>, joints: &mut [Frame; N]) {
+        let mut theta = [0.0; N];
+        for ((t, j), qi) in theta.iter_mut().zip(&self.consts).zip(q.iter()) {
+            *t = qi + j.offset;
+        }
+        let (sin, cos) = sin_cos_array(&theta);
+        let mut f = self.base_frame;
+        for (i, j) in self.consts.iter().enumerate() {
+            f = j.step(&f, sin[i], cos[i]);
+            joints[i] = f;
+        }
+    }
+
+    /// The constant frame before joint 1's row (world → base), in the world frame.
+    pub fn base_frame(&self) -> Frame {
+        self.base_frame
+    }
+
+    /// The tool frame, given the last joint's frame.
+    pub fn tool_frame(&self, last: &Frame) -> Frame {
+        let r = self.tool_rotation(last);
+        Frame {
+            x: r.column(0).into_owned(),
+            y: r.column(1).into_owned(),
+            z: r.column(2).into_owned(),
+            p: self.tool_position(last),
+        }
     }
 
     #[inline(always)]
@@ -729,6 +791,44 @@ mod tests {
         let (r, p, _) = chain.fk_jacobian_matrix(&q);
         assert!((r - expected.rotation.to_rotation_matrix().into_inner()).norm() < 1e-14);
         assert!((p - expected.translation.vector).norm() < 1e-15);
+    }
+
+    #[test]
+    fn joint_frames_are_the_partial_row_products() {
+        let base = [
+            DhRow::new(0.0, -0.274, -FRAC_PI_2, 0.0),
+            DhRow::new(FRAC_PI_2, 0.0, 0.0, 0.0),
+        ];
+        let joints = [
+            DhJoint::new(0.0, 0.1, 0.3, 0.2),
+            DhJoint::new(-FRAC_PI_2, 0.05, PI, -0.1),
+            DhJoint::new(0.4, 0.0, -0.2, 0.313),
+        ];
+        let tool = [DhRow::new(0.1, 0.02, 0.3, 0.42)];
+        let chain = DhChain::from_rows(&base, joints, &tool);
+        let q = SVector::<f64, 3>::new(0.5, -1.2, 2.0);
+        let mut frames = [Frame::default(); 3];
+        chain.joint_frames(&q, &mut frames);
+        let close = |f: &Frame, t: &Isometry3<f64>| {
+            (f.to_isometry().to_homogeneous() - t.to_homogeneous()).norm() < 1e-14
+        };
+        let mut t = rows_transform(&base);
+        assert!(close(&chain.base_frame(), &t));
+        for (i, (j, &qi)) in joints.iter().zip(q.iter()).enumerate() {
+            t *= dh_transform(&j.row(qi));
+            assert!(close(&frames[i], &t), "joint {i}");
+        }
+        let tool_pose = t * rows_transform(&tool);
+        assert!(close(&chain.tool_frame(&frames[2]), &tool_pose));
+        assert!((chain.fk(&q).to_homogeneous() - tool_pose.to_homogeneous()).norm() < 1e-14);
+        // The axes and origins of the Jacobian are those of the joint frames.
+        let (_, jac) = chain.fk_jacobian(&q);
+        for (i, f) in frames.iter().enumerate() {
+            assert_eq!(jac.fixed_view::<3, 1>(3, i).into_owned(), f.z);
+        }
+        let v = Vector3::new(0.3, -0.2, 0.1);
+        let expected = frames[1].to_isometry() * nalgebra::Point3::from(v);
+        assert!((frames[1].point(&v) - expected.coords).norm() < 1e-15);
     }
 
     #[test]
