@@ -9,9 +9,14 @@
 //!   task-space RK4 simulator.
 //! - [`resolution`]: joint velocities from end-effector velocities: damped least squares with
 //!   joint position and velocity limits, one common speed scale for all arms of a planner.
+//! - [`distance`]: the links as capsules on the joint frames, the smallest distance of every
+//!   configured link–link and link–obstacle pair, witness points and distance Jacobians.
+//! - [`qp`]: a small dense QP solver (dual active set), for constrained joint resolution.
 //! - [`finite`]: norms without overflow and saturation, for values that are published.
 
+pub mod distance;
 pub mod finite;
 pub mod kinematics;
 pub mod nfppc;
+pub mod qp;
 pub mod resolution;
