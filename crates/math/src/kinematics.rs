@@ -597,6 +597,12 @@ impl DynChain {
         dispatch_chain!(self, c => c.tool())
     }
 
+    /// The chain as a [`DhChain<N>`] when it has `N` joints (`None` otherwise).
+    pub fn to_fixed<const N: usize>(&self) -> Option<DhChain<N>> {
+        let joints: [DhJoint; N] = self.joints().try_into().ok()?;
+        Some(DhChain::new(*self.base(), joints, *self.tool()))
+    }
+
     fn check(&self, q: &[f64]) -> Result<(), Error> {
         let expected = self.joint_count();
         if q.len() == expected {
@@ -886,6 +892,8 @@ mod tests {
         let (pose_s, jac_s) = fixed.fk_jacobian(&SVector::from(q));
         assert_eq!(pose, pose_s);
         assert_eq!(jac.as_slice(), jac_s.as_slice());
+        assert_eq!(dynamic.to_fixed::<4>(), Some(fixed.clone()));
+        assert_eq!(dynamic.to_fixed::<3>(), None);
         let mut reused = DMatrix::zeros(1, 1);
         dynamic.fk_jacobian_into(&q, &mut reused).unwrap();
         assert_eq!(reused, jac);

@@ -11,7 +11,7 @@
 //!   joint position and velocity limits, one common speed scale for all arms of a planner.
 //! - [`distance`]: the links as capsules on the joint frames, the smallest distance of every
 //!   configured link–link and link–obstacle pair, witness points and distance Jacobians.
-//! - [`qp`]: a small dense QP solver (dual active set), for constrained joint resolution.
+//! - [`qp`]: the small dense QP solver (dual active set) the constrained resolution uses.
 //! - [`finite`]: norms without overflow and saturation, for values that are published.
 
 pub mod distance;
