@@ -11,9 +11,12 @@
 //!   joint position and velocity limits, one common speed scale for all arms of a planner.
 //! - [`distance`]: the links as capsules on the joint frames, the smallest distance of every
 //!   configured link–link and link–obstacle pair, witness points and distance Jacobians.
+//! - [`clearance`]: joint resolution kept clear: link-distance (and tool-box) velocity dampers as
+//!   inequalities on the joint velocities, solved with the task, the limits and the common scale.
 //! - [`qp`]: the small dense QP solver (dual active set) the constrained resolution uses.
 //! - [`finite`]: norms without overflow and saturation, for values that are published.
 
+pub mod clearance;
 pub mod distance;
 pub mod finite;
 pub mod kinematics;

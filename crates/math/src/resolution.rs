@@ -53,6 +53,17 @@ pub const FLAG_POSITION_LIMITED: u32 = 2;
 pub const FLAG_DAMPED: u32 = 4;
 /// A non-finite input or result: every arm of the group got zero joint velocity.
 pub const FLAG_NON_FINITE: u32 = 32;
+/// A clearance constraint (link distance or tool box) changed this arm's joint velocities
+/// ([`crate::clearance`]).
+pub const FLAG_CLEARANCE_ACTIVE: u32 = 128;
+/// The clearance constraints slowed the whole group by a common factor below 1: every arm's
+/// end-effector velocity is that factor times what it would have been
+/// ([`crate::clearance::ClearanceReport::constraint_scale`]).
+pub const FLAG_CLEARANCE_SCALED: u32 = 256;
+/// A clearance constraint could not be met as its damper asks (a pair inside the safety
+/// distance that cannot be separated at the damper's rate is only kept from closing), or the
+/// constrained solve failed and the group was stopped.
+pub const FLAG_CLEARANCE_VIOLATED: u32 = 512;
 
 /// Largest number of joints per arm (the joint bitmasks are `u32`).
 pub const MAX_JOINTS: usize = 32;
@@ -69,6 +80,16 @@ pub enum Error {
         arms: usize,
         inputs: usize,
         outputs: usize,
+    },
+    /// More constraints than the clearance solver was made for (every output zeroed).
+    #[error("{got} constraints for a clearance solver made for {capacity}")]
+    ConstraintCapacity { got: usize, capacity: usize },
+    /// A constraint names an arm the group does not have (every output zeroed).
+    #[error("constraint {constraint} names arm {arm} of a group of {arms}")]
+    ConstraintArm {
+        constraint: usize,
+        arm: usize,
+        arms: usize,
     },
 }
 
@@ -347,7 +368,7 @@ impl<const N: usize> ArmResolver<N> {
     }
 
     /// Velocity box `[lo, hi]` per joint from the position limits (both contain 0).
-    fn position_box(&self, q: &SVector<f64, N>) -> (SVector<f64, N>, SVector<f64, N>) {
+    pub(crate) fn position_box(&self, q: &SVector<f64, N>) -> (SVector<f64, N>, SVector<f64, N>) {
         let p = &self.params;
         let mut lo = SVector::zeros();
         let mut hi = SVector::zeros();
@@ -559,7 +580,7 @@ const fn all_joints<const N: usize>() -> u32 {
 }
 
 /// ‖J q̇ − u‖ over the task rows. Braked joints' q̇ is 0, so the full columns can be used.
-fn task_error<const N: usize>(
+pub(crate) fn task_error<const N: usize>(
     task: TaskRows,
     jacobian: &SMatrix<f64, 6, N>,
     qdot: &SVector<f64, N>,
@@ -693,7 +714,7 @@ pub fn resolve_group<const N: usize>(
 /// No NaN or infinity. Bitwise and branch-free so that it vectorises: the exponent field is all
 /// ones exactly for a non-finite value, and then adding one to it carries into the sign bit.
 #[inline(always)]
-fn all_finite(xs: &[f64]) -> bool {
+pub(crate) fn all_finite(xs: &[f64]) -> bool {
     const EXPONENT: u64 = 0x7ff0_0000_0000_0000;
     const EXPONENT_ONE: u64 = 0x0010_0000_0000_0000;
     let carry = xs.iter().fold(0u64, |acc, x| {

@@ -60,7 +60,7 @@ fn segment_distance_matches_brute_force() {
         let q1 = p1 + dir1 * len1;
         let (p2, q2) = match kind {
             0 => (random_point(&mut rng, 0.5), random_point(&mut rng, 0.5)),
-            1 | 2 | 3 => {
+            1..=3 => {
                 let dir = if kind == 1 {
                     // 1e-10 to 1e-2 rad off parallel.
                     let angle = 10f64.powf(rng.random_range(-10.0..-2.0));
@@ -107,12 +107,15 @@ fn segment_distance_matches_brute_force() {
     }
 }
 
+/// A capsule in the world: endpoints and radius.
+type WorldSegment = (Vector3<f64>, Vector3<f64>, f64);
+
 /// World endpoints and radius of every capsule of `geometry` at `q`, computed from the joint
 /// frames directly.
 fn world_capsules(
     geometry: &LinkGeometry<7>,
     q: &[SVector<f64, 7>],
-) -> Vec<Vec<(Vector3<f64>, Vector3<f64>, f64)>> {
+) -> Vec<Vec<WorldSegment>> {
     geometry
         .arms()
         .iter()

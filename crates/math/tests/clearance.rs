@@ -1,0 +1,424 @@
+//! Joint resolution kept clear (`dualarm_math::clearance`), over random joint states and
+//! requests of dumbo's two arms: bit-identical to `resolve_group` when no pair is within the
+//! influence distance; with constraints active, every pair's one-step-predicted distance stays at
+//! or above d_s while the speed limits, the position limits, the braked joints and the common
+//! scale across the arms still hold.
+
+mod links_common;
+
+use dualarm_math::clearance::{
+    ClearanceParams, ClearanceSolver, Constraint, ConstraintSource, pair_constraints,
+};
+use dualarm_math::distance::{Distances, LinkGeometry};
+use dualarm_math::resolution::*;
+use links_common::*;
+use nalgebra::{SMatrix, SVector, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+type V = SVector<f64, 7>;
+
+const DT: f64 = 0.01;
+const SAFETY: f64 = 0.02;
+const INFLUENCE: f64 = 0.1;
+const GAIN: f64 = 0.5;
+
+fn clearance() -> ClearanceParams {
+    ClearanceParams::new(SAFETY, INFLUENCE, GAIN, DT).expect("valid")
+}
+
+/// dumbo's limits (±120° for joints 2, 4, 6, ±180° for the others, 20°/s), `actuated` joints.
+fn params(task: TaskRows, actuated: u32) -> ArmParams<7> {
+    let deg = std::f64::consts::PI / 180.0;
+    let range = V::from([180.0, 120.0, 180.0, 120.0, 180.0, 120.0, 180.0]) * deg;
+    ArmParams {
+        task,
+        actuated,
+        q_min: -range,
+        q_max: range,
+        qd_max: V::repeat(20.0 * deg),
+        position_margin: 2.0 * deg,
+        dt: DT,
+        sigma_threshold: 0.02,
+        lambda_max: 0.02,
+        posture: None,
+    }
+}
+
+/// One random case: the arms' resolvers, inputs and the constraints of the pairs within d_i.
+struct Case {
+    arms: Vec<ArmResolver<7>>,
+    inputs: Vec<ArmInput<7>>,
+    distances: Distances<7>,
+    constraints: Vec<Constraint<7>>,
+}
+
+/// A joint state whose smallest distance lies between d_s and d_i: bisection on the segment
+/// from a state with every pair beyond d_i to one with a pair inside d_s, to `target`.
+fn near_state(
+    geometry: &LinkGeometry<7>,
+    target: f64,
+    state: &mut impl FnMut() -> Vec<V>,
+) -> Vec<V> {
+    let mut distances = Distances::new(geometry);
+    let mut closest = |q: &[V]| {
+        distances.update(geometry, q, 0.0).expect("finite");
+        distances.closest().expect("pairs").distance
+    };
+    let far = loop {
+        let q = state();
+        if closest(&q) >= INFLUENCE {
+            break q;
+        }
+    };
+    let close = loop {
+        let q = state();
+        if closest(&q) < SAFETY {
+            break q;
+        }
+    };
+    let at = |l: f64| -> Vec<V> {
+        far.iter()
+            .zip(&close)
+            .map(|(a, b)| a + (b - a) * l)
+            .collect()
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if closest(&at(mid)) >= target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    at(lo)
+}
+
+fn random_case(rng: &mut impl Rng, geometry: &LinkGeometry<7>, speed: f64, near: bool) -> Case {
+    let (task, actuated) = match rng.random_range(0..4) {
+        // As in the experiments: joints 2 and 4, planar.
+        0 => (TaskRows::PlanarXy, 0b000_1010),
+        1 => (TaskRows::PlanarXy, 0b111_1111),
+        2 => (TaskRows::Xyz, 0b111_1111),
+        _ => loop {
+            let mask = rng.random_range(1..128u32);
+            if mask.count_ones() >= 3 {
+                break (TaskRows::Xyz, mask);
+            }
+        },
+    };
+    let p = params(task, actuated);
+    // Mostly just beyond d_s, where the damper allows the least approach speed.
+    let target = SAFETY + (INFLUENCE - SAFETY) * rng.random_range(0.0f64..1.0).powi(3);
+    let mut state = || -> Vec<V> {
+        (0..geometry.arms().len())
+            .map(|_| V::from_fn(|j, _| rng.random_range(p.q_min[j]..p.q_max[j])))
+            .collect()
+    };
+    let q = if near {
+        near_state(geometry, target, &mut state)
+    } else {
+        state()
+    };
+    let mut arms = Vec::new();
+    let mut inputs = Vec::new();
+    for (arm, qa) in geometry.arms().iter().zip(&q) {
+        let qa = *qa;
+        let (_, jacobian) = arm.chain.fk_jacobian(&qa);
+        let v = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0)) * speed;
+        inputs.push(ArmInput::new(jacobian, qa, v));
+        arms.push(ArmResolver::new(p.clone()).expect("valid parameters"));
+    }
+    let mut distances = Distances::new(geometry);
+    distances.update(geometry, &q, INFLUENCE).expect("finite");
+    let mut constraints = Vec::new();
+    pair_constraints(&distances, &clearance(), &mut constraints);
+    Case {
+        arms,
+        inputs,
+        distances,
+        constraints,
+    }
+}
+
+fn rate(c: &Constraint<7>, out: &[ArmResult<7>]) -> f64 {
+    c.arms
+        .iter()
+        .zip(&c.rows)
+        .filter_map(|(arm, row)| arm.map(|a| row.dot(&out[a].qdot)))
+        .sum()
+}
+
+fn task_velocity(input: &ArmInput<7>, task: TaskRows, qdot: &V) -> SVector<f64, 6> {
+    let mut v = input.jacobian * qdot;
+    for r in task.count()..6 {
+        v[r] = 0.0;
+    }
+    v
+}
+
+#[test]
+fn without_a_pair_within_the_influence_distance_the_result_is_bit_identical() {
+    let mut rng = StdRng::seed_from_u64(11);
+    let geometry = dumbo_geometry(&[]);
+    let mut solver = ClearanceSolver::<7>::new(2, 64);
+    let (mut free, mut satisfied) = (0, 0);
+    for k in 0..20_000 {
+        let case = random_case(&mut rng, &geometry, 0.3, k % 2 == 0);
+        let mut want = vec![ArmResult::default(); 2];
+        let group = resolve_group(&case.arms, &case.inputs, &mut want).expect("sizes match");
+        let mut got = vec![ArmResult::default(); 2];
+        let constraints = if case.distances.within().is_empty() {
+            free += 1;
+            &case.constraints[..]
+        } else if case.constraints.iter().all(|c| rate(c, &want) >= c.bound) {
+            // Pairs within d_i that today's result already keeps: also unchanged.
+            satisfied += 1;
+            &case.constraints[..]
+        } else {
+            continue;
+        };
+        let report = solver
+            .resolve(&case.arms, &case.inputs, constraints, &mut got)
+            .expect("sizes match");
+        assert_eq!(got, want);
+        assert_eq!(report.group, group);
+        assert_eq!((report.constraint_scale, report.solved), (1.0, false));
+        assert!(solver.active_constraints().is_empty());
+    }
+    println!("{free} cases without a pair within d_i, {satisfied} with pairs already kept");
+    assert!(free > 1000 && satisfied > 100, "{free} {satisfied}");
+}
+
+#[test]
+fn active_constraints_keep_the_predicted_distance_and_every_limit() {
+    let mut rng = StdRng::seed_from_u64(12);
+    let geometry = dumbo_geometry(&[]);
+    let mut solver = ClearanceSolver::<7>::new(2, 64);
+    let (mut solved, mut slowed, mut redundant, mut violated) = (0, 0, 0, 0);
+    let mut worst_prediction = f64::INFINITY;
+    let mut worst_actual = f64::INFINITY;
+    let mut probe = Distances::new(&geometry);
+    let mut clean = 0;
+    for case_index in 0..20_000 {
+        let speed = rng.random_range(0.05..1.0);
+        let case = random_case(&mut rng, &geometry, speed, case_index % 4 != 0);
+        if case.constraints.is_empty() {
+            continue;
+        }
+        // Every pair at or beyond d_s: q̇ = 0 is feasible, so the damper must always be met.
+        let all_outside_safety = case.distances.pairs().iter().all(|p| p.distance >= SAFETY);
+        let mut unconstrained = vec![ArmResult::default(); 2];
+        resolve_group(&case.arms, &case.inputs, &mut unconstrained).expect("sizes match");
+        let mut out = vec![ArmResult::default(); 2];
+        let report = solver
+            .resolve(&case.arms, &case.inputs, &case.constraints, &mut out)
+            .expect("sizes match");
+        if !report.solved {
+            continue;
+        }
+        solved += 1;
+        let sigma = report.constraint_scale;
+        assert!((0.0..=1.0).contains(&sigma));
+        slowed += usize::from(sigma < 1.0);
+        let any_violated = out.iter().any(|o| o.flags & FLAG_CLEARANCE_VIOLATED != 0);
+        violated += usize::from(any_violated);
+        if all_outside_safety {
+            clean += 1;
+            assert!(
+                !any_violated,
+                "case {case_index}: flagged with every pair beyond d_s"
+            );
+        }
+        for (a, ((arm, input), o)) in case.arms.iter().zip(&case.inputs).zip(&out).enumerate() {
+            let p = arm.params();
+            for j in 0..7 {
+                let qd = o.qdot[j];
+                if p.actuated & (1 << j) == 0 {
+                    assert_eq!(qd, 0.0, "case {case_index}: braked joint {j} of arm {a}");
+                    continue;
+                }
+                assert!(
+                    qd.abs() <= p.qd_max[j] * (1.0 + 1e-12),
+                    "case {case_index}: arm {a} joint {j} at {qd} rad/s"
+                );
+                let next = input.q[j] + qd * DT;
+                assert!(
+                    next >= p.q_min[j] - 1e-12 && next <= p.q_max[j] + 1e-12,
+                    "case {case_index}: arm {a} joint {j} steps to {next}"
+                );
+            }
+            // One factor for every arm: each tool point keeps its direction and scales by σ.
+            let want = task_velocity(input, p.task, &unconstrained[a].qdot) * sigma;
+            let got = task_velocity(input, p.task, &o.qdot);
+            assert!(
+                (got - want).norm() <= 1e-9 * (1.0 + want.norm()),
+                "case {case_index}: arm {a} task velocity {got} vs σ·{want}"
+            );
+            let null_motion = o.qdot - unconstrained[a].qdot * sigma;
+            redundant += usize::from(null_motion.norm() > 1e-9);
+        }
+        for c in &case.constraints {
+            let ConstraintSource::Pair(i) = c.source else {
+                unreachable!("pair constraints only")
+            };
+            let d = case.distances.pairs()[i].distance;
+            let r = rate(c, &out);
+            if any_violated {
+                // A pair that could not be separated at the damper's rate is kept from closing.
+                assert!(
+                    r >= c.bound.min(0.0) - 1e-9,
+                    "case {case_index}: pair {i} closes at {r}"
+                );
+            } else {
+                assert!(
+                    r >= c.bound - 1e-9,
+                    "case {case_index}: pair {i}: {r} < {}",
+                    c.bound
+                );
+            }
+            if d >= SAFETY {
+                let predicted = d + r * DT;
+                worst_prediction = worst_prediction.min(predicted - SAFETY);
+                assert!(
+                    predicted >= SAFETY - 1e-9,
+                    "case {case_index}: pair {i} from {d} predicted at {predicted}"
+                );
+            }
+        }
+        // The distances after the step, for the record: the linear prediction's error is second
+        // order in the step.
+        let next: Vec<V> = case
+            .inputs
+            .iter()
+            .zip(&out)
+            .map(|(i, o)| i.q + o.qdot * DT)
+            .collect();
+        probe.update(&geometry, &next, INFLUENCE).expect("finite");
+        for c in &case.constraints {
+            let ConstraintSource::Pair(i) = c.source else {
+                unreachable!()
+            };
+            if case.distances.pairs()[i].distance >= SAFETY {
+                worst_actual = worst_actual.min(probe.pairs()[i].distance - SAFETY);
+            }
+        }
+    }
+    println!(
+        "{solved} constrained solves ({clean} with every pair beyond d_s, {slowed} slowed, \
+         {redundant} arm results using the null space, {violated} with a pair inside d_s that \
+         could not be separated); worst predicted \
+         distance - d_s = {worst_prediction:.2e} m, worst distance after the step - d_s = \
+         {worst_actual:.2e} m"
+    );
+    assert!(
+        solved > 2000 && clean > 1000 && slowed > 1000 && redundant > 1000,
+        "too few active cases"
+    );
+}
+
+#[test]
+fn a_pair_inside_the_safety_distance_is_kept_from_closing_and_flagged() {
+    // Two arms of one joint each in the plane, links facing along x, 1 cm apart (< d_s): the
+    // damper asks them to separate at 0.5 · (0.02 − 0.01)/0.08 m/s, but the task rows use up
+    // the only joint, so only slowing is possible: they stop, flagged.
+    let p = ArmParams {
+        task: TaskRows::PlanarXy,
+        actuated: 0b11,
+        q_min: SVector::<f64, 2>::repeat(-3.0),
+        q_max: SVector::<f64, 2>::repeat(3.0),
+        qd_max: SVector::<f64, 2>::repeat(1.0),
+        position_margin: 0.01,
+        dt: DT,
+        sigma_threshold: 0.02,
+        lambda_max: 0.02,
+        posture: None,
+    };
+    let arms = vec![
+        ArmResolver::new(p.clone()).unwrap(),
+        ArmResolver::new(p).unwrap(),
+    ];
+    let mut jacobian = SMatrix::<f64, 6, 2>::zeros();
+    jacobian[(0, 0)] = 0.5;
+    jacobian[(1, 1)] = 0.5;
+    let q = SVector::<f64, 2>::zeros();
+    // Arm 0 is asked towards +x, arm 1 towards −x: towards each other.
+    let inputs = vec![
+        ArmInput::new(jacobian, q, Vector3::new(0.05, 0.0, 0.0)),
+        ArmInput::new(jacobian, q, Vector3::new(-0.05, 0.0, 0.0)),
+    ];
+    let params = clearance();
+    let mut row = SVector::<f64, 2>::zeros();
+    row[0] = -0.5; // arm 0 moving +x closes the gap
+    let constraint = Constraint {
+        arms: [Some(0), Some(1)],
+        rows: [row, -row],
+        bound: params.damper(0.01),
+        source: ConstraintSource::Pair(0),
+    };
+    assert!(constraint.bound > 0.0);
+    let mut solver = ClearanceSolver::<2>::new(2, 4);
+    let mut out = vec![ArmResult::default(); 2];
+    let report = solver
+        .resolve(&arms, &inputs, &[constraint], &mut out)
+        .unwrap();
+    assert!(report.solved);
+    assert_eq!(report.constraint_scale, 0.0);
+    for o in &out {
+        assert!(o.qdot.norm() < 1e-12, "{}", o.qdot);
+        assert_ne!(o.flags & FLAG_CLEARANCE_VIOLATED, 0);
+        assert_ne!(o.flags & FLAG_CLEARANCE_SCALED, 0);
+    }
+    assert_eq!(solver.active_constraints(), &[0]);
+    // Asked apart instead, the same pair is left alone (its damper is already met).
+    let apart = vec![
+        ArmInput::new(jacobian, q, Vector3::new(-0.05, 0.0, 0.0)),
+        ArmInput::new(jacobian, q, Vector3::new(0.05, 0.0, 0.0)),
+    ];
+    let report = solver
+        .resolve(&arms, &apart, &[constraint], &mut out)
+        .unwrap();
+    assert!(!report.solved);
+    assert!(out.iter().all(|o| o.flags & FLAG_CLEARANCE_VIOLATED == 0));
+}
+
+#[test]
+fn bad_constraints_are_errors_or_stop_the_group() {
+    let mut rng = StdRng::seed_from_u64(13);
+    let geometry = dumbo_geometry(&[]);
+    let case = loop {
+        let case = random_case(&mut rng, &geometry, 0.3, true);
+        if !case.constraints.is_empty() {
+            break case;
+        }
+    };
+    let mut out = vec![ArmResult::default(); 2];
+    let mut small = ClearanceSolver::<7>::new(2, 0);
+    assert!(matches!(
+        small.resolve(&case.arms, &case.inputs, &case.constraints, &mut out),
+        Err(Error::ConstraintCapacity { capacity: 0, .. })
+    ));
+    assert!(out.iter().all(|o| o.qdot == V::zeros()));
+    let mut solver = ClearanceSolver::<7>::new(2, 64);
+    let mut foreign = case.constraints[0];
+    foreign.arms[0] = Some(2);
+    assert!(matches!(
+        solver.resolve(&case.arms, &case.inputs, &[foreign], &mut out),
+        Err(Error::ConstraintArm {
+            arm: 2,
+            arms: 2,
+            ..
+        })
+    ));
+    let mut nan = case.constraints[0];
+    nan.bound = f64::NAN;
+    let report = solver
+        .resolve(&case.arms, &case.inputs, &[nan], &mut out)
+        .expect("a non-finite constraint stops the group");
+    assert_eq!(report.group.flags, FLAG_NON_FINITE);
+    assert!(
+        out.iter()
+            .all(|o| o.qdot == V::zeros() && o.flags == FLAG_NON_FINITE)
+    );
+}
