@@ -16,6 +16,6 @@ pub mod units;
 pub use load::{
     ConfigError, FileSet, LoadedFile, Validator, load, load_str, normalize_path, resolve_path,
 };
-pub use robot::{Arm, JointLimits, Robot, RobotDescription, load_robot};
+pub use robot::{Arm, JointLimits, Link, Robot, RobotDescription, load_robot};
 pub use scenario::{Scenario, ScenarioFile, TaskAxes};
 pub use units::{Angle, Angles};

@@ -1,18 +1,25 @@
 //! Robot descriptions (`config/robots/*.ron`): each arm as a modified-DH chain with joint
-//! limits.
+//! limits, its links as capsules, and an optional tool box.
 //!
 //! Layout: [`RobotDescription`] (and [`ArmDescription`], [`FixedFrame`], [`ConstRow`],
-//! [`JointRow`], [`LimitsDescription`]) mirror the file as written, with explicit-unit angles;
-//! [`RobotDescription::check`] records semantic errors in a [`Validator`];
-//! [`Robot::from_description`] validates and converts to SI: a [`Robot`] of [`Arm`]s, each
-//! with a [`DynChain`] for kinematics and [`JointLimits`] in radians. [`load_robot`] does all
-//! of it for a path. The format is docs/formats.md#robot-description; the examples are
+//! [`JointRow`], [`LimitsDescription`], [`LinkDescription`], [`BoxDescription`]) mirror the file
+//! as written, with explicit-unit angles; [`RobotDescription::check`] records semantic errors in
+//! a [`Validator`]; [`Robot::from_description`] validates and converts to SI: a [`Robot`] of
+//! [`Arm`]s, each with a [`DynChain`] for kinematics, [`JointLimits`] in radians, its [`Link`]s
+//! and its [`ToolBox`], and the robot's link pairs (every pair of links, within an arm and
+//! across arms, except the file's `link_exclusions`). [`Robot::link_geometry`] adds obstacles
+//! and gives the `dualarm_math::distance::LinkGeometry` of one joint count. [`load_robot`] does
+//! all of it for a path. The format is docs/formats.md#robot-description; the examples are
 //! `config/robots/thesis-sim.ron` and `config/robots/dumbo.ron`.
 
 use std::path::Path;
 
+use dualarm_math::clearance::ToolBox;
+use dualarm_math::distance::{
+    self, ArmLinks, Body, Capsule, LinkFrame, LinkGeometry, LinkRef, Pair, WorldCapsule,
+};
 use dualarm_math::kinematics::{DhJoint, DhRow, DynChain, MAX_JOINTS, rows_transform};
-use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::load::{ConfigError, LoadedFile, Validator, load};
@@ -25,6 +32,11 @@ pub struct RobotDescription {
     pub name: String,
     /// In order: agent i of the planner is `arms[i]`.
     pub arms: Vec<ArmDescription>,
+    /// Link pairs whose distance is not checked, each as `("arm.link", "arm.link")`: adjacent
+    /// links that always touch at their joint, pairs that can never meet. Every other pair of
+    /// links (of one arm or of two) is checked.
+    #[serde(default)]
+    pub link_exclusions: Vec<(String, String)>,
 }
 
 /// One arm: base frame, joint rows, tool frame, limits.
@@ -40,6 +52,45 @@ pub struct ArmDescription {
     /// Last joint frame → tool point.
     pub tool: FixedFrame,
     pub limits: LimitsDescription,
+    /// The arm's links as capsules (optional: an arm without links has no distances).
+    #[serde(default)]
+    pub links: Vec<LinkDescription>,
+    /// A world-frame box the tool point is meant to stay in (optional).
+    #[serde(default)]
+    pub tool_box: Option<BoxDescription>,
+}
+
+/// One link part as written: the points within `radius` of the segment `from`–`to`, both given
+/// in `frame` (metres).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkDescription {
+    /// An identifier, unique within the arm; `arm.link` names it in `link_exclusions`.
+    pub name: String,
+    pub frame: FrameRef,
+    pub from: (f64, f64, f64),
+    pub to: (f64, f64, f64),
+    /// m, > 0.
+    pub radius: f64,
+}
+
+/// Which frame of its arm a link's points are in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum FrameRef {
+    /// Before joint 1's row (fixed to the robot).
+    Base,
+    /// After joint k's row (1-based): moves with joints 1..=k.
+    Joint(usize),
+    /// The tool frame.
+    Tool,
+}
+
+/// An axis-aligned world-frame box (metres), `min < max` on every axis.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoxDescription {
+    pub min: (f64, f64, f64),
+    pub max: (f64, f64, f64),
 }
 
 /// A constant transform: modified-DH rows chained in order, or a translation and
@@ -147,7 +198,7 @@ impl FixedFrame {
 }
 
 /// `[A-Za-z][A-Za-z0-9_]*`: usable in an LCM channel name and as a Rust/C identifier.
-fn is_identifier(name: &str) -> bool {
+pub(crate) fn is_identifier(name: &str) -> bool {
     let mut chars = name.chars();
     chars.next().is_some_and(|c| c.is_ascii_alphabetic())
         && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
@@ -190,6 +241,41 @@ impl RobotDescription {
             }
             arm.check(v, &key);
         }
+        let mut seen: Vec<(LinkRef, LinkRef)> = Vec::new();
+        for (k, (a, b)) in self.link_exclusions.iter().enumerate() {
+            let key = format!("link_exclusions[{k}]");
+            let (Some(ra), Some(rb)) = (self.find_link(a), self.find_link(b)) else {
+                let missing = if self.find_link(a).is_none() { a } else { b };
+                v.error(
+                    key,
+                    format!(
+                        "`{missing}` is not a link (write `arm.link` with an arm's name and \
+                         one of its links' names)"
+                    ),
+                );
+                continue;
+            };
+            if ra == rb {
+                v.error(key, format!("`{a}` excluded against itself"));
+                continue;
+            }
+            let pair = if ra < rb { (ra, rb) } else { (rb, ra) };
+            if let Some(j) = seen.iter().position(|p| *p == pair) {
+                v.error(key, format!("repeats link_exclusions[{j}]"));
+            }
+            seen.push(pair);
+        }
+    }
+
+    /// `arm.link` → its indices.
+    fn find_link(&self, name: &str) -> Option<LinkRef> {
+        let (arm_name, link_name) = name.split_once('.')?;
+        let arm = self.arms.iter().position(|a| a.name == arm_name)?;
+        let link = self.arms[arm]
+            .links
+            .iter()
+            .position(|l| l.name == link_name)?;
+        Some(LinkRef { arm, link })
     }
 }
 
@@ -233,6 +319,61 @@ impl ArmDescription {
         for (j, &speed) in limits.velocity_max.written().iter().enumerate() {
             if speed.is_finite() {
                 v.positive(&format!("{key}.limits.velocity_max[{j}]"), speed);
+            }
+        }
+        for (k, link) in self.links.iter().enumerate() {
+            let key = format!("{key}.links[{k}]");
+            if !is_identifier(&link.name) {
+                v.error(
+                    format!("{key}.name"),
+                    format!(
+                        "`{}` is not an identifier ([A-Za-z][A-Za-z0-9_]*)",
+                        link.name
+                    ),
+                );
+            }
+            if let Some(j) = self.links[..k].iter().position(|l| l.name == link.name) {
+                v.error(
+                    format!("{key}.name"),
+                    format!(
+                        "`{}` repeats links[{j}]; link names must be unique",
+                        link.name
+                    ),
+                );
+            }
+            if let FrameRef::Joint(j) = link.frame
+                && !(1..=n).contains(&j)
+            {
+                v.error(
+                    format!("{key}.frame"),
+                    format!("Joint({j}) does not exist: the arm has joints 1..={n}"),
+                );
+            }
+            for (field, p) in [("from", link.from), ("to", link.to)] {
+                if !(p.0.is_finite() && p.1.is_finite() && p.2.is_finite()) {
+                    v.error(
+                        format!("{key}.{field}"),
+                        format!("must be finite numbers, got ({}, {}, {})", p.0, p.1, p.2),
+                    );
+                }
+            }
+            v.positive(&format!("{key}.radius"), link.radius);
+        }
+        if let Some(b) = &self.tool_box {
+            let key = format!("{key}.tool_box");
+            let (lo, hi) = ([b.min.0, b.min.1, b.min.2], [b.max.0, b.max.1, b.max.2]);
+            if !lo.iter().chain(&hi).all(|x| x.is_finite()) {
+                v.error(&key, "min and max must be finite numbers".to_string());
+            } else if let Some(axis) = (0..3).find(|&i| lo[i] >= hi[i]) {
+                v.error(
+                    format!("{key}.min"),
+                    format!(
+                        "{} = {} must be below max's {}",
+                        ["x", "y", "z"][axis],
+                        lo[axis],
+                        hi[axis]
+                    ),
+                );
             }
         }
         if counts_ok {
@@ -280,12 +421,21 @@ impl JointLimits {
     }
 }
 
+/// One link of an arm in SI: its name and capsule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Link {
+    pub name: String,
+    pub capsule: Capsule,
+}
+
 /// One validated arm.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Arm {
     name: String,
     chain: DynChain,
     limits: JointLimits,
+    links: Vec<Link>,
+    tool_box: Option<ToolBox>,
 }
 
 impl Arm {
@@ -304,6 +454,16 @@ impl Arm {
 
     pub fn limits(&self) -> &JointLimits {
         &self.limits
+    }
+
+    /// The arm's links (capsules), in file order.
+    pub fn links(&self) -> &[Link] {
+        &self.links
+    }
+
+    /// The box the tool point is meant to stay in, if the file gives one.
+    pub fn tool_box(&self) -> Option<&ToolBox> {
+        self.tool_box.as_ref()
     }
 
     /// The upper-cased name that prefixes the arm's channels (`left_arm` → `LEFT_ARM`).
@@ -327,6 +487,11 @@ impl Arm {
 pub struct Robot {
     name: String,
     arms: Vec<Arm>,
+    link_pairs: Vec<(LinkRef, LinkRef)>,
+}
+
+fn vector(p: (f64, f64, f64)) -> Vector3<f64> {
+    Vector3::new(p.0, p.1, p.2)
 }
 
 impl Robot {
@@ -353,16 +518,123 @@ impl Robot {
                             position_max: arm.limits.position_max.radians(),
                             velocity_max: arm.limits.velocity_max.radians(),
                         },
+                        links: arm
+                            .links
+                            .iter()
+                            .map(|l| Link {
+                                name: l.name.clone(),
+                                capsule: Capsule {
+                                    frame: match l.frame {
+                                        FrameRef::Base => LinkFrame::Base,
+                                        FrameRef::Joint(k) => LinkFrame::Joint(k),
+                                        FrameRef::Tool => LinkFrame::Tool,
+                                    },
+                                    a: vector(l.from),
+                                    b: vector(l.to),
+                                    radius: l.radius,
+                                },
+                            })
+                            .collect(),
+                        tool_box: arm.tool_box.as_ref().map(|b| ToolBox {
+                            min: vector(b.min),
+                            max: vector(b.max),
+                        }),
                     }),
                     Err(e) => v.error(format!("arms[{i}].joints"), e.to_string()),
                 }
             }
         }
         v.finish()?;
+        // Every unordered pair of links, arm-major, minus the exclusions (validated above).
+        let excluded: Vec<(LinkRef, LinkRef)> = desc
+            .link_exclusions
+            .iter()
+            .filter_map(|(a, b)| {
+                let (a, b) = (desc.find_link(a)?, desc.find_link(b)?);
+                Some(if a < b { (a, b) } else { (b, a) })
+            })
+            .collect();
+        let all: Vec<LinkRef> = arms
+            .iter()
+            .enumerate()
+            .flat_map(|(arm, a)| (0..a.links.len()).map(move |link| LinkRef { arm, link }))
+            .collect();
+        let mut link_pairs = Vec::new();
+        for (i, &a) in all.iter().enumerate() {
+            for &b in &all[i + 1..] {
+                if !excluded.contains(&(a, b)) {
+                    link_pairs.push((a, b));
+                }
+            }
+        }
         Ok(Robot {
             name: desc.name.clone(),
             arms,
+            link_pairs,
         })
+    }
+
+    /// The link pairs whose distance is checked (every pair not excluded by the file), each
+    /// in ascending order.
+    pub fn link_pairs(&self) -> &[(LinkRef, LinkRef)] {
+        &self.link_pairs
+    }
+
+    /// `arm.link` of a link.
+    pub fn link_name(&self, link: LinkRef) -> String {
+        let arm = &self.arms[link.arm];
+        format!("{}.{}", arm.name, arm.links[link.link].name)
+    }
+
+    /// `arm.link–arm.link` or `arm.link–obstacle[i]` of a pair of [`Robot::link_geometry`].
+    pub fn pair_name(&self, pair: &Pair) -> String {
+        let b = match pair.b {
+            Body::Link(l) => self.link_name(l),
+            Body::Obstacle(o) => format!("obstacle[{o}]"),
+        };
+        format!("{}–{}", self.link_name(pair.a), b)
+    }
+
+    /// The link geometry for distances: every arm as a [`DhChain<N>`](dualarm_math::kinematics::DhChain)
+    /// (every arm must have `N` joints), the robot's link pairs, then every link against every
+    /// one of `obstacles` (link-major).
+    pub fn link_geometry<const N: usize>(
+        &self,
+        obstacles: &[WorldCapsule],
+    ) -> Result<LinkGeometry<N>, distance::Error> {
+        let mut arms = Vec::with_capacity(self.arms.len());
+        for (i, arm) in self.arms.iter().enumerate() {
+            let chain =
+                arm.chain
+                    .to_fixed::<N>()
+                    .ok_or_else(|| distance::Error::InvalidGeometry {
+                        item: format!("arms[{i}]"),
+                        reason: format!("{} joints, not {N}", arm.joint_count()),
+                    })?;
+            arms.push(ArmLinks {
+                chain,
+                links: arm.links.iter().map(|l| l.capsule).collect(),
+            });
+        }
+        let mut pairs: Vec<Pair> = self
+            .link_pairs
+            .iter()
+            .map(|&(a, b)| Pair {
+                a,
+                b: Body::Link(b),
+            })
+            .collect();
+        for (arm, a) in self.arms.iter().enumerate() {
+            for link in 0..a.links.len() {
+                for o in 0..obstacles.len() {
+                    pairs.push(Pair {
+                        a: LinkRef { arm, link },
+                        b: Body::Obstacle(o),
+                    });
+                }
+            }
+        }
+        LinkGeometry::new(arms, obstacles.to_vec(), pairs)
     }
 
     pub fn name(&self) -> &str {

@@ -181,3 +181,154 @@ fn transform_frames_match_the_rows_they_replace() {
     let (a, b) = (tool(&robot, "left_arm", q), tool(&rows, "left_arm", q));
     assert!((a - b).norm() < 1e-12, "{a} {b}");
 }
+
+/// Every capsule of `robot`'s arm `arm` at `q` in the world frame, by link name.
+fn world_capsules(
+    robot: &Robot,
+    arm: usize,
+    q: &[f64; 7],
+) -> Vec<(String, Vector3<f64>, Vector3<f64>, f64)> {
+    use dualarm_math::distance::LinkFrame;
+    use dualarm_math::kinematics::Frame;
+    let a = &robot.arms()[arm];
+    let chain: DhChain<7> = a.chain().to_fixed().expect("7 joints");
+    let mut frames = [Frame::default(); 7];
+    chain.joint_frames(&SVector::from(*q), &mut frames);
+    a.links()
+        .iter()
+        .map(|l| {
+            let f = match l.capsule.frame {
+                LinkFrame::Base => chain.base_frame(),
+                LinkFrame::Joint(k) => frames[k - 1],
+                LinkFrame::Tool => chain.tool_frame(&frames[6]),
+            };
+            (
+                l.name.clone(),
+                f.point(&l.capsule.a),
+                f.point(&l.capsule.b),
+                l.capsule.radius,
+            )
+        })
+        .collect()
+}
+
+/// The capsules run along the chain at every joint state: shoulder to elbow to wrist to tool
+/// point, dumbo's shoulder from the shoulder towards the torso along joint 1's axis.
+#[test]
+fn link_capsules_follow_the_chain() {
+    let mut rng = StdRng::seed_from_u64(19);
+    for name in ["dumbo", "thesis-sim"] {
+        let robot = load(name);
+        for arm in 0..2 {
+            let chain: DhChain<7> = robot.arms()[arm].chain().to_fixed().expect("7 joints");
+            for _ in 0..200 {
+                let q: [f64; 7] = std::array::from_fn(|_| rng.random_range(-PI..PI));
+                let mut frames = [dualarm_math::kinematics::Frame::default(); 7];
+                chain.joint_frames(&SVector::from(q), &mut frames);
+                let shoulder = frames[1].p;
+                let elbow = frames[3].p;
+                let wrist = frames[5].p;
+                let tool = chain.fk(&SVector::from(q)).translation.vector;
+                let close = |a: Vector3<f64>, b: Vector3<f64>| (a - b).norm() < 1e-12;
+                for (link, from, to, radius) in world_capsules(&robot, arm, &q) {
+                    let ok = match link.as_str() {
+                        "shoulder" => {
+                            let axis = frames[0].z;
+                            close(to, shoulder)
+                                && close(from, shoulder - axis * 0.16)
+                                // towards the torso: the robot's centre is further along.
+                                && (shoulder - axis * 0.274).norm() < 1e-12
+                                && radius == 0.051
+                        }
+                        "upper_arm" => close(from, shoulder) && close(to, elbow) && radius == 0.051,
+                        "forearm" => close(from, elbow) && close(to, wrist) && radius == 0.045,
+                        "hand" => close(from, wrist) && close(to, tool) && radius == 0.045,
+                        other => panic!("{name}: unexpected link {other}"),
+                    };
+                    assert!(ok, "{name} arm {arm} {link}: {from} {to} at {q:?}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn link_pairs_are_every_pair_but_the_exclusions() {
+    let dumbo = load("dumbo");
+    let names: Vec<String> = dumbo
+        .link_pairs()
+        .iter()
+        .map(|&(a, b)| format!("{} {}", dumbo.link_name(a), dumbo.link_name(b)))
+        .collect();
+    // 8 links: 28 pairs, less 3 joints per arm and the two fixed shoulders.
+    assert_eq!(names.len(), 21, "{names:?}");
+    for kept in [
+        "left_arm.shoulder left_arm.forearm",
+        "left_arm.upper_arm left_arm.hand",
+        "left_arm.hand right_arm.hand",
+        "left_arm.forearm right_arm.shoulder",
+    ] {
+        assert!(names.iter().any(|n| n == kept), "{kept} in {names:?}");
+    }
+    for excluded in [
+        "left_arm.shoulder right_arm.shoulder",
+        "left_arm.upper_arm left_arm.forearm",
+        "right_arm.forearm right_arm.hand",
+    ] {
+        assert!(
+            !names.iter().any(|n| n == excluded),
+            "{excluded} in {names:?}"
+        );
+    }
+    let sim = load("thesis-sim");
+    let names: Vec<String> = sim
+        .link_pairs()
+        .iter()
+        .map(|&(a, b)| format!("{} {}", sim.link_name(a), sim.link_name(b)))
+        .collect();
+    assert_eq!(
+        names,
+        [
+            "left_arm.upper_arm right_arm.forearm",
+            "left_arm.forearm right_arm.upper_arm",
+            "left_arm.forearm right_arm.forearm",
+        ]
+    );
+    // The geometry for distances: the pairs, then every link against every obstacle.
+    let obstacle = dualarm_math::distance::WorldCapsule {
+        a: Vector3::new(0.5, 0.65, 0.0),
+        b: Vector3::new(0.5, 0.65, 0.0),
+        radius: 0.05,
+    };
+    let geometry = dumbo
+        .link_geometry::<7>(&[obstacle])
+        .expect("dumbo has 7 joints");
+    assert_eq!(geometry.pairs().len(), 21 + 8);
+    assert_eq!(
+        dumbo.pair_name(&geometry.pairs()[21]),
+        "left_arm.shoulder–obstacle[0]"
+    );
+    assert!(dumbo.link_geometry::<6>(&[]).is_err());
+}
+
+#[path = "../../math/tests/links_common/mod.rs"]
+mod links_common;
+
+/// The math crate's tests and benchmark build dumbo's and thesis-sim's link geometry by hand:
+/// it must be what the files load to.
+#[test]
+fn the_math_crates_link_geometry_is_the_files() {
+    let obstacle = dualarm_math::distance::WorldCapsule {
+        a: Vector3::new(0.5, 0.65, 0.0),
+        b: Vector3::new(0.5, 0.65, 0.1),
+        radius: 0.05,
+    };
+    assert_eq!(
+        load("dumbo").link_geometry::<7>(&[obstacle]).unwrap(),
+        links_common::dumbo_geometry(&[obstacle])
+    );
+    assert_eq!(
+        load("thesis-sim").link_geometry::<7>(&[obstacle]).unwrap(),
+        links_common::thesis_sim_geometry(&[obstacle])
+    );
+}

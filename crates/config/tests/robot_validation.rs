@@ -82,8 +82,8 @@ fn min_not_below_max() {
     );
     // Equal is not below either.
     expect_error(
-        "position_min: Deg([-180, -120, -180, -120, -180, -180, -180])",
-        "position_min: Deg([-180, -120, -180, -120, -180, -180, 180])",
+        "position_min: Deg([-180, -120, -180, -120, -180, -120, -180])",
+        "position_min: Deg([-180, -120, -180, -120, -180, -120, 180])",
         "arms[0].limits.position_min[6]",
         "below its maximum",
     );
@@ -92,8 +92,8 @@ fn min_not_below_max() {
 #[test]
 fn wrong_joint_count() {
     expect_error(
-        "position_max: Deg([ 180,  120,  180,  120,  180,  180,  180])",
-        "position_max: Deg([ 180,  120,  180,  120,  180,  180])",
+        "position_max: Deg([ 180,  120,  180,  120,  180,  120,  180])",
+        "position_max: Deg([ 180,  120,  180,  120,  180,  120])",
         "arms[0].limits.position_max",
         "6 entries but the arm has 7 joints",
     );
@@ -165,5 +165,110 @@ fn bad_file() {
         (e.key.as_str(), e.line),
         ("arms[0].tool", Some(line)),
         "{e}"
+    );
+}
+
+#[test]
+fn link_values() {
+    expect_error(
+        "radius: 0.051)",
+        "radius: 0)",
+        "arms[0].links[0].radius",
+        "> 0",
+    );
+    expect_error(
+        "from: (0, 0, -0.16)",
+        "from: (0, 0, inf)",
+        "arms[0].links[0].from",
+        "finite",
+    );
+    expect_error(
+        "frame: Joint(3)",
+        "frame: Joint(8)",
+        "arms[0].links[1].frame",
+        "Joint(8) does not exist: the arm has joints 1..=7",
+    );
+    expect_error(
+        "frame: Joint(3)",
+        "frame: Joint(0)",
+        "arms[0].links[1].frame",
+        "does not exist",
+    );
+    expect_error(
+        "radius: 0.051)",
+        "radius: 0.051, colour: 1)",
+        "arms[0].links[0].colour",
+        "colour",
+    );
+}
+
+#[test]
+fn link_names() {
+    expect_error(
+        "name: \"upper_arm\"",
+        "name: \"shoulder\"",
+        "arms[0].links[1].name",
+        "repeats links[0]",
+    );
+    expect_error(
+        "name: \"shoulder\"",
+        "name: \"left shoulder\"",
+        "arms[0].links[0].name",
+        "not an identifier",
+    );
+}
+
+#[test]
+fn link_exclusions() {
+    expect_error(
+        "(\"left_arm.shoulder\", \"left_arm.upper_arm\")",
+        "(\"left_arm.shoulder\", \"left_arm.elbow\")",
+        "link_exclusions[0]",
+        "`left_arm.elbow` is not a link",
+    );
+    expect_error(
+        "(\"left_arm.shoulder\", \"left_arm.upper_arm\")",
+        "(\"left_arm\", \"left_arm.upper_arm\")",
+        "link_exclusions[0]",
+        "`left_arm` is not a link",
+    );
+    expect_error(
+        "(\"left_arm.shoulder\", \"left_arm.upper_arm\")",
+        "(\"left_arm.shoulder\", \"left_arm.shoulder\")",
+        "link_exclusions[0]",
+        "excluded against itself",
+    );
+    // The same pair in the other order.
+    expect_error(
+        "(\"left_arm.upper_arm\", \"left_arm.forearm\")",
+        "(\"left_arm.upper_arm\", \"left_arm.shoulder\")",
+        "link_exclusions[1]",
+        "repeats link_exclusions[0]",
+    );
+}
+
+#[test]
+fn tool_box() {
+    let good = "tool_box: (min: (-0.6, 0.4, -0.5), max: (0, 0.9995, 0.5)),\n            links: [";
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (text, _) = edit("links: [", good);
+    let path = dir.path().join("box.ron");
+    std::fs::write(&path, text).expect("temp file");
+    let (robot, _) = load_robot(&path).unwrap_or_else(|e| panic!("{e}"));
+    let b = robot.arms()[0].tool_box().expect("the box is kept");
+    assert_eq!((b.min.x, b.min.y, b.min.z), (-0.6, 0.4, -0.5));
+    assert_eq!((b.max.x, b.max.y, b.max.z), (0.0, 0.9995, 0.5));
+    assert!(robot.arms()[1].tool_box().is_none());
+    expect_error(
+        "links: [",
+        "tool_box: (min: (0, 0.4, -0.5), max: (-0.6, 0.9995, 0.5)),\n            links: [",
+        "arms[0].tool_box.min",
+        "x = 0 must be below max's -0.6",
+    );
+    expect_error(
+        "links: [",
+        "tool_box: (min: (-0.6, 0.4, -0.5), max: (0, NaN, 0.5)),\n            links: [",
+        "arms[0].tool_box",
+        "finite",
     );
 }

@@ -131,7 +131,7 @@ fn a_position_range_looser_than_the_robots_is_refused() {
     let p = write_config(
         &dir,
         &format!(
-            "{AGE}    limits: [(arm: \"left_arm\", position_min: Deg([-180, -121, -180, -120, -180, -180, -180]))],\n"
+            "{AGE}    limits: [(arm: \"left_arm\", position_min: Deg([-180, -121, -180, -120, -180, -120, -180]))],\n"
         ),
     );
     assert_refused(
@@ -145,7 +145,7 @@ fn a_position_range_looser_than_the_robots_is_refused() {
     let p = write_config(
         &dir,
         &format!(
-            "{AGE}    limits: [(arm: \"left_arm\", position_max: Rad([3.2, 2, 3, 2, 3, 3, 3]))],\n"
+            "{AGE}    limits: [(arm: \"left_arm\", position_max: Rad([3.2, 2, 3, 2, 3, 2, 3]))],\n"
         ),
     );
     assert_refused(
@@ -164,7 +164,7 @@ fn tightened_limits_must_stay_usable() {
     let p = write_config(
         &dir,
         &format!(
-            "{AGE}    limits: [(arm: \"left_arm\", position_min: Deg([-180, -120, -180, -20, -180, -180, -180]))],\n"
+            "{AGE}    limits: [(arm: \"left_arm\", position_min: Deg([-180, -120, -180, -20, -180, -120, -180]))],\n"
         ),
     );
     assert_refused(
@@ -226,7 +226,7 @@ fn a_range_narrower_than_twice_the_margin_is_located_here() {
         &dir,
         &scenario,
         &format!(
-            "{AGE}    limits: [(arm: \"left_arm\", position_min: Deg([-180, -120, -180, -11, -180, -180, -180]), position_max: Deg([180, 120, 180, -8, 180, 180, 180]))],\n"
+            "{AGE}    limits: [(arm: \"left_arm\", position_min: Deg([-180, -120, -180, -11, -180, -120, -180]), position_max: Deg([180, 120, 180, -8, 180, 120, 180]))],\n"
         ),
     );
     assert_refused(
