@@ -1,16 +1,26 @@
-//! Cost of one joint-resolution call (goal: ≤ 300 ns for one arm, 7 joints, 3 task rows).
+//! Cost of one joint-resolution call (goal: ≤ 300 ns for one arm, 7 joints, 3 task rows), and
+//! of keeping dumbo's links apart per tick (`links/…`, two 7-joint arms, 21 link pairs): the
+//! distances and their Jacobians (goal ≤ 5 µs) and the constrained solve with constraints active
+//! (goal ≤ 20 µs); with no pair within d_i the solve is `resolve_group` (nothing beyond the
+//! distances).
 //!
 //! Every case runs twice: `wall/…` is criterion's usual wall-clock time; `cpu/…` measures the
 //! thread's CPU time instead, which leaves out the time the thread was preempted, so that the
 //! numbers stay meaningful on a shared, busy machine.
 
+#[path = "../tests/links_common/mod.rs"]
+mod links_common;
 #[path = "../tests/resolution_common/mod.rs"]
 mod resolution_common;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
+use dualarm_math::clearance::{ClearanceParams, ClearanceSolver, Constraint, pair_constraints};
+use dualarm_math::distance::{Distances, LinkGeometry};
 use dualarm_math::resolution::*;
 use nalgebra::{Matrix3, SVector, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
 use resolution_common::*;
 use std::hint::black_box;
 
@@ -229,12 +239,154 @@ fn resolution<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
     });
 }
 
+/// A tick of dumbo's link clearance: the joint states, the arms' resolver inputs.
+struct LinkTick {
+    q: Vec<V>,
+    inputs: Vec<ArmInput<7>>,
+}
+
+/// d_s = 0.02 m, d_i = 0.1 m, ξ = 0.5 m/s at 100 Hz.
+fn link_clearance() -> ClearanceParams {
+    ClearanceParams::new(0.02, 0.1, 0.5, 0.01).expect("valid")
+}
+
+fn all_joint_params() -> ArmParams<7> {
+    ArmParams {
+        task: TaskRows::Xyz,
+        actuated: 0b111_1111,
+        ..dumbo_params()
+    }
+}
+
+/// A seeded state of dumbo with `want_within` pairs or more within d_i (0: none) whose request
+/// (0.3 m/s per tool point) the constraints change, for arms with every joint actuated.
+fn link_tick(geometry: &LinkGeometry<7>, want_within: usize) -> LinkTick {
+    let mut rng = StdRng::seed_from_u64(19);
+    let params = link_clearance();
+    let arms = [
+        ArmResolver::new(all_joint_params()).expect("valid"),
+        ArmResolver::new(all_joint_params()).expect("valid"),
+    ];
+    let mut distances = Distances::new(geometry);
+    let mut solver = ClearanceSolver::new(2, 64);
+    let mut constraints = Vec::new();
+    let mut out = [ArmResult::default(), ArmResult::default()];
+    loop {
+        let target = rng.random_range(0.02..0.04);
+        let mut state = || -> Vec<V> {
+            (0..2)
+                .map(|_| {
+                    V::from_fn(|j, _| {
+                        rng.random_range(-2.0..2.0) * if j % 2 == 1 { 1.0 } else { 1.5 }
+                    })
+                })
+                .collect()
+        };
+        let q = if want_within == 0 {
+            state()
+        } else {
+            links_common::near_state(
+                geometry,
+                params.safety,
+                params.influence,
+                target,
+                &mut state,
+            )
+        };
+        let inputs: Vec<ArmInput<7>> = geometry
+            .arms()
+            .iter()
+            .zip(&q)
+            .map(|(arm, qa)| {
+                let (_, jacobian) = arm.chain.fk_jacobian(qa);
+                let v = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0)).normalize() * 0.3;
+                ArmInput::new(jacobian, *qa, v)
+            })
+            .collect();
+        distances
+            .update(geometry, &q, params.influence)
+            .expect("finite");
+        constraints.clear();
+        pair_constraints(&distances, &params, &mut constraints);
+        let within = distances.within().len();
+        if want_within == 0 {
+            if within == 0 {
+                return LinkTick { q, inputs };
+            }
+            continue;
+        }
+        let report = solver
+            .resolve(&arms, &inputs, &constraints, &mut out)
+            .expect("sizes match");
+        if within >= want_within && report.solved {
+            eprintln!(
+                "links: {within} pairs within d_i, {} active at the solution, σ = {:.3}, {} QP \
+                 iterations",
+                solver.active_constraints().len(),
+                report.constraint_scale,
+                report.iterations
+            );
+            return LinkTick { q, inputs };
+        }
+    }
+}
+
+fn links<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
+    let geometry = links_common::dumbo_geometry(&[]);
+    let params = link_clearance();
+    let arms = [
+        ArmResolver::new(all_joint_params()).expect("valid"),
+        ArmResolver::new(all_joint_params()).expect("valid"),
+    ];
+    let mut distances = Distances::new(&geometry);
+    let mut solver = ClearanceSolver::new(2, 64);
+    let mut constraints: Vec<Constraint<7>> = Vec::with_capacity(64);
+    let mut out = [ArmResult::default(), ArmResult::default()];
+    for (name, want_within) in [("none_within", 0), ("active", 2)] {
+        let tick = link_tick(&geometry, want_within);
+        c.bench_function(
+            &format!("{prefix}/links/distances_jacobians/dumbo_21_pairs_{name}"),
+            |b| {
+                b.iter(|| {
+                    let r = distances.update(&geometry, black_box(&tick.q), params.influence);
+                    black_box((&r, distances.pairs()));
+                })
+            },
+        );
+        distances
+            .update(&geometry, &tick.q, params.influence)
+            .expect("finite");
+        constraints.clear();
+        pair_constraints(&distances, &params, &mut constraints);
+        c.bench_function(
+            &format!("{prefix}/links/constrained_solve/2arms_7j_3rows_{name}"),
+            |b| {
+                b.iter(|| {
+                    let r = solver.resolve(&arms, black_box(&tick.inputs), &constraints, &mut out);
+                    black_box((&r, &out));
+                })
+            },
+        );
+        c.bench_function(&format!("{prefix}/links/tick/2arms_7j_3rows_{name}"), |b| {
+            b.iter(|| {
+                let r = distances.update(&geometry, black_box(&tick.q), params.influence);
+                constraints.clear();
+                pair_constraints(&distances, &params, &mut constraints);
+                let s = solver.resolve(&arms, black_box(&tick.inputs), &constraints, &mut out);
+                black_box((&r, &s, &out));
+            })
+        });
+    }
+}
+
 fn wall(c: &mut Criterion) {
     resolution(c, "wall");
+    links(c, "wall");
 }
 
 fn cpu(c: &mut Criterion<ThreadCpuTime>) {
     resolution(c, "cpu");
+    links(c, "cpu");
 }
 
 criterion_group!(wall_time, wall);

@@ -53,48 +53,6 @@ struct Case {
     constraints: Vec<Constraint<7>>,
 }
 
-/// A joint state whose smallest distance lies between d_s and d_i: bisection on the segment
-/// from a state with every pair beyond d_i to one with a pair inside d_s, to `target`.
-fn near_state(
-    geometry: &LinkGeometry<7>,
-    target: f64,
-    state: &mut impl FnMut() -> Vec<V>,
-) -> Vec<V> {
-    let mut distances = Distances::new(geometry);
-    let mut closest = |q: &[V]| {
-        distances.update(geometry, q, 0.0).expect("finite");
-        distances.closest().expect("pairs").distance
-    };
-    let far = loop {
-        let q = state();
-        if closest(&q) >= INFLUENCE {
-            break q;
-        }
-    };
-    let close = loop {
-        let q = state();
-        if closest(&q) < SAFETY {
-            break q;
-        }
-    };
-    let at = |l: f64| -> Vec<V> {
-        far.iter()
-            .zip(&close)
-            .map(|(a, b)| a + (b - a) * l)
-            .collect()
-    };
-    let (mut lo, mut hi) = (0.0, 1.0);
-    for _ in 0..30 {
-        let mid = 0.5 * (lo + hi);
-        if closest(&at(mid)) >= target {
-            lo = mid;
-        } else {
-            hi = mid;
-        }
-    }
-    at(lo)
-}
-
 fn random_case(rng: &mut impl Rng, geometry: &LinkGeometry<7>, speed: f64, near: bool) -> Case {
     let (task, actuated) = match rng.random_range(0..4) {
         // As in the experiments: joints 2 and 4, planar.
@@ -117,7 +75,7 @@ fn random_case(rng: &mut impl Rng, geometry: &LinkGeometry<7>, speed: f64, near:
             .collect()
     };
     let q = if near {
-        near_state(geometry, target, &mut state)
+        near_state(geometry, SAFETY, INFLUENCE, target, &mut state)
     } else {
         state()
     };

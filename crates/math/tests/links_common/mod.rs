@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use dualarm_math::distance::{
-    ArmLinks, Body, Capsule, LinkFrame, LinkGeometry, LinkRef, Pair, WorldCapsule,
+    ArmLinks, Body, Capsule, Distances, LinkFrame, LinkGeometry, LinkRef, Pair, WorldCapsule,
 };
 use dualarm_math::kinematics::{DhChain, DhJoint, DhRow, rows_transform};
 use nalgebra::{SVector, Vector3};
@@ -186,4 +186,49 @@ pub fn brute_force_segment_distance(
         }
     }
     best.0.min(at(0.5 * (lo + hi)))
+}
+
+/// A joint state whose smallest distance is `target` (between `safety` and `influence`), up to
+/// bisection: on the segment from a state of `state()` with every pair beyond `influence` to one
+/// with a pair inside `safety`, the last point found with the smallest distance ≥ `target`.
+pub fn near_state(
+    geometry: &LinkGeometry<7>,
+    safety: f64,
+    influence: f64,
+    target: f64,
+    state: &mut impl FnMut() -> Vec<SVector<f64, 7>>,
+) -> Vec<SVector<f64, 7>> {
+    let mut distances = Distances::new(geometry);
+    let mut closest = |q: &[SVector<f64, 7>]| {
+        distances.update(geometry, q, 0.0).expect("finite");
+        distances.closest().expect("pairs").distance
+    };
+    let far = loop {
+        let q = state();
+        if closest(&q) >= influence {
+            break q;
+        }
+    };
+    let close = loop {
+        let q = state();
+        if closest(&q) < safety {
+            break q;
+        }
+    };
+    let at = |l: f64| -> Vec<SVector<f64, 7>> {
+        far.iter()
+            .zip(&close)
+            .map(|(a, b)| a + (b - a) * l)
+            .collect()
+    };
+    let (mut lo, mut hi) = (0.0, 1.0);
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if closest(&at(mid)) >= target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    at(lo)
 }
