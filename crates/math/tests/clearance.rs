@@ -380,3 +380,122 @@ fn bad_constraints_are_errors_or_stop_the_group() {
             .all(|o| o.qdot == V::zeros() && o.flags == FLAG_NON_FINITE)
     );
 }
+
+#[test]
+fn the_tool_point_slows_to_a_stop_at_a_box_face() {
+    use dualarm_math::clearance::{ToolBox, tool_box_constraints};
+    let mut rng = StdRng::seed_from_u64(14);
+    let geometry = dumbo_geometry(&[]);
+    let damper = clearance();
+    let mut solver = ClearanceSolver::<7>::new(2, 64);
+    let (mut solved, mut slowed) = (0, 0);
+    let mut worst = f64::INFINITY;
+    for case_index in 0..5000 {
+        let task = [TaskRows::PlanarXy, TaskRows::Xyz][case_index % 2];
+        let actuated = [0b000_1010, 0b111_1111][case_index % 2];
+        let p = params(task, actuated);
+        let arms = vec![
+            ArmResolver::new(p.clone()).unwrap(),
+            ArmResolver::new(p.clone()).unwrap(),
+        ];
+        let q: Vec<V> = (0..2)
+            .map(|_| V::from_fn(|j, _| rng.random_range(p.q_min[j]..p.q_max[j])))
+            .collect();
+        let mut inputs = Vec::new();
+        let mut tools = Vec::new();
+        for (arm, qa) in geometry.arms().iter().zip(&q) {
+            let (pose, jacobian) = arm.chain.fk_jacobian(qa);
+            tools.push(pose.translation.vector);
+            let v = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0)) * 0.3;
+            inputs.push(ArmInput::new(jacobian, *qa, v));
+        }
+        // Arm 0's box: one face (an axis the task moves) between d_s and d_i from the tool point
+        // and the request towards it; the others 1 m away.
+        let axis = rng.random_range(0..task.count());
+        let upper = rng.random_bool(0.5);
+        let gap = rng.random_range(SAFETY..INFLUENCE);
+        let tool = tools[0];
+        let mut tool_box = ToolBox {
+            min: tool - Vector3::repeat(1.0),
+            max: tool + Vector3::repeat(1.0),
+        };
+        let toward = if upper { 1.0 } else { -1.0 };
+        if upper {
+            tool_box.max[axis] = tool[axis] + gap;
+        } else {
+            tool_box.min[axis] = tool[axis] - gap;
+        }
+        inputs[0].velocity[axis] = toward * rng.random_range(0.05..0.3);
+        let mut constraints = Vec::new();
+        tool_box_constraints(
+            0,
+            &tool_box,
+            &tool,
+            &inputs[0].jacobian,
+            &damper,
+            &mut constraints,
+        );
+        assert_eq!(constraints.len(), 1, "only the near face");
+        assert_eq!(
+            constraints[0].source,
+            ConstraintSource::ToolBox {
+                arm: 0,
+                axis,
+                upper
+            }
+        );
+        let mut unconstrained = vec![ArmResult::default(); 2];
+        resolve_group(&arms, &inputs, &mut unconstrained).unwrap();
+        let mut out = vec![ArmResult::default(); 2];
+        let report = solver
+            .resolve(&arms, &inputs, &constraints, &mut out)
+            .unwrap();
+        if !report.solved {
+            continue;
+        }
+        solved += 1;
+        slowed += usize::from(report.constraint_scale < 1.0);
+        // The face distance's rate is the tool velocity along the axis, away from the face.
+        let tool_rate = (inputs[0].jacobian * out[0].qdot)[axis] * -toward;
+        let predicted = gap + tool_rate * DT;
+        worst = worst.min(predicted - SAFETY);
+        assert!(
+            predicted >= SAFETY - 1e-9,
+            "case {case_index}: face at {gap}, predicted {predicted}"
+        );
+        assert!(out.iter().all(|o| o.flags & FLAG_CLEARANCE_VIOLATED == 0));
+        for o in &out {
+            for j in 0..7 {
+                if actuated & (1 << j) == 0 {
+                    assert_eq!(o.qdot[j], 0.0);
+                }
+            }
+        }
+        // Arm 1 has no face near: it still moves as σ times its own result.
+        let want =
+            task_velocity(&inputs[1], task, &unconstrained[1].qdot) * report.constraint_scale;
+        let got = task_velocity(&inputs[1], task, &out[1].qdot);
+        assert!((got - want).norm() <= 1e-9 * (1.0 + want.norm()));
+    }
+    println!(
+        "{solved} tool-box solves ({slowed} slowed); worst predicted face distance - d_s = {worst:.2e} m"
+    );
+    assert!(solved > 500 && slowed > 100, "{solved} {slowed}");
+    // Outside the box the face asks to come back in (a positive bound).
+    let mut constraints = Vec::new();
+    let tool_box = ToolBox {
+        min: Vector3::new(0.4, -1.0, -1.0),
+        max: Vector3::new(1.0, 1.0, 1.0),
+    };
+    tool_box_constraints(
+        1,
+        &tool_box,
+        &Vector3::new(0.35, 0.0, 0.0),
+        &SMatrix::<f64, 6, 7>::zeros(),
+        &damper,
+        &mut constraints,
+    );
+    assert_eq!(constraints.len(), 1);
+    assert!(constraints[0].bound > 0.0);
+    assert_eq!(constraints[0].arms, [Some(1), None]);
+}
