@@ -112,10 +112,7 @@ type WorldSegment = (Vector3<f64>, Vector3<f64>, f64);
 
 /// World endpoints and radius of every capsule of `geometry` at `q`, computed from the joint
 /// frames directly.
-fn world_capsules(
-    geometry: &LinkGeometry<7>,
-    q: &[SVector<f64, 7>],
-) -> Vec<Vec<WorldSegment>> {
+fn world_capsules(geometry: &LinkGeometry<7>, q: &[SVector<f64, 7>]) -> Vec<Vec<WorldSegment>> {
     geometry
         .arms()
         .iter()
