@@ -259,8 +259,9 @@ fn all_joint_params() -> ArmParams<7> {
 }
 
 /// A seeded state of dumbo with `want_within` pairs or more within d_i (0: none) whose request
-/// (0.3 m/s per tool point) the constraints change, for arms with every joint actuated.
-fn link_tick(geometry: &LinkGeometry<7>, want_within: usize) -> LinkTick {
+/// (0.3 m/s per tool point) the constraints change (`slowed`: and slow down), for arms with
+/// every joint actuated.
+fn link_tick(geometry: &LinkGeometry<7>, want_within: usize, slowed: bool) -> LinkTick {
     let mut rng = StdRng::seed_from_u64(19);
     let params = link_clearance();
     let arms = [
@@ -318,7 +319,7 @@ fn link_tick(geometry: &LinkGeometry<7>, want_within: usize) -> LinkTick {
         let report = solver
             .resolve(&arms, &inputs, &constraints, &mut out)
             .expect("sizes match");
-        if within >= want_within && report.solved {
+        if within >= want_within && report.solved && (!slowed || report.constraint_scale < 1.0) {
             eprintln!(
                 "links: {within} pairs within d_i, {} active at the solution, σ = {:.3}, {} QP \
                  iterations",
@@ -342,8 +343,12 @@ fn links<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
     let mut solver = ClearanceSolver::new(2, 64);
     let mut constraints: Vec<Constraint<7>> = Vec::with_capacity(64);
     let mut out = [ArmResult::default(), ArmResult::default()];
-    for (name, want_within) in [("none_within", 0), ("active", 2)] {
-        let tick = link_tick(&geometry, want_within);
+    for (name, want_within, slowed) in [
+        ("none_within", 0, false),
+        ("active", 2, false),
+        ("active_slowed", 3, true),
+    ] {
+        let tick = link_tick(&geometry, want_within, slowed);
         c.bench_function(
             &format!("{prefix}/links/distances_jacobians/dumbo_21_pairs_{name}"),
             |b| {
