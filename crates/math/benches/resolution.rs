@@ -294,16 +294,9 @@ fn link_tick(geometry: &LinkGeometry<7>, want_within: usize, slowed: bool) -> Li
                 &mut state,
             )
         };
-        let inputs: Vec<ArmInput<7>> = geometry
-            .arms()
-            .iter()
-            .zip(&q)
-            .map(|(arm, qa)| {
-                let (_, jacobian) = arm.chain.fk_jacobian(qa);
-                let v = Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0)).normalize() * 0.3;
-                ArmInput::new(jacobian, *qa, v)
-            })
-            .collect();
+        let inputs = links_common::resolver_inputs(geometry, &q, || {
+            Vector3::from_fn(|_, _| rng.random_range(-1.0..1.0)).normalize() * 0.3
+        });
         distances
             .update(geometry, &q, params.influence)
             .expect("finite");

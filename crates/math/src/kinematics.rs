@@ -276,6 +276,16 @@ impl<const N: usize> DhChain<N> {
         axes: &mut [Vector3<f64>; N],
         origins: &mut [Vector3<f64>; N],
     ) -> Frame {
+        self.walk(q, |i, f| {
+            axes[i] = f.z;
+            origins[i] = f.p;
+        })
+    }
+
+    /// The frame chain at `q`: `visit(i, frame after joint i + 1's row)` for every joint, then
+    /// the last joint's frame.
+    #[inline(always)]
+    fn walk(&self, q: &SVector<f64, N>, mut visit: impl FnMut(usize, &Frame)) -> Frame {
         // All sines and cosines first: they do not depend on the frame chain, so they overlap
         // with it instead of sitting on its critical path.
         let mut theta = [0.0; N];
@@ -286,8 +296,7 @@ impl<const N: usize> DhChain<N> {
         let mut f = self.base_frame;
         for (i, j) in self.consts.iter().enumerate() {
             f = j.step(&f, sin[i], cos[i]);
-            axes[i] = f.z;
-            origins[i] = f.p;
+            visit(i, &f);
         }
         f
     }
@@ -298,16 +307,7 @@ impl<const N: usize> DhChain<N> {
     /// separate pass from [`DhChain::fk_jacobian`] (which keeps only axes and origins), so that
     /// path is not slowed by storing rotations it does not need.
     pub fn joint_frames(&self, q: &SVector<f64, N>, joints: &mut [Frame; N]) {
-        let mut theta = [0.0; N];
-        for ((t, j), qi) in theta.iter_mut().zip(&self.consts).zip(q.iter()) {
-            *t = qi + j.offset;
-        }
-        let (sin, cos) = sin_cos_array(&theta);
-        let mut f = self.base_frame;
-        for (i, j) in self.consts.iter().enumerate() {
-            f = j.step(&f, sin[i], cos[i]);
-            joints[i] = f;
-        }
+        self.walk(q, |i, f| joints[i] = *f);
     }
 
     /// The constant frame before joint 1's row (world → base), in the world frame.
@@ -770,10 +770,20 @@ mod tests {
         assert!((t - expected).norm() < 1e-14, "{t}\n{expected}");
     }
 
-    #[test]
-    fn chain_equals_product_of_row_transforms() {
+    /// Rows, chain and joint state of [`three_joint_chain`].
+    type ThreeJoints = (
+        [DhRow; 2],
+        [DhJoint; 3],
+        [DhRow; 1],
+        DhChain<3>,
+        SVector<f64, 3>,
+    );
+
+    /// A 3-joint chain with non-trivial rows everywhere, its base mirrored by `side` (±1), and
+    /// a joint state.
+    fn three_joint_chain(side: f64) -> ThreeJoints {
         let base = [
-            DhRow::new(0.0, 0.274, FRAC_PI_2, 0.0),
+            DhRow::new(0.0, side * 0.274, side * FRAC_PI_2, 0.0),
             DhRow::new(FRAC_PI_2, 0.0, 0.0, 0.0),
         ];
         let joints = [
@@ -783,7 +793,18 @@ mod tests {
         ];
         let tool = [DhRow::new(0.1, 0.02, 0.3, 0.42)];
         let chain = DhChain::from_rows(&base, joints, &tool);
-        let q = SVector::<f64, 3>::new(0.5, -1.2, 2.0);
+        (
+            base,
+            joints,
+            tool,
+            chain,
+            SVector::<f64, 3>::new(0.5, -1.2, 2.0),
+        )
+    }
+
+    #[test]
+    fn chain_equals_product_of_row_transforms() {
+        let (base, joints, tool, chain, q) = three_joint_chain(1.0);
         let expected = joints
             .iter()
             .zip(q.iter())
@@ -801,18 +822,7 @@ mod tests {
 
     #[test]
     fn joint_frames_are_the_partial_row_products() {
-        let base = [
-            DhRow::new(0.0, -0.274, -FRAC_PI_2, 0.0),
-            DhRow::new(FRAC_PI_2, 0.0, 0.0, 0.0),
-        ];
-        let joints = [
-            DhJoint::new(0.0, 0.1, 0.3, 0.2),
-            DhJoint::new(-FRAC_PI_2, 0.05, PI, -0.1),
-            DhJoint::new(0.4, 0.0, -0.2, 0.313),
-        ];
-        let tool = [DhRow::new(0.1, 0.02, 0.3, 0.42)];
-        let chain = DhChain::from_rows(&base, joints, &tool);
-        let q = SVector::<f64, 3>::new(0.5, -1.2, 2.0);
+        let (base, joints, tool, chain, q) = three_joint_chain(-1.0);
         let mut frames = [Frame::default(); 3];
         chain.joint_frames(&q, &mut frames);
         let close = |f: &Frame, t: &Isometry3<f64>| {

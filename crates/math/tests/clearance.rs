@@ -27,24 +27,6 @@ fn clearance() -> ClearanceParams {
     ClearanceParams::new(SAFETY, INFLUENCE, GAIN, DT).expect("valid")
 }
 
-/// dumbo's limits (±120° for joints 2, 4, 6, ±180° for the others, 20°/s), `actuated` joints.
-fn params(task: TaskRows, actuated: u32) -> ArmParams<7> {
-    let deg = std::f64::consts::PI / 180.0;
-    let range = V::from([180.0, 120.0, 180.0, 120.0, 180.0, 120.0, 180.0]) * deg;
-    ArmParams {
-        task,
-        actuated,
-        q_min: -range,
-        q_max: range,
-        qd_max: V::repeat(20.0 * deg),
-        position_margin: 2.0 * deg,
-        dt: DT,
-        sigma_threshold: 0.02,
-        lambda_max: 0.02,
-        posture: None,
-    }
-}
-
 /// One random case: the arms' resolvers, inputs and the constraints of the pairs within d_i.
 struct Case {
     arms: Vec<ArmResolver<7>>,
@@ -66,7 +48,7 @@ fn random_case(rng: &mut impl Rng, geometry: &LinkGeometry<7>, speed: f64, near:
             }
         },
     };
-    let p = params(task, actuated);
+    let p = dumbo_arm_params(task, actuated, DT);
     // Mostly just beyond d_s, where the damper allows the least approach speed.
     let target = SAFETY + (INFLUENCE - SAFETY) * rng.random_range(0.0f64..1.0).powi(3);
     let mut state = || -> Vec<V> {
@@ -393,7 +375,7 @@ fn the_tool_point_slows_to_a_stop_at_a_box_face() {
     for case_index in 0..5000 {
         let task = [TaskRows::PlanarXy, TaskRows::Xyz][case_index % 2];
         let actuated = [0b000_1010, 0b111_1111][case_index % 2];
-        let p = params(task, actuated);
+        let p = dumbo_arm_params(task, actuated, DT);
         let arms = vec![
             ArmResolver::new(p.clone()).unwrap(),
             ArmResolver::new(p.clone()).unwrap(),

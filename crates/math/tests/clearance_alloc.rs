@@ -23,21 +23,10 @@ fn a_clearance_tick_allocates_nothing() {
     let mut rng = StdRng::seed_from_u64(15);
     let geometry = dumbo_geometry(&[]);
     let params = ClearanceParams::new(0.02, 0.1, 0.5, 0.01).expect("valid");
-    let arm_params = ArmParams {
-        task: TaskRows::Xyz,
-        actuated: 0b111_1111,
-        q_min: V::repeat(-2.0),
-        q_max: V::repeat(2.0),
-        qd_max: V::repeat(0.35),
-        position_margin: 0.035,
-        dt: 0.01,
-        sigma_threshold: 0.02,
-        lambda_max: 0.02,
-        posture: None,
-    };
+    let arm_params = dumbo_arm_params(TaskRows::Xyz, 0b111_1111, 0.01);
     let arms = [
         ArmResolver::new(arm_params.clone()).expect("valid"),
-        ArmResolver::new(arm_params).expect("valid"),
+        ArmResolver::new(arm_params.clone()).expect("valid"),
     ];
     let mut distances = Distances::new(&geometry);
     let mut solver = ClearanceSolver::<7>::new(2, geometry.pairs().len());
@@ -49,7 +38,9 @@ fn a_clearance_tick_allocates_nothing() {
         let target = rng.random_range(0.0..0.1);
         let mut state = || -> Vec<V> {
             (0..2)
-                .map(|_| V::from_fn(|_, _| rng.random_range(-2.0..2.0)))
+                .map(|_| {
+                    V::from_fn(|j, _| rng.random_range(arm_params.q_min[j]..arm_params.q_max[j]))
+                })
                 .collect()
         };
         let q = if case % 4 == 0 {
@@ -57,16 +48,9 @@ fn a_clearance_tick_allocates_nothing() {
         } else {
             near_state(&geometry, 0.02, 0.1, target, &mut state)
         };
-        let inputs: Vec<ArmInput<7>> = geometry
-            .arms()
-            .iter()
-            .zip(&q)
-            .map(|(arm, qa)| {
-                let (_, jacobian) = arm.chain.fk_jacobian(qa);
-                let v = Vector3::from_fn(|_, _| rng.random_range(-0.3..0.3));
-                ArmInput::new(jacobian, *qa, v)
-            })
-            .collect();
+        let inputs = resolver_inputs(&geometry, &q, || {
+            Vector3::from_fn(|_, _| rng.random_range(-0.3..0.3))
+        });
         let (report, allocated) = measure(|| {
             distances
                 .update(&geometry, &q, params.influence)

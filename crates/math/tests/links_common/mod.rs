@@ -7,6 +7,7 @@ use dualarm_math::distance::{
     ArmLinks, Body, Capsule, Distances, LinkFrame, LinkGeometry, LinkRef, Pair, WorldCapsule,
 };
 use dualarm_math::kinematics::{DhChain, DhJoint, DhRow, rows_transform};
+use dualarm_math::resolution::{ArmInput, ArmParams, TaskRows};
 use nalgebra::{SVector, Vector3};
 use rand::Rng;
 
@@ -231,4 +232,40 @@ pub fn near_state(
         }
     }
     at(lo)
+}
+
+/// Each arm's resolver input at `q`: its Jacobian there and a linear request from `velocity`.
+pub fn resolver_inputs(
+    geometry: &LinkGeometry<7>,
+    q: &[SVector<f64, 7>],
+    mut velocity: impl FnMut() -> Vector3<f64>,
+) -> Vec<ArmInput<7>> {
+    geometry
+        .arms()
+        .iter()
+        .zip(q)
+        .map(|(arm, qa)| {
+            let (_, jacobian) = arm.chain.fk_jacobian(qa);
+            ArmInput::new(jacobian, *qa, velocity())
+        })
+        .collect()
+}
+
+/// dumbo's limits (±120° for joints 2, 4, 6, ±180° for the others, 20°/s) for the `actuated`
+/// joints, control period `dt`.
+pub fn dumbo_arm_params(task: TaskRows, actuated: u32, dt: f64) -> ArmParams<7> {
+    let range = SVector::<f64, 7>::from([180.0, 120.0, 180.0, 120.0, 180.0, 120.0, 180.0])
+        .map(f64::to_radians);
+    ArmParams {
+        task,
+        actuated,
+        q_min: -range,
+        q_max: range,
+        qd_max: SVector::repeat(20f64.to_radians()),
+        position_margin: 2f64.to_radians(),
+        dt,
+        sigma_threshold: 0.02,
+        lambda_max: 0.02,
+        posture: None,
+    }
 }
