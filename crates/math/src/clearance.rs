@@ -40,12 +40,16 @@
 //! then slower than commanded, and since the planner's performance bound ρ(t) shrinks with
 //! time, a caller that sees σ stay low must stop the run before the bound is left (the planner's
 //! PLANNER_STATUS margin says how much time is left); nothing here ever bends one arm's path to
-//! keep the speed. A pair already inside d_s asks to separate (bound > 0); if that is infeasible
-//! its bound is relaxed to 0 (no closer) and [`FLAG_CLEARANCE_VIOLATED`] is set; if the solve
-//! still fails, every arm gets zero velocity with that flag.
+//! keep the speed. A pair already inside d_s asks to separate (bound > 0); if the problem is
+//! then infeasible, every such bound is relaxed to 0 (no closer) and every arm gets
+//! [`FLAG_CLEARANCE_VIOLATED`]; if the solve still fails (only through rounding: zero is then
+//! feasible), every arm gets zero velocity with that flag.
 //!
 //! One-step guarantee: with ξ·dt ≤ d_i − d_s ([`ClearanceParams::new`] checks it), the linear
-//! prediction d + ḋ dt of each constrained pair stays ≥ d_s.
+//! prediction d + ḋ dt of each constrained pair at or beyond d_s stays ≥ d_s. The true distance
+//! after the step differs from the prediction by second-order terms (the tests saw 1.1e-5 m
+//! below d_s at ξ = 0.5 m/s, dt = 0.01 s, from random states with d just above d_s): d_s is the
+//! margin that absorbs them.
 
 use nalgebra::{SMatrix, SVector, Vector3};
 
