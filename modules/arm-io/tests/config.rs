@@ -38,7 +38,8 @@ fn the_real_config_wires_both_arms_with_the_robots_limits_and_the_scenarios_join
             assert_eq!(joint.module as usize, j + 1);
             assert_eq!(joint.sign, if j == 1 { 1.0 } else { -1.0 });
             assert_eq!(joint.actuated, j == 1 || j == 3, "joints 2 and 4 only");
-            let limit = if joint.actuated { 120.0 } else { 180.0 };
+            // config/robots/dumbo.ron: joints 2, 4 and 6 within ±120°, the others ±180°.
+            let limit = if j % 2 == 1 { 120.0 } else { 180.0 };
             assert!((joint.max_position - limit * DEG).abs() < 1e-12);
             assert!((joint.min_position + limit * DEG).abs() < 1e-12);
             assert!((joint.max_velocity - 20.0 * DEG).abs() < 1e-12);
