@@ -4,9 +4,13 @@
 //! [`CanFrame`]s. Identifiers: `0x0E0 + id` commands and SET, `0x0C0 + id` GET, `0x0A0 + id` every reply,
 //! `0x100` broadcast (no reply). Payload: `[command][parameter or mode][value…]`, little-endian.
 //!
-//! Acknowledges of reset/home/halt (`[cmd][0x64]`) and of SET (`[08][par][0x64]`) follow the Amtec
-//! protocol as peer drivers read it (they wait for one reply after each of those commands), with
-//! 0x64 the module's "done" byte (docs/arm-io-can.md#payload).
+//! Requests are encoded and decoded strictly (the simulated chain refuses anything else). Replies
+//! are decoded as tolerantly as the public drivers read them (docs/arm-io-can.md#replies): an
+//! acknowledge of reset/home/halt is `[cmd]` or `[cmd][0x64]` (any byte after the echoed command
+//! is kept, not judged), a SET acknowledge `[08][par]` with or without a status byte, a GET reply
+//! `[0A][par]` and at least the value's bytes, a motion reply all 8 bytes (position, short state,
+//! dio). [`Reply::decode`] also returns the [`ReplyForm`] it saw, so a driver can log each form once
+//! and a capture of the real modules settles which ones they send.
 
 use std::fmt;
 
@@ -41,8 +45,13 @@ pub enum CodecError {
     UnknownParameter { id: u16, param: u8 },
     #[error("frame {id:03X}: unknown motion mode {mode:#04X}")]
     UnknownMotionMode { id: u16, mode: u8 },
-    #[error("frame {id:03X}: acknowledge byte {byte:#04X}, expected 0x64")]
-    BadAck { id: u16, byte: u8 },
+    #[error("frame {id:03X}: command {command:#04X} has DLC {dlc}, needs at least {min}")]
+    TooShort {
+        id: u16,
+        command: u8,
+        dlc: u8,
+        min: u8,
+    },
     #[error("reply from module {got}, expected module {expected}")]
     UnexpectedModule { expected: u8, got: u8 },
     #[error("FSTEP_ACK to {position} rad in {duration} s: out of range (finite, 0 to 65.535 s)")]
@@ -57,7 +66,7 @@ pub const ID_GET: u16 = 0x0C0;
 pub const ID_REPLY: u16 = 0x0A0;
 /// Broadcast to every module on the bus; modules do not reply.
 pub const ID_BROADCAST: u16 = 0x100;
-/// The module's "done" byte in acknowledges.
+/// The module's "done" byte in acknowledges (when they carry one).
 pub const ACK_OK: u8 = 0x64;
 
 /// Command bytes (byte 0 of every payload).
@@ -136,10 +145,12 @@ impl IdRole {
 }
 
 /// The parameters the driver uses (byte 1 of SET/GET).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]
 pub enum ParamId {
     Serial = 0x1A,
+    /// The config word the module powers up with (read only; its linear bit is the module type).
+    DefaultConfig = 0x1B,
     Firmware = 0x1D,
     State = 0x27,
     Config = 0x39,
@@ -149,13 +160,18 @@ pub enum ParamId {
     MaxPosition = 0x46,
     MaxVelocity = 0x48,
     MaxAcceleration = 0x4A,
+    /// Target velocity of a ramp (FRAMP) motion; write-only in libm5api, read back when it answers.
+    RampVelocity = 0x4F,
+    /// Target acceleration of a ramp (FRAMP) motion; as [`ParamId::RampVelocity`].
+    RampAcceleration = 0x50,
     /// Position + short state + dio in one reply (newer firmware; the cheapest poll).
     PositionStateDio = 0x62,
 }
 
 impl ParamId {
-    pub const ALL: [ParamId; 11] = [
+    pub const ALL: [ParamId; 14] = [
         Self::Serial,
+        Self::DefaultConfig,
         Self::Firmware,
         Self::State,
         Self::Config,
@@ -165,6 +181,8 @@ impl ParamId {
         Self::MaxPosition,
         Self::MaxVelocity,
         Self::MaxAcceleration,
+        Self::RampVelocity,
+        Self::RampAcceleration,
         Self::PositionStateDio,
     ];
 
@@ -199,7 +217,7 @@ bitflags! {
 }
 
 bitflags! {
-    /// The module state word (parameter 0x27).
+    /// The module state word (parameter 0x27); bits without a name here are kept as they are.
     #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
     pub struct StateWord: u32 {
         const ERROR = 0x1;
@@ -208,27 +226,133 @@ bitflags! {
         const POWER_FAULT = 0x8;
         const FOLLOWING_ERROR = 0x10;
         const COMMUNICATION_ERROR = 0x20;
+        const REFERENCE_SWITCH = 0x40;
+        const LIMIT_SWITCH_1 = 0x80;
+        const LIMIT_SWITCH_2 = 0x100;
         const BRAKE_ACTIVE = 0x200;
+        const CURRENT_LIMIT = 0x400;
         const MOVING = 0x800;
+        const RAMP_ACCELERATING = 0x1000;
+        const RAMP_STEADY = 0x2000;
+        const RAMP_DECELERATING = 0x4000;
+        const RAMP_END = 0x8000;
+        /// A step (FSTEP) motion is being executed.
+        const STEP_IN_PROGRESS = 0x10000;
+        /// A step arrived while another was in progress and waits behind it.
+        const STEP_BUFFER_FULL = 0x20000;
         const VOLTAGE_ERROR = 0x40000;
         const FET_TEMPERATURE = 0x80000;
         const MOTOR_TEMPERATURE = 0x100000;
         const SHORT_CIRCUIT = 0x200000;
+        const HALL_SENSOR_ERROR = 0x400000;
         const I2T = 0x800000;
+        const CPU_OVERLOAD = 0x1000000;
         const BEYOND_HARD_LIMIT = 0x2000000;
         const BEYOND_SOFT_LIMIT = 0x4000000;
+        /// libm5api's LOGIC_VOLT (the thesis driver's header calls it a current set-up error).
+        const LOGIC_VOLTAGE = 0x8000000;
         const _ = !0;
     }
 }
 
 bitflags! {
-    /// The module config word (parameter 0x39); other bits are kept as they are.
+    /// The module config word (parameters 0x39 and, as powered up, 0x1B); bits without a name here
+    /// are kept as they are.
     #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
     pub struct ConfigWord: u32 {
+        const ENCODER_FEEDBACK = 0x1;
+        const RESOLVER_FEEDBACK = 0x2;
+        const ABSOLUTE_FEEDBACK = 0x4;
+        const BRAKE_PRESENT = 0x8;
+        const BRAKE_AT_POWER_ON = 0x10;
+        const SWR_WITH_ENCODER_ZERO = 0x20;
+        const SWR_AT_FALLING_EDGE = 0x40;
+        const CHANGE_SWR_TO_LIMIT = 0x80;
+        const SWR_ENABLED = 0x100;
+        const SWR_LOW_ACTIVE = 0x200;
+        const SWR_USE_EXTERNAL = 0x400;
+        const SW1_ENABLED = 0x800;
+        const SW1_LOW_ACTIVE = 0x1000;
+        const SW1_USE_EXTERNAL = 0x2000;
+        const SW2_ENABLED = 0x4000;
+        const SW2_LOW_ACTIVE = 0x8000;
+        const SW2_USE_EXTERNAL = 0x10000;
+        /// A linear module (the module type; unset: rotary).
+        const LINEAR = 0x20000;
+        const OPEN_BRAKE_ON_SW2 = 0x40000;
+        const ALLOW_FULL_CURRENT = 0x80000;
+        const M3_COMPATIBLE = 0x100000;
+        const LINEAR_SCREW = 0x200000;
+        const DISABLE_ON_HALT = 0x800000;
         /// Enables the module watchdog, which starts at the first `100#07`.
         const WATCHDOG_ENABLE = 0x0100_0000;
+        const ZERO_MOVE_AFTER_HOMING = 0x0200_0000;
+        /// Every acknowledge off except GET replies: arm-io's SETs would go unanswered.
+        const DISABLE_ACK = 0x0400_0000;
+        /// Motion commands wait for a start broadcast (`100#0F`) arm-io never sends.
+        const SYNC_MOTION = 0x0800_0000;
+        const SYNC_TRANSMIT = 0x1000_0000;
+        const CAN_RS232_COMM = 0x4000_0000;
+        const PROFI_RS485_COMM = 0x8000_0000;
         const _ = !0;
     }
+}
+
+impl ConfigWord {
+    /// The bits arm-io clears before it writes a config word back: with either set the arm would
+    /// not move (sync motion) or its acknowledges would not come (disable ack).
+    pub const CLEARED_BY_ARM_IO: ConfigWord =
+        ConfigWord::SYNC_MOTION.union(ConfigWord::DISABLE_ACK);
+
+    /// The word as arm-io writes it back: [`ConfigWord::CLEARED_BY_ARM_IO`] cleared, the rest kept.
+    pub fn masked(self) -> ConfigWord {
+        self.difference(Self::CLEARED_BY_ARM_IO)
+    }
+
+    /// Named bits joined by `|`, unnamed ones in hex (`BRAKE_PRESENT|0x40000000`), `-` for none.
+    pub fn describe(self) -> String {
+        describe_bits(self.iter_names().map(|(n, f)| (n, f.bits())), self.bits())
+    }
+}
+
+impl StateWord {
+    /// Named bits joined by `|`, unnamed ones in hex, `-` for none.
+    pub fn describe(self) -> String {
+        describe_bits(self.iter_names().map(|(n, f)| (n, f.bits())), self.bits())
+    }
+}
+
+impl ShortState {
+    /// Named bits joined by `|`, `-` for none.
+    pub fn describe(self) -> String {
+        describe_bits(
+            self.iter_names().map(|(n, f)| (n, u32::from(f.bits()))),
+            u32::from(self.bits()),
+        )
+    }
+}
+
+fn describe_bits<'a>(named: impl Iterator<Item = (&'a str, u32)>, bits: u32) -> String {
+    let mut rest = bits;
+    let mut parts: Vec<String> = Vec::new();
+    for (name, flag) in named {
+        rest &= !flag;
+        parts.push(name.to_string());
+    }
+    if rest != 0 {
+        parts.push(format!("{rest:#x}"));
+    }
+    if parts.is_empty() {
+        "-".to_string()
+    } else {
+        parts.join("|")
+    }
+}
+
+/// Whether a module's firmware answers parameter 0x62 (position + state + dio): libm5api refuses
+/// it below 0x2518 and from 0x3500 to 0x3517 (`CDevice::getStateDioPos`).
+pub fn firmware_has_position_state_dio(version: u16) -> bool {
+    !(version < 0x2518 || (0x3500..0x3518).contains(&version))
 }
 
 /// A typed parameter value (SET payload, GET reply). Positions in rad, velocities rad/s, acceleration
@@ -236,6 +360,7 @@ bitflags! {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ParamValue {
     Serial(u32),
+    DefaultConfig(ConfigWord),
     Firmware(u16),
     State(StateWord),
     Config(ConfigWord),
@@ -245,6 +370,8 @@ pub enum ParamValue {
     MaxPosition(f32),
     MaxVelocity(f32),
     MaxAcceleration(f32),
+    RampVelocity(f32),
+    RampAcceleration(f32),
     PositionStateDio {
         position: f32,
         state: ShortState,
@@ -256,6 +383,7 @@ impl ParamValue {
     pub fn id(&self) -> ParamId {
         match self {
             Self::Serial(_) => ParamId::Serial,
+            Self::DefaultConfig(_) => ParamId::DefaultConfig,
             Self::Firmware(_) => ParamId::Firmware,
             Self::State(_) => ParamId::State,
             Self::Config(_) => ParamId::Config,
@@ -265,6 +393,8 @@ impl ParamValue {
             Self::MaxPosition(_) => ParamId::MaxPosition,
             Self::MaxVelocity(_) => ParamId::MaxVelocity,
             Self::MaxAcceleration(_) => ParamId::MaxAcceleration,
+            Self::RampVelocity(_) => ParamId::RampVelocity,
+            Self::RampAcceleration(_) => ParamId::RampAcceleration,
             Self::PositionStateDio { .. } => ParamId::PositionStateDio,
         }
     }
@@ -275,13 +405,15 @@ impl ParamValue {
             Self::Serial(v) => out.extend(v.to_le_bytes()),
             Self::Firmware(v) => out.extend(v.to_le_bytes()),
             Self::State(v) => out.extend(v.bits().to_le_bytes()),
-            Self::Config(v) => out.extend(v.bits().to_le_bytes()),
+            Self::Config(v) | Self::DefaultConfig(v) => out.extend(v.bits().to_le_bytes()),
             Self::ActualPosition(v)
             | Self::ActualVelocity(v)
             | Self::MinPosition(v)
             | Self::MaxPosition(v)
             | Self::MaxVelocity(v)
-            | Self::MaxAcceleration(v) => out.extend(v.to_le_bytes()),
+            | Self::MaxAcceleration(v)
+            | Self::RampVelocity(v)
+            | Self::RampAcceleration(v) => out.extend(v.to_le_bytes()),
             Self::PositionStateDio {
                 position,
                 state,
@@ -294,13 +426,15 @@ impl ParamValue {
         }
     }
 
-    /// Reads a value of `id` from exactly `id.value_len()` bytes.
+    /// Reads a value of `id` from the first `id.value_len()` bytes of `b` (callers check there
+    /// are that many).
     fn take(id: ParamId, b: &[u8]) -> Self {
-        debug_assert_eq!(b.len(), id.value_len());
+        debug_assert!(b.len() >= id.value_len());
         let u32_at = |i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
         let f32_at = |i: usize| f32::from_bits(u32_at(i));
         match id {
             ParamId::Serial => Self::Serial(u32_at(0)),
+            ParamId::DefaultConfig => Self::DefaultConfig(ConfigWord::from_bits_retain(u32_at(0))),
             ParamId::Firmware => Self::Firmware(u16::from_le_bytes([b[0], b[1]])),
             ParamId::State => Self::State(StateWord::from_bits_retain(u32_at(0))),
             ParamId::Config => Self::Config(ConfigWord::from_bits_retain(u32_at(0))),
@@ -310,6 +444,8 @@ impl ParamValue {
             ParamId::MaxPosition => Self::MaxPosition(f32_at(0)),
             ParamId::MaxVelocity => Self::MaxVelocity(f32_at(0)),
             ParamId::MaxAcceleration => Self::MaxAcceleration(f32_at(0)),
+            ParamId::RampVelocity => Self::RampVelocity(f32_at(0)),
+            ParamId::RampAcceleration => Self::RampAcceleration(f32_at(0)),
             ParamId::PositionStateDio => Self::PositionStateDio {
                 position: f32_at(0),
                 state: ShortState::from_bits_retain(b[4]),
@@ -320,7 +456,7 @@ impl ParamValue {
 }
 
 /// Motion modes with the extended acknowledge (byte 1 of a motion command and of its reply).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[repr(u8)]
 pub enum MotionMode {
     /// FRAMP_ACK: ramp to a position with the module's max velocity and acceleration.
@@ -383,7 +519,7 @@ impl Motion {
 }
 
 /// Which simple command an acknowledge answers.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum AckedCommand {
     Reset,
     Home,
@@ -535,12 +671,12 @@ impl Request {
 /// A frame from a module to the master (id `0x0A0 + module`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Reply {
-    /// `[cmd][0x64]` after reset, home or halt.
+    /// `[cmd]` or `[cmd][0x64]` after reset, home or halt.
     Ack {
         module: ModuleId,
         command: AckedCommand,
     },
-    /// `[08][par][0x64]` after a SET.
+    /// `[08][par]`, usually with the status byte 0x64, after a SET.
     SetAck { module: ModuleId, param: ParamId },
     /// `[0A][par][value]` answering a GET.
     Param { module: ModuleId, value: ParamValue },
@@ -554,6 +690,71 @@ pub enum Reply {
     },
 }
 
+/// Which acknowledge a (simulated) module sends after reset, home and halt: `[cmd]` (`Short`, the
+/// only form Georgia Tech's pcio accepts) or `[cmd][0x64]` (`Long`). SET acknowledges are
+/// `[08][par][0x64]` in both (the thesis driver checks that byte).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum AckForm {
+    Short,
+    #[default]
+    Long,
+}
+
+/// What a reply answers, as far as its form is concerned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum ReplyKind {
+    Ack(AckedCommand),
+    SetAck(ParamId),
+    Param(ParamId),
+    Motion(MotionMode),
+}
+
+/// How a reply looked on the wire: what it answers, its DLC and, for acknowledges, the byte after
+/// the echo (`[cmd][status]`, `[08][par][status]`) when there is one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ReplyForm {
+    pub kind: ReplyKind,
+    pub dlc: u8,
+    pub status: Option<u8>,
+}
+
+impl fmt::Display for ReplyForm {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.kind {
+            ReplyKind::Ack(c) => write!(f, "{} acknowledge", c.name())?,
+            ReplyKind::SetAck(p) => write!(f, "SET {:#04X} acknowledge", p as u8)?,
+            ReplyKind::Param(p) => write!(f, "GET {:#04X} reply", p as u8)?,
+            ReplyKind::Motion(m) => write!(f, "{} reply", m.name())?,
+        }
+        let s = if self.dlc == 1 { "" } else { "s" };
+        write!(f, " of {} byte{s}", self.dlc)?;
+        if let Some(b) = self.status {
+            write!(f, ", status byte {b:#04X}")?;
+        }
+        Ok(())
+    }
+}
+
+impl AckedCommand {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Reset => "reset",
+            Self::Home => "home",
+            Self::Halt => "halt",
+        }
+    }
+}
+
+impl MotionMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ramp => "FRAMP_ACK",
+            Self::Step => "FSTEP_ACK",
+            Self::Velocity => "FVEL_ACK",
+        }
+    }
+}
+
 impl Reply {
     pub fn module(&self) -> ModuleId {
         match *self {
@@ -564,10 +765,21 @@ impl Reply {
         }
     }
 
+    /// The frame with the long acknowledge form (`[cmd][0x64]`).
     pub fn to_frame(&self) -> CanFrame {
+        self.to_frame_in(AckForm::Long)
+    }
+
+    /// The frame, reset/home/halt acknowledges in the given form.
+    pub fn to_frame_in(&self, form: AckForm) -> CanFrame {
         let mut d = Vec::with_capacity(8);
         match *self {
-            Self::Ack { command, .. } => d.extend([command.code(), ACK_OK]),
+            Self::Ack { command, .. } => {
+                d.push(command.code());
+                if form == AckForm::Long {
+                    d.push(ACK_OK);
+                }
+            }
             Self::SetAck { param, .. } => d.extend([cmd::SET_PARAM, param as u8, ACK_OK]),
             Self::Param { value, .. } => {
                 d.extend([cmd::GET_PARAM, value.id() as u8]);
@@ -589,53 +801,70 @@ impl Reply {
     }
 
     pub fn from_frame(frame: &CanFrame) -> Result<Self, CodecError> {
+        Self::decode(frame).map(|(reply, _)| reply)
+    }
+
+    /// The reply and the form it came in. At least the bytes that carry meaning must be there
+    /// (the echoed command, and parameter or mode; a GET reply's value; a motion reply's position,
+    /// short state and dio); more are accepted, and an acknowledge's status byte is reported in
+    /// the form, not judged (the start-up reads back what it wrote).
+    pub fn decode(frame: &CanFrame) -> Result<(Self, ReplyForm), CodecError> {
         let (id, d) = standard_data(frame)?;
         let module = match IdRole::of(id) {
             Some(IdRole::Reply(m)) => m,
             _ => return Err(CodecError::UnexpectedId { id: u32::from(id) }),
         };
         let command = d[0];
-        let ack_byte = |i: usize| -> Result<(), CodecError> {
-            if d[i] == ACK_OK {
-                Ok(())
-            } else {
-                Err(CodecError::BadAck { id, byte: d[i] })
-            }
+        let form = |kind: ReplyKind, status: Option<u8>| ReplyForm {
+            kind,
+            dlc: d.len() as u8,
+            status,
         };
         match command {
             cmd::RESET | cmd::HOME | cmd::HALT => {
-                check_dlc(id, command, d, 2)?;
-                ack_byte(1)?;
                 let command = match command {
                     cmd::RESET => AckedCommand::Reset,
                     cmd::HOME => AckedCommand::Home,
                     _ => AckedCommand::Halt,
                 };
-                Ok(Self::Ack { module, command })
+                Ok((
+                    Self::Ack { module, command },
+                    form(ReplyKind::Ack(command), d.get(1).copied()),
+                ))
             }
             cmd::SET_PARAM => {
-                check_dlc(id, command, d, 3)?;
+                at_least(id, command, d, 2)?;
                 let param = param_id(id, d[1])?;
-                ack_byte(2)?;
-                Ok(Self::SetAck { module, param })
+                Ok((
+                    Self::SetAck { module, param },
+                    form(ReplyKind::SetAck(param), d.get(2).copied()),
+                ))
             }
             cmd::GET_PARAM => {
-                let p = param_id(id, *d.get(1).ok_or_else(|| dlc_error(id, command, d, 2))?)?;
-                check_dlc(id, command, d, 2 + p.value_len())?;
-                Ok(Self::Param {
-                    module,
-                    value: ParamValue::take(p, &d[2..]),
-                })
+                at_least(id, command, d, 2)?;
+                let p = param_id(id, d[1])?;
+                at_least(id, command, d, 2 + p.value_len())?;
+                Ok((
+                    Self::Param {
+                        module,
+                        value: ParamValue::take(p, &d[2..]),
+                    },
+                    form(ReplyKind::Param(p), None),
+                ))
             }
             cmd::MOTION => {
-                check_dlc(id, command, d, 8)?;
-                Ok(Self::Motion {
-                    module,
-                    mode: motion_mode(id, d[1])?,
-                    position: f32::from_le_bytes([d[2], d[3], d[4], d[5]]),
-                    state: ShortState::from_bits_retain(d[6]),
-                    dio: d[7],
-                })
+                at_least(id, command, d, 8)?;
+                let mode = motion_mode(id, d[1])?;
+                Ok((
+                    Self::Motion {
+                        module,
+                        mode,
+                        position: f32::from_le_bytes([d[2], d[3], d[4], d[5]]),
+                        state: ShortState::from_bits_retain(d[6]),
+                        dio: d[7],
+                    },
+                    form(ReplyKind::Motion(mode), None),
+                ))
             }
             _ => Err(CodecError::UnknownCommand { id, command }),
         }
@@ -686,6 +915,19 @@ fn check_dlc(id: u16, command: u8, d: &[u8], expected: usize) -> Result<(), Code
         Ok(())
     } else {
         Err(dlc_error(id, command, d, expected))
+    }
+}
+
+fn at_least(id: u16, command: u8, d: &[u8], min: usize) -> Result<(), CodecError> {
+    if d.len() >= min {
+        Ok(())
+    } else {
+        Err(CodecError::TooShort {
+            id,
+            command,
+            dlc: d.len() as u8,
+            min: min as u8,
+        })
     }
 }
 
@@ -1085,29 +1327,27 @@ mod tests {
             })
         ));
 
+        // Shorter than the bytes that carry meaning.
         assert!(matches!(
             Reply::from_frame(&f("0A3#0B100000000010")),
-            Err(CodecError::WrongDlc { dlc: 7, .. })
+            Err(CodecError::TooShort { dlc: 7, min: 8, .. })
         ));
         assert!(matches!(
             Reply::from_frame(&f("0A3#0A3C21B0B2")),
-            Err(CodecError::WrongDlc { dlc: 5, .. })
+            Err(CodecError::TooShort { dlc: 5, min: 6, .. })
         ));
         assert!(matches!(
             Reply::from_frame(&f("0A3#0A")),
-            Err(CodecError::WrongDlc { dlc: 1, .. })
+            Err(CodecError::TooShort { dlc: 1, min: 2, .. })
         ));
         assert!(matches!(
-            Reply::from_frame(&f("0A3#0065")),
-            Err(CodecError::BadAck { byte: 0x65, .. })
+            Reply::from_frame(&f("0A3#08")),
+            Err(CodecError::TooShort { dlc: 1, min: 2, .. })
         ));
+        // An echoed parameter or mode arm-io does not know.
         assert!(matches!(
-            Reply::from_frame(&f("0A3#084565")),
-            Err(CodecError::BadAck { .. })
-        ));
-        assert!(matches!(
-            Reply::from_frame(&f("0A3#00")),
-            Err(CodecError::WrongDlc { .. })
+            Reply::from_frame(&f("0A3#0877")),
+            Err(CodecError::UnknownParameter { param: 0x77, .. })
         ));
         assert!(matches!(
             Reply::from_frame(&f("0A3#99")),
@@ -1125,6 +1365,129 @@ mod tests {
             })
         ));
         assert!(Reply::from_frame_of(&f("0A3#0064"), m(3)).is_ok());
+    }
+
+    /// The acknowledge and reply forms the four public drivers accept (docs/arm-io-can.md#replies):
+    ///
+    /// - golems/pcio-sns `pcio.c`, `pcio_group_msg_recv`: a reply matches when `msg.len >= 2`
+    ///   with command and parameter echoed, or when `1 == msg.len` with the command echoed for
+    ///   the "special no param id commands" (reset, home, halt: `pcio_group_reset`,
+    ///   `pcio_group_halt` pass parameter -1); a value needs `msg.len - 2 >= bits/8`; the short
+    ///   state is read `if msg.len >= 7`; a SET's status byte is read into `ret` and not checked
+    ///   (`pcio_group_setd`: "FIXME: should check status in ret").
+    /// - fevb/dumbo_hardware_interface `powercube_commands.c`, `pc_listen_for_response`: takes the
+    ///   next frame and returns the module id from the CAN id; no DLC or content check (reset,
+    ///   SET and home acknowledges are read with it and dropped, `pc_home_and_reset_modules`).
+    /// - ipa320/schunk_modular_robotics `schunk_libm5api/src/Device/ProtocolDevice.cpp`,
+    ///   `CProtocolDevice::readChar` … `readUnsignedLong`: a GET reply is taken when its id is
+    ///   `MSGID_ACK + iModuleId`, byte 0 the command and byte 1 the parameter; the value is read
+    ///   from bytes 2.. with no DLC check.
+    #[test]
+    fn replies_are_decoded_as_tolerantly_as_the_references_read_them() {
+        let ok = |text: &str| Reply::decode(&f(text)).unwrap_or_else(|e| panic!("{text}: {e}"));
+        // pcio: `1 == msg.len`, command echoed.
+        for (text, command) in [
+            ("0A3#00", AckedCommand::Reset),
+            ("0A3#01", AckedCommand::Home),
+            ("0A3#02", AckedCommand::Halt),
+        ] {
+            let (reply, form) = ok(text);
+            assert_eq!(
+                reply,
+                Reply::Ack {
+                    module: m(3),
+                    command
+                }
+            );
+            assert_eq!((form.dlc, form.status), (1, None), "{text}");
+        }
+        // libm5api and the thesis driver: byte 0 only; the status byte is reported, not judged.
+        for (text, status) in [("0A3#0064", 0x64), ("0A3#0065", 0x65)] {
+            let (reply, form) = ok(text);
+            assert_eq!(
+                reply,
+                Reply::Ack {
+                    module: m(3),
+                    command: AckedCommand::Reset
+                }
+            );
+            assert_eq!((form.dlc, form.status), (2, Some(status)), "{text}");
+        }
+        // SET: parameter echoed, status byte or not (pcio reads it unchecked).
+        for (text, dlc, status) in [
+            ("0A3#0845", 2, None),
+            ("0A3#084564", 3, Some(0x64)),
+            ("0A3#084565", 3, Some(0x65)),
+        ] {
+            let (reply, form) = ok(text);
+            assert_eq!(
+                reply,
+                Reply::SetAck {
+                    module: m(3),
+                    param: ParamId::MinPosition
+                }
+            );
+            assert_eq!((form.dlc, form.status), (dlc, status), "{text}");
+        }
+        // GET: at least the value's bytes (pcio: `msg.len - 2 >= bits/8`); more are ignored.
+        let (reply, form) = ok("0A3#0A1D18250000");
+        assert_eq!(
+            reply,
+            Reply::Param {
+                module: m(3),
+                value: ParamValue::Firmware(0x2518)
+            }
+        );
+        assert_eq!(form.dlc, 6);
+        assert_eq!(form.to_string(), "GET 0x1D reply of 6 bytes");
+        assert_eq!(ok("0A3#00").1.to_string(), "reset acknowledge of 1 byte");
+        assert_eq!(
+            ok("0A3#084564").1.to_string(),
+            "SET 0x45 acknowledge of 3 bytes, status byte 0x64"
+        );
+    }
+
+    /// Tolerance stops at who answers and what: a reply is only ever taken for the module and
+    /// the command it echoes (pcio matches `PCIO_CANID_MODID(msg.id)` against the module and
+    /// `msg.data[0]`/`msg.data[1]` against the request; libm5api skips a frame with another id,
+    /// command or parameter, "wrong command ID", "wrong parameter ID").
+    #[test]
+    fn replies_of_the_wrong_module_or_command_are_refused() {
+        // Another module's reply.
+        assert!(matches!(
+            Reply::from_frame_of(&f("0A4#00"), m(3)),
+            Err(CodecError::UnexpectedModule {
+                expected: 3,
+                got: 4
+            })
+        ));
+        // A request id is no reply, even with an acknowledge's bytes.
+        assert!(matches!(
+            Reply::from_frame(&f("0E3#00")),
+            Err(CodecError::UnexpectedId { id: 0x0E3 })
+        ));
+        // The echoed command decides what the reply answers: a halt's acknowledge is no reset's.
+        let (halt, _) = Reply::decode(&f("0A3#0264")).unwrap();
+        assert_ne!(
+            halt,
+            Reply::Ack {
+                module: m(3),
+                command: AckedCommand::Reset
+            }
+        );
+        // A SET acknowledge names its parameter; a GET reply its parameter.
+        let (set, _) = Reply::decode(&f("0A3#084664")).unwrap();
+        assert_eq!(
+            set,
+            Reply::SetAck {
+                module: m(3),
+                param: ParamId::MaxPosition
+            }
+        );
+        assert!(matches!(
+            Reply::from_frame(&f("0A3#0B12000000000000")),
+            Err(CodecError::UnknownMotionMode { mode: 0x12, .. })
+        ));
     }
 
     #[test]

@@ -1,21 +1,27 @@
 //! A simulated chain of PowerCube modules that answers on a [`CanBus`] like the real ones.
 //!
 //! Each [`SimModule`] has a serial number, firmware version, settable limits and config word, a state word
-//! (homed, halted, error, moving, brake, ...) and a position that follows FSTEP_ACK (reach the target in
-//! the given time), FVEL_ACK (until told otherwise, or until the module watchdog, started by the first
-//! `100#07` when the config word enables it, expires) and FRAMP_ACK (trapezoidal ramp), always limited by
-//! the module's max velocity and position limits. A halted or errored module (or one not homed) accepts no
-//! motion until reset; a module with a brake engages it when halted and releases it on the first motion
-//! command it accepts.
+//! (homed, halted, error, moving, brake, step in progress, step buffered, ...) and a position that follows
+//! FSTEP_ACK (reach the target in the given time, on a straight line), FVEL_ACK (until told otherwise, or
+//! until the module watchdog, started by the first `100#07` when the config word enables it, expires) and
+//! FRAMP_ACK (trapezoidal ramp), always limited by the module's max velocity and position limits. A step
+//! that arrives while another is in progress replaces it ([`StepSemantics::Replace`]) or waits behind it
+//! ([`StepSemantics::Buffer`], one deep: a step arriving with the buffer full is dropped), the two
+//! readings of the protocol (docs/arm-io-can.md#stop-bound). A halted or errored module (or one not homed)
+//! accepts no motion until reset; a module with a brake engages it when halted and releases it on the
+//! first motion command it accepts. With the config word's sync-motion bit a motion command is
+//! acknowledged but waits for a start broadcast nobody sends; with its disable-ack bit only GET replies
+//! go out. Reset, home and halt are acknowledged in the chain's [`AckForm`].
 //!
 //! Time is explicit: [`SimChain::step`] advances the physics to `now` and then answers every frame that
 //! arrived, so a test drives driver and chain alternately in simulated time, deterministically
 //! ([`SimRig`] does exactly that). [`SimChain::run_realtime`] serves the same chain in real time on a
-//! thread. Faults are injectable: a module error, a mute module (acts but never replies), garbled replies,
-//! and bus-off on the in-memory bus. A slow chain is a property of the chain: every reply goes out
-//! [`SimChain::set_reply_delay`] after its request (in the chain's time; [`SimChain::next_reply_due`]
-//! says when the next one is due), and a module may start in a reference run
-//! ([`ModuleSpec::reference_run`]: not homed, moving, homed when it ends) that lasts as long as asked.
+//! thread. Faults are injectable ([`SimFault`], [`SimChain::inject`]): a module error, a mute module (acts
+//! but never replies), garbled replies (the last byte lost), a slow module, and bus-off on the in-memory
+//! bus. A slow chain is a property of the chain: every reply goes out [`SimChain::set_reply_delay`] after
+//! its request (in the chain's time; [`SimChain::next_reply_due`] says when the next one is due; a module
+//! may have its own delay), and a module may start in a reference run ([`ModuleSpec::reference_run`]:
+//! not homed, moving, homed when it ends) that lasts as long as asked.
 //!
 //! Where docs/arm-io-can.md is silent the sim follows the Amtec protocol: short-state bit 0x01 is
 //! "not OK" (error, halted or not homed); reset clears errors except power faults and the hard
@@ -34,8 +40,8 @@ use crate::frame::CanFrame;
 use crate::frame::FrameError;
 use crate::protocol::CodecError;
 use crate::protocol::{
-    AckedCommand, ConfigWord, ModuleId, Motion, ParamId, ParamValue, Reply, Request, ShortState,
-    StateWord,
+    AckForm, AckedCommand, ConfigWord, ModuleId, Motion, ParamId, ParamValue, Reply, Request,
+    ShortState, StateWord,
 };
 
 /// Why the simulated chain (or a [`SimRig`]) could not go on (the simulation's errors).
@@ -86,6 +92,8 @@ pub struct ModuleSpec {
     /// accepting no motion; then homed where it stands (the run's travel is not modelled). A
     /// reset does not end it; a halt does (unhomed). Zero: none.
     pub reference_run: Duration,
+    /// The config word at power-up (0x39, and 0x1B as the module's default).
+    pub config: ConfigWord,
 }
 
 impl ModuleSpec {
@@ -105,6 +113,7 @@ impl ModuleSpec {
             homing_velocity: 0.2,
             watchdog_timeout: Duration::from_millis(50),
             reference_run: Duration::ZERO,
+            config: ConfigWord::empty(),
         }
     }
 
@@ -116,13 +125,45 @@ impl ModuleSpec {
     }
 }
 
+/// What a step command does to a step in progress (docs/arm-io-can.md#stop-bound).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum StepSemantics {
+    /// The new step starts at once, from where the module is.
+    #[default]
+    Replace,
+    /// The new step waits behind the one in progress and starts where it ends (one deep: a third
+    /// step arriving while one waits is dropped).
+    Buffer,
+}
+
+/// A fault of the simulated chain, injected at a time of the caller's choosing.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SimFault {
+    /// The module errors (a following error) and stops; a reset clears it.
+    Error,
+    /// The module acts on what it receives but sends nothing.
+    NoReply,
+    /// The module's replies lose their last byte.
+    Garbled,
+    /// The bus goes off (every endpoint sees the error frame), and the interface restarts it.
+    BusOff,
+    /// The module answers this long after each request.
+    SlowReply(Duration),
+}
+
+/// A step on its straight line from `from` (at `start`) to `target` (at `end`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct StepMove {
+    from: f64,
+    target: f64,
+    start: Duration,
+    end: Duration,
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Activity {
     Idle,
-    Step {
-        target: f64,
-        velocity: f64,
-    },
+    Step(StepMove),
     Velocity(f64),
     Ramp {
         target: f64,
@@ -148,11 +189,21 @@ pub struct SimModule {
     max_velocity: f64,
     max_acceleration: f64,
     config: ConfigWord,
+    ramp_velocity: f64,
+    ramp_acceleration: f64,
     /// Expiry of the module watchdog, once the first `100#07` started it.
     watchdog_deadline: Option<Duration>,
+    /// A step waiting behind the one in progress ([`StepSemantics::Buffer`]): target, time.
+    buffered: Option<(f64, Duration)>,
+    /// A motion accepted under sync motion, waiting for a start broadcast.
+    waiting_for_start: Option<Motion>,
     mute: bool,
     garbled: bool,
+    /// Answers this long after a request instead of the chain's delay.
+    reply_delay: Option<Duration>,
     motions_accepted: u64,
+    steps_buffered: u64,
+    steps_dropped: u64,
     last_motion: Option<Motion>,
 }
 
@@ -179,11 +230,18 @@ impl SimModule {
             max_position: spec.hard_max_position,
             max_velocity: spec.hard_max_velocity,
             max_acceleration: spec.hard_max_acceleration,
-            config: ConfigWord::empty(),
+            config: spec.config,
+            ramp_velocity: spec.hard_max_velocity,
+            ramp_acceleration: spec.hard_max_acceleration,
             watchdog_deadline: None,
+            buffered: None,
+            waiting_for_start: None,
             mute: false,
             garbled: false,
+            reply_delay: None,
             motions_accepted: 0,
+            steps_buffered: 0,
+            steps_dropped: 0,
             last_motion: None,
             spec,
         }
@@ -211,7 +269,20 @@ impl SimModule {
     pub fn state(&self) -> StateWord {
         let mut s = self.state;
         s.set(StateWord::MOVING, self.moving());
+        s.set(StateWord::STEP_IN_PROGRESS, self.step_in_progress());
+        s.set(StateWord::STEP_BUFFER_FULL, self.buffered.is_some());
         s
+    }
+
+    /// A step motion is being executed.
+    pub fn step_in_progress(&self) -> bool {
+        matches!(self.activity, Activity::Step(_))
+    }
+
+    /// Steps that waited behind another ([`StepSemantics::Buffer`]), and those dropped because one
+    /// was already waiting.
+    pub fn steps_buffered(&self) -> (u64, u64) {
+        (self.steps_buffered, self.steps_dropped)
     }
 
     /// In its power-up reference run.
@@ -228,6 +299,8 @@ impl SimModule {
         s.set(ShortState::ERROR, !self.accepts_motion());
         s.set(ShortState::MOVING, self.moving());
         s.set(ShortState::RAMP_END, self.ramp_ended);
+        s.set(ShortState::STEP_IN_PROGRESS, self.step_in_progress());
+        s.set(ShortState::BUFFER_FULL, self.buffered.is_some());
         s
     }
 
@@ -279,6 +352,21 @@ impl SimModule {
         self.garbled = garbled;
     }
 
+    /// Answers this long after each request (`None`: the chain's delay).
+    pub fn set_reply_delay(&mut self, delay: Option<Duration>) {
+        self.reply_delay = delay;
+    }
+
+    /// Sets the firmware version the module reports (0x1D).
+    pub fn set_firmware(&mut self, version: u16) {
+        self.spec.firmware = version;
+    }
+
+    /// Sets the config word (as if written), e.g. to give a test module sync motion.
+    pub fn set_config(&mut self, config: ConfigWord) {
+        self.config = config;
+    }
+
     /// Places the module (e.g. a test's start position); stops any motion.
     pub fn set_position(&mut self, position: f64) {
         self.position = position;
@@ -292,6 +380,8 @@ impl SimModule {
     fn stop_motion(&mut self) {
         self.activity = Activity::Idle;
         self.velocity = 0.0;
+        self.buffered = None;
+        self.waiting_for_start = None;
     }
 
     fn emergency_stop(&mut self) {
@@ -307,7 +397,7 @@ impl SimModule {
     }
 
     /// Acts on a request at time `now`; the reply to send, if the protocol has one.
-    fn handle(&mut self, request: &Request, now: Duration) -> Option<Reply> {
+    fn handle(&mut self, request: &Request, now: Duration, steps: StepSemantics) -> Option<Reply> {
         let module = self.spec.id;
         match *request {
             Request::Reset(_) => {
@@ -363,7 +453,11 @@ impl SimModule {
             }),
             Request::Motion(_, motion) => {
                 if self.accepts_motion() {
-                    self.start_motion(motion);
+                    if self.config.contains(ConfigWord::SYNC_MOTION) {
+                        self.waiting_for_start = Some(motion);
+                    } else {
+                        self.start_motion(motion, now, steps);
+                    }
                 }
                 Some(Reply::Motion {
                     module,
@@ -393,6 +487,12 @@ impl SimModule {
                     self.watchdog_deadline = None;
                 }
             }
+            ParamValue::RampVelocity(v) => {
+                self.ramp_velocity = f64::from(v).clamp(0.0, self.spec.hard_max_velocity)
+            }
+            ParamValue::RampAcceleration(v) => {
+                self.ramp_acceleration = f64::from(v).clamp(0.0, self.spec.hard_max_acceleration)
+            }
             _ => return false,
         }
         true
@@ -402,6 +502,7 @@ impl SimModule {
         let pos = self.position as f32;
         match param {
             ParamId::Serial => ParamValue::Serial(self.spec.serial),
+            ParamId::DefaultConfig => ParamValue::DefaultConfig(self.spec.config),
             ParamId::Firmware => ParamValue::Firmware(self.spec.firmware),
             ParamId::State => ParamValue::State(self.state()),
             ParamId::Config => ParamValue::Config(self.config),
@@ -411,6 +512,10 @@ impl SimModule {
             ParamId::MaxPosition => ParamValue::MaxPosition(self.max_position as f32),
             ParamId::MaxVelocity => ParamValue::MaxVelocity(self.max_velocity as f32),
             ParamId::MaxAcceleration => ParamValue::MaxAcceleration(self.max_acceleration as f32),
+            ParamId::RampVelocity => ParamValue::RampVelocity(self.ramp_velocity as f32),
+            ParamId::RampAcceleration => {
+                ParamValue::RampAcceleration(self.ramp_acceleration as f32)
+            }
             ParamId::PositionStateDio => ParamValue::PositionStateDio {
                 position: pos,
                 state: self.short_state(),
@@ -419,41 +524,84 @@ impl SimModule {
         }
     }
 
-    fn start_motion(&mut self, motion: Motion) {
+    fn start_motion(&mut self, motion: Motion, now: Duration, steps: StepSemantics) {
         self.motions_accepted += 1;
         self.last_motion = Some(motion);
         self.state.remove(StateWord::BRAKE_ACTIVE);
         self.ramp_ended = false;
-        let vmax = self.max_velocity;
         match motion {
             Motion::Step { position, time_ms } => {
                 let target = self.clamp_position(f64::from(position));
-                let distance = target - self.position;
-                let t = f64::from(time_ms) / 1000.0;
-                let v = if t > 0.0 {
-                    distance / t
-                } else {
-                    distance.signum() * vmax
-                };
-                self.velocity = v.clamp(-vmax, vmax);
-                self.activity = if distance == 0.0 {
-                    self.velocity = 0.0;
-                    Activity::Idle
-                } else {
-                    Activity::Step {
-                        target,
-                        velocity: self.velocity,
+                let time = Duration::from_millis(u64::from(time_ms));
+                if steps == StepSemantics::Buffer && self.step_in_progress() {
+                    if self.buffered.is_none() {
+                        self.buffered = Some((target, time));
+                        self.steps_buffered += 1;
+                    } else {
+                        self.steps_dropped += 1;
                     }
-                };
+                    return;
+                }
+                self.buffered = None;
+                self.begin_step(self.position, target, time, now);
             }
             Motion::Velocity { velocity } => {
+                self.buffered = None;
+                let vmax = self.max_velocity;
                 self.velocity = f64::from(velocity).clamp(-vmax, vmax);
                 self.activity = Activity::Velocity(self.velocity);
             }
             Motion::Ramp { position } => {
+                self.buffered = None;
                 self.activity = Activity::Ramp {
                     target: self.clamp_position(f64::from(position)),
                 };
+            }
+        }
+    }
+
+    /// A straight line from `from` to `target` starting at `start`, taking `time` or longer if
+    /// the module's max velocity needs it; nothing to do if it is already there.
+    fn begin_step(&mut self, from: f64, target: f64, time: Duration, start: Duration) {
+        let distance = target - from;
+        if distance == 0.0 {
+            self.position = target;
+            self.activity = Activity::Idle;
+            self.velocity = 0.0;
+            return;
+        }
+        let slowest = distance.abs() / self.max_velocity.max(1e-9);
+        let seconds = time.as_secs_f64().max(slowest);
+        self.velocity = distance / seconds;
+        self.activity = Activity::Step(StepMove {
+            from,
+            target,
+            start,
+            end: start + Duration::from_secs_f64(seconds),
+        });
+    }
+
+    /// Where a step (and what waits behind it) has the module at `now`.
+    fn advance_step(&mut self, mut step: StepMove, now: Duration) {
+        loop {
+            if now < step.end {
+                let f = (now - step.start).as_secs_f64() / (step.end - step.start).as_secs_f64();
+                self.position = step.from + (step.target - step.from) * f;
+                return;
+            }
+            self.position = step.target;
+            match self.buffered.take() {
+                Some((target, time)) => {
+                    self.begin_step(step.target, target, time, step.end);
+                    match self.activity {
+                        Activity::Step(next) => step = next,
+                        _ => return,
+                    }
+                }
+                None => {
+                    self.stop_motion();
+                    return;
+                }
             }
         }
     }
@@ -469,15 +617,7 @@ impl SimModule {
         }
         match self.activity {
             Activity::Idle => self.velocity = 0.0,
-            Activity::Step { target, velocity } => {
-                let next = self.position + velocity * dt;
-                if (velocity > 0.0 && next >= target) || (velocity < 0.0 && next <= target) {
-                    self.position = target;
-                    self.stop_motion();
-                } else {
-                    self.position = next;
-                }
-            }
+            Activity::Step(step) => self.advance_step(step, now),
             Activity::Velocity(v) => {
                 let next = self.position + v * dt;
                 let clamped = self.clamp_position(next);
@@ -550,6 +690,8 @@ pub struct SimStats {
     pub undecodable: u64,
     /// Replies that could not be sent (bus-off, transmit queue full).
     pub replies_lost: u64,
+    /// Acknowledges a module's disable-ack config bit kept back.
+    pub acks_disabled: u64,
 }
 
 /// A chain of simulated modules on one bus.
@@ -561,6 +703,8 @@ pub struct SimChain<B: CanBus> {
     reply_delay: Duration,
     /// Replies waiting for their time (with a reply delay), in the order they are due.
     delayed: VecDeque<(Duration, CanFrame)>,
+    steps: StepSemantics,
+    ack_form: AckForm,
 }
 
 impl<B: CanBus> SimChain<B> {
@@ -577,7 +721,23 @@ impl<B: CanBus> SimChain<B> {
             stats: SimStats::default(),
             reply_delay: Duration::ZERO,
             delayed: VecDeque::new(),
+            steps: StepSemantics::default(),
+            ack_form: AckForm::default(),
         })
+    }
+
+    /// What a step arriving during another does (replace it, or wait behind it).
+    pub fn set_step_semantics(&mut self, steps: StepSemantics) {
+        self.steps = steps;
+    }
+
+    pub fn step_semantics(&self) -> StepSemantics {
+        self.steps
+    }
+
+    /// The form of the reset, home and halt acknowledges.
+    pub fn set_ack_form(&mut self, form: AckForm) {
+        self.ack_form = form;
     }
 
     /// Every reply goes out this long after its request arrived (a slow chain); zero: at once.
@@ -666,33 +826,44 @@ impl<B: CanBus> SimChain<B> {
             }
         };
         let now = self.time;
-        let mut replies: Vec<(CanFrame, bool)> = Vec::new();
+        let mut replies: Vec<(CanFrame, bool, Duration)> = Vec::new();
         let mut addressed = false;
         for m in &mut self.modules {
             if request.module().is_some_and(|id| id != m.id()) {
                 continue;
             }
             addressed = true;
-            if let Some(reply) = m.handle(&request, now)
-                && !m.mute
-            {
-                replies.push((reply.to_frame(), m.garbled));
+            // Judged by the config word in effect when the request arrived.
+            let acks_disabled = m.config.contains(ConfigWord::DISABLE_ACK);
+            let Some(reply) = m.handle(&request, now, self.steps) else {
+                continue;
+            };
+            if acks_disabled && !matches!(reply, Reply::Param { .. }) {
+                self.stats.acks_disabled += 1;
+                continue;
+            }
+            if !m.mute {
+                let delay = m.reply_delay.unwrap_or(self.reply_delay);
+                replies.push((reply.to_frame_in(self.ack_form), m.garbled, delay));
             }
         }
         if !addressed {
             self.stats.ignored += 1;
         }
-        for (frame, garbled) in replies {
+        for (frame, garbled, delay) in replies {
             let frame = if garbled {
                 let d = frame.data();
                 CanFrame::new(frame.id(), &d[..d.len() - 1])?
             } else {
                 frame
             };
-            if self.reply_delay.is_zero() {
+            if delay.is_zero() {
                 self.send_reply(&frame)?;
             } else {
-                self.delayed.push_back((now + self.reply_delay, frame));
+                // Modules with their own delay: keep the queue in the order replies are due.
+                let due = now + delay;
+                let at = self.delayed.partition_point(|(d, _)| *d <= due);
+                self.delayed.insert(at, (due, frame));
             }
         }
         Ok(())
@@ -747,6 +918,41 @@ impl SimChain<MemoryBus> {
 
     pub fn restart_bus(&self) {
         self.bus.hub().restart();
+    }
+
+    /// Injects `fault` into module `module` (every module when `None`; bus-off is the bus's).
+    /// Unknown modules are ignored (the caller validated them).
+    pub fn inject(&mut self, fault: SimFault, module: Option<ModuleId>) {
+        if fault == SimFault::BusOff {
+            self.inject_bus_off();
+            return;
+        }
+        for m in self
+            .modules
+            .iter_mut()
+            .filter(|m| module.is_none_or(|id| m.id() == id))
+        {
+            match fault {
+                SimFault::Error => m.inject_error(StateWord::FOLLOWING_ERROR),
+                SimFault::NoReply => m.set_mute(true),
+                SimFault::Garbled => m.set_garbled(true),
+                SimFault::SlowReply(delay) => m.set_reply_delay(Some(delay)),
+                SimFault::BusOff => {}
+            }
+        }
+    }
+
+    /// Ends what [`inject`](Self::inject) made of the modules and the bus (the operator fixed the
+    /// cause); a module's own error stays until a reset clears it.
+    pub fn clear_injected(&mut self) {
+        for m in &mut self.modules {
+            m.set_mute(false);
+            m.set_garbled(false);
+            m.set_reply_delay(None);
+        }
+        if self.bus.hub().state() == crate::bus::BusState::BusOff {
+            self.restart_bus();
+        }
     }
 }
 
@@ -911,7 +1117,7 @@ mod tests {
         exchange(&mut master, &mut chain, "0E3#00");
         assert_eq!(
             exchange(&mut master, &mut chain, "0E3#0B10CDCCCC3D6600"),
-            ["0A3#0B10000000001000"]
+            ["0A3#0B10000000005000"]
         );
         // Reaches 0.1 rad in 102 ms (the velocity it needs is under the max).
         chain.advance_to(Duration::from_millis(101));
