@@ -47,7 +47,7 @@ pub struct ArmWiring {
     pub serial: u32,
     /// One entry per joint of the arm, in the robot description's order.
     pub joints: Vec<JointWiring>,
-    /// `Step` (FSTEP_ACK to position + v·T, the dead-man) or `Velocity` (FVEL_ACK with the
+    /// `Step` (FSTEP_ACK of v·D in D each cycle, the dead-man) or `Velocity` (FVEL_ACK with the
     /// module watchdog).
     pub command: Scheme,
     /// How braked joints are polled: `ActualPosition` (0x3C) or `PositionStateDio` (0x62).

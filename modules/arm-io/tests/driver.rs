@@ -7,7 +7,7 @@ use dualarm_arm_io::driver::{ArmConfig, CommandScheme, DriverState, FaultKind, J
 use dualarm_arm_io::protocol::{
     IdRole, ModuleId, Motion, ParamId, ParamValue, Request, ShortState, StateWord,
 };
-use dualarm_arm_io::sim::{ModuleSpec, SimRig};
+use dualarm_arm_io::sim::{ModuleSpec, SimRig, StepSemantics};
 use dualarm_arm_io::{CanBus, CanFrame, DriverError, SimError};
 
 const LEFT_SERIAL: u32 = 41261;
@@ -89,7 +89,10 @@ fn halts_text() -> Vec<String> {
 fn step_target(motion: Motion) -> f64 {
     match motion {
         Motion::Step { position, time_ms } => {
-            assert_eq!(time_ms, 110, "T = min(10 ms, 50 ms) + 0.1 s");
+            assert_eq!(
+                time_ms, 10,
+                "a step lasts the measured cycle time, one period here"
+            );
             f64::from(position)
         }
         other => panic!("not FSTEP: {other:?}"),
@@ -125,8 +128,8 @@ fn startup_sends_the_sequence_in_order_and_each_request_is_answered() {
     }
     expected.extend(get(ParamId::ActualPosition));
     expected.extend(["0E1#02", "0E3#02", "0E5#02", "0E6#02", "0E7#02"].map(String::from));
-    // Hold: FSTEP_ACK to the current position (0.0) in 110 ms (0x006E).
-    expected.extend(["0E2#0B10000000006E00", "0E4#0B10000000006E00"].map(String::from));
+    // Hold: FSTEP_ACK to the current position (0.0) in one period, 10 ms (0x000A).
+    expected.extend(["0E2#0B10000000000A00", "0E4#0B10000000000A00"].map(String::from));
     assert_eq!(master_text(&trace), expected);
 
     // One request, then its reply from the same module, strictly alternating.
@@ -365,7 +368,7 @@ fn steady_cycle_at_100_hz_with_7_modules() {
     assert_eq!(sent.len(), 7 * 101);
     for (k, (module, motion)) in sent.iter().enumerate() {
         assert_eq!(module.get() as usize, k % 7 + 1);
-        assert!(matches!(motion, Motion::Step { time_ms: 110, .. }));
+        assert!(matches!(motion, Motion::Step { time_ms: 10, .. }));
     }
     assert_eq!(
         master_text(&trace).len(),
@@ -373,18 +376,20 @@ fn steady_cycle_at_100_hz_with_7_modules() {
         "nothing else on the bus"
     );
 
-    // Positions follow: after 1 s a joint has gone T/(T+P) = 0.917 of v·1 s, less the start transient.
+    // Positions follow exactly: each step starts at the previous one's target and moves v·P on,
+    // and each reply reports where the module is as the next step arrives (the previous
+    // target), so after 100 periods a joint has gone v·1 s (f32 targets on the wire).
     for (j, js) in r.driver.joints().iter().enumerate() {
         let expected = v[j] * 1.0;
         assert!(
-            js.position > 0.88 * expected && js.position < 0.93 * expected,
-            "joint {}: {}",
+            (js.position - expected).abs() < 1e-4,
+            "joint {}: {} after 1 s, expected {expected}",
             j + 1,
             js.position
         );
         let ratio = js.velocity / v[j];
         assert!(
-            (ratio - 0.11 / 0.12).abs() < 0.01,
+            (ratio - 1.0).abs() < 1e-3,
             "joint {}: velocity ratio {ratio}",
             j + 1
         );
@@ -500,14 +505,17 @@ fn sign_and_offset_map_commands_positions_and_limits() {
 
     r.cycle(Some(&[0.2, 0.1])).unwrap();
     let sent = motions(&r.hub.take_trace());
-    // Module 1 moves with the joint, module 2 against it: p ± v·T, T = 0.11 s.
-    assert!((step_target(sent[0].1) - (0.1 + 0.2 * 0.11)).abs() < 1e-6);
-    assert!((step_target(sent[1].1) - (0.2 - 0.1 * 0.11)).abs() < 1e-6);
+    // Module 1 moves with the joint, module 2 against it: p ± v·D, D = one period.
+    assert!((step_target(sent[0].1) - (0.1 + 0.2 * 0.01)).abs() < 1e-6);
+    assert!((step_target(sent[1].1) - (0.2 - 0.1 * 0.01)).abs() < 1e-6);
     for _ in 0..50 {
         r.cycle(Some(&[0.2, 0.1])).unwrap();
     }
     let j = r.driver.joints();
-    assert!(j[0].velocity > 0.17 && j[1].velocity > 0.08, "{j:?}");
+    assert!(
+        (j[0].velocity - 0.2).abs() < 2e-3 && (j[1].velocity - 0.1).abs() < 1e-3,
+        "{j:?}"
+    );
     assert!(r.chain.module(2).unwrap().position() < 0.2);
 }
 
@@ -529,8 +537,8 @@ fn commands_are_clamped_to_the_velocity_limit_and_never_push_past_a_position_lim
     // Inward: both move, joint 2 at most at the velocity limit.
     r.cycle(Some(&[-1.0, 0.1])).unwrap();
     let sent = motions(&r.hub.take_trace());
-    assert!((step_target(sent[0].1) - (120.0 - 20.0 * 0.11) * DEG).abs() < 1e-6);
-    assert!((step_target(sent[1].1) - (120.0 * DEG - 0.1 * 0.11)).abs() < 1e-6);
+    assert!((step_target(sent[0].1) - (120.0 - 20.0 * 0.01) * DEG).abs() < 1e-6);
+    assert!((step_target(sent[1].1) - (120.0 * DEG - 0.1 * 0.01)).abs() < 1e-6);
     assert_eq!(r.driver.stats().clamped_cycles, 2);
 }
 
@@ -586,21 +594,79 @@ fn a_stale_command_stops_the_joints() {
     assert_eq!(r.driver.state(), DriverState::Running);
 }
 
+/// The Step scheme's stop bound (docs/arm-io-can.md#stop-bound): when the commands stop (the
+/// process dies here, mid-run, at a seeded cycle), every joint is at rest within 4·D_max of
+/// the last step command and within 3·v_max·D_max of the last position it reported, D_max the
+/// longest step (1.5 periods) and v_max its speed limit, whether the module replaces a step in
+/// progress or buffers the next one behind it. The ticks jitter by up to 3 ms, so steps arrive
+/// early (and buffer) as well as late.
 #[test]
-fn fstep_is_a_dead_man_when_the_driver_stops() {
-    let mut r = started(thesis_arm(&[2, 4]));
-    for _ in 0..30 {
-        r.cycle(Some(&[0.3, 0.3])).unwrap();
+fn fstep_stops_every_joint_within_the_stated_bound_whether_steps_replace_or_buffer() {
+    let v_max = 20.0 * DEG;
+    for semantics in [StepSemantics::Replace, StepSemantics::Buffer] {
+        let mut buffered = 0;
+        for seed in 1..=25u64 {
+            let mut r = started(thesis_arm(&[2, 4]));
+            r.chain.set_step_semantics(semantics);
+            let period = r.driver.config().period;
+            let (_, d_max) = r.driver.config().step_time_range();
+            let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            let mut next = move || {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                rng
+            };
+            let t0 = r.now;
+            let stop_after = 20 + next() % 80;
+            let mut last_command = t0;
+            for k in 0..stop_after {
+                let t = t0 + period * k as u32 + Duration::from_micros(next() % 3000);
+                r.hub.set_time(t);
+                r.chain.advance_to(t);
+                // Full speed, reversing now and then (a step against the one in progress).
+                let v = if (k / 15) % 2 == 0 { v_max } else { -v_max };
+                r.driver.set_command(t, &[v, -v]).unwrap();
+                let report = r.driver.tick(t);
+                assert_eq!(
+                    report.state,
+                    DriverState::Running,
+                    "{semantics:?} seed {seed}"
+                );
+                r.chain.step(t).unwrap();
+                r.driver.poll(t);
+                last_command = t;
+            }
+            let reported: Vec<f64> = [1, 3].map(|j| r.driver.joints()[j].module_position).into();
+            r.chain.advance_to(last_command + d_max * 4);
+            for (i, module) in [2u8, 4].into_iter().enumerate() {
+                let m = r.chain.module(module).unwrap();
+                assert!(
+                    m.velocity() == 0.0 && !m.step_in_progress(),
+                    "{semantics:?} seed {seed}: module {module} still moving 4·D_max after the last step"
+                );
+                let rest = m.position();
+                let distance = (rest - reported[i]).abs();
+                assert!(
+                    distance <= 3.0 * v_max * d_max.as_secs_f64() + 1e-6,
+                    "{semantics:?} seed {seed}: module {module} came to rest {distance} rad from its last reported position"
+                );
+                buffered += m.steps_buffered().0;
+            }
+            r.chain.advance_to(last_command + Duration::from_secs(2));
+            for module in [2u8, 4] {
+                let m = r.chain.module(module).unwrap();
+                assert_eq!(
+                    m.velocity(),
+                    0.0,
+                    "{semantics:?} seed {seed}: module {module}"
+                );
+            }
+        }
+        if semantics == StepSemantics::Buffer {
+            assert!(buffered > 0, "the jitter made steps wait behind others");
+        }
     }
-    let at_last_command = r.chain.module(2).unwrap().position();
-    // The process dies: no more commands, the modules run on alone.
-    r.chain.advance_to(r.now + Duration::from_secs(2));
-    let travelled = r.chain.module(2).unwrap().position() - at_last_command;
-    assert!(
-        travelled > 0.0 && travelled <= 0.3 * 0.11 + 1e-9,
-        "travelled {travelled} rad"
-    );
-    assert_eq!(r.chain.module(2).unwrap().velocity(), 0.0);
 }
 
 #[test]

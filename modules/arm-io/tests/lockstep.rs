@@ -93,19 +93,20 @@ fn each_answered_status_is_one_period_and_one_cycle() {
         assert_eq!((right[0].seq, right[0].utime), (s[0].seq, s[0].utime));
         statuses.push(s[0].clone());
     }
-    // 2 s of simulated time. The arm moves one period behind the commands (a position comes
-    // back with the command that moves it on), and FSTEP tracks T/(T + P) = 0.917 of v.
+    // 2 s of simulated time. A status's position comes back with its own step command: where
+    // the previous step ended. Each step moves v·P on from the previous target, so the 200th
+    // status is 199 steps of v·P from the start, exactly (f32 targets on the wire).
     let last = statuses.last().unwrap();
     let moved = |j: usize| last.position[j] - q0()[0][j];
-    let expect = |v: f64| v * 0.11 / 0.12 * 1.98;
+    let expect = |v: f64| v * 0.01 * 199.0;
     assert!(
-        (moved(1) - expect(v2)).abs() < 0.01 * v2.abs(),
+        (moved(1) - expect(v2)).abs() < 1e-3 * v2.abs(),
         "joint 2 moved {} rad, expected about {}",
         moved(1),
         expect(v2)
     );
     assert!(
-        (moved(3) - expect(v4)).abs() < 0.01 * v4.abs(),
+        (moved(3) - expect(v4)).abs() < 1e-3 * v4.abs(),
         "{}",
         moved(3)
     );

@@ -9,7 +9,7 @@
 //!
 //! A limit no user-space driver can lift: frames the kernel accepted before a bus-off stay in the
 //! interface's queue and go out after the restart, ahead of the halts queued later. The FSTEP scheme
-//! bounds what such a frame can do (v·T); taking the interface down and up empties the queue.
+//! bounds what such a frame can do (one step); taking the interface down and up empties the queue.
 
 use std::io;
 use std::os::fd::{AsRawFd, RawFd};

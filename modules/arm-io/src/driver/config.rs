@@ -51,6 +51,10 @@ pub enum ConfigProblem {
     BrakedPoll(ParamId),
     #[error("bitrate is zero")]
     Bitrate,
+    #[error(
+        "period {0:?}: the FSTEP time is whole milliseconds on the wire, so the Step scheme needs a period of at least 2 ms and a whole number of them"
+    )]
+    StepPeriod(Duration),
     #[error("joint {joint}: reply frame: {source}")]
     Frame { joint: usize, source: FrameError },
 }
@@ -58,10 +62,13 @@ pub enum ConfigProblem {
 /// How joint velocities become motion commands.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum CommandScheme {
-    /// Each cycle FSTEP_ACK to "current position + v·T", T = min(period, 50 ms) + 0.1 s: if commands
-    /// stop, a joint travels at most v·T and stops, without any module watchdog. The target is taken from
-    /// the last reported position, so in steady state a joint tracks T/(T + period) of the command
-    /// (0.92 at 100 Hz); the outer control loop closes that gap.
+    /// Each cycle one FSTEP_ACK that moves the joint on by v·D in D, D the measured time since the
+    /// previous cycle bounded to [period, 1.5 periods] (whole ms): a step ends about when the next
+    /// one comes, so whether a module replaces a step in progress or buffers the next one behind
+    /// it, a joint is at rest within 3·1.5 periods of the last step and no command is needed to
+    /// stop it (docs/arm-io-can.md#stop-bound). Each step starts from the previous step's target
+    /// (where the module is going, wherever it is on the way), re-anchored to the reported position
+    /// if the module does not follow, so a joint tracks the command exactly.
     Step,
     /// FVEL_ACK, with the module watchdog enabled at start-up and refreshed by `100#07` every cycle.
     Velocity,
@@ -162,9 +169,20 @@ impl ArmConfig {
         }
     }
 
-    /// T of the FSTEP dead-man: min(period, 50 ms) + 0.1 s.
-    pub fn step_horizon(&self) -> Duration {
-        self.period.min(Duration::from_millis(50)) + Duration::from_millis(100)
+    /// The shortest and longest FSTEP time: the period, and 1.5 periods (the overrun threshold)
+    /// rounded down to whole ms.
+    pub fn step_time_range(&self) -> (Duration, Duration) {
+        let ms = |d: Duration| Duration::from_millis(d.as_millis() as u64);
+        let min = ms(self.period);
+        (min, ms(self.period * 3 / 2).max(min))
+    }
+
+    /// The FSTEP time of a cycle `interval` after the previous one (`None`: the first of a run):
+    /// the interval bounded to [`step_time_range`](Self::step_time_range), in whole ms.
+    pub fn step_time(&self, interval: Option<Duration>) -> Duration {
+        let (min, max) = self.step_time_range();
+        let d = interval.unwrap_or(self.period).clamp(min, max);
+        Duration::from_millis(d.as_millis() as u64)
     }
 
     pub fn validate(&self) -> Result<(), ArmConfigError> {
@@ -257,6 +275,12 @@ impl ArmConfig {
         if self.bitrate == 0 {
             return Some(P::Bitrate);
         }
+        if self.scheme == CommandScheme::Step
+            && (self.period < Duration::from_millis(2)
+                || self.period.subsec_nanos() % 1_000_000 != 0)
+        {
+            return Some(P::StepPeriod(self.period));
+        }
         None
     }
 
@@ -327,11 +351,21 @@ mod tests {
     }
 
     #[test]
-    fn step_horizon_follows_the_dead_man_rule() {
+    fn step_time_is_the_measured_interval_bounded_to_one_and_a_half_periods() {
         let mut c = ArmConfig::new("a", vec![joint(1, 1.0, 0.0)]);
-        assert_eq!(c.step_horizon(), Duration::from_millis(110));
-        c.period = Duration::from_millis(200);
-        assert_eq!(c.step_horizon(), Duration::from_millis(150));
+        let ms = Duration::from_millis;
+        assert_eq!(c.step_time_range(), (ms(10), ms(15)));
+        assert_eq!(c.step_time(None), ms(10), "a run's first cycle: one period");
+        assert_eq!(c.step_time(Some(ms(10))), ms(10));
+        assert_eq!(c.step_time(Some(Duration::from_micros(12_700))), ms(12));
+        assert_eq!(
+            c.step_time(Some(ms(4))),
+            ms(10),
+            "an early tick: still one period"
+        );
+        assert_eq!(c.step_time(Some(ms(250))), ms(15), "a stall: bounded");
+        c.period = ms(3);
+        assert_eq!(c.step_time_range(), (ms(3), ms(4)));
     }
 
     #[test]
@@ -374,6 +408,20 @@ mod tests {
             ),
             ("polled", Box::new(|c| c.braked_poll = ParamId::Serial)),
             ("bitrate", Box::new(|c| c.bitrate = 0)),
+            (
+                "whole number",
+                Box::new(|c| {
+                    c.period = Duration::from_micros(2500);
+                    c.reply_timeout = Duration::from_millis(2);
+                }),
+            ),
+            (
+                "at least 2 ms",
+                Box::new(|c| {
+                    c.period = Duration::from_millis(1);
+                    c.reply_timeout = Duration::from_millis(1);
+                }),
+            ),
         ];
         for (what, change) in cases {
             let mut c = good.clone();

@@ -269,14 +269,13 @@ struct Layout {
     modules: Vec<ModuleId>,
     limits: Vec<(f64, f64)>,
     joints: Vec<JointState>,
-    step_time_ms: u16,
     actuated: usize,
 }
 
 impl Layout {
     fn of(config: &ArmConfig) -> Result<Self, ArmConfigError> {
         config.validate()?;
-        // Validated: every id is a module id, the horizon fits the wire.
+        // Validated: every id is a module id.
         let modules = config
             .joints
             .iter()
@@ -302,12 +301,10 @@ impl Layout {
                 updated: None,
             })
             .collect();
-        let step_time_ms = u16::try_from(config.step_horizon().as_millis()).unwrap_or(u16::MAX);
         Ok(Layout {
             modules,
             limits,
             joints,
-            step_time_ms,
             actuated: config.joints.iter().filter(|j| j.actuated).count(),
         })
     }
@@ -377,7 +374,8 @@ pub struct ArmDriver<B: CanBus> {
     limits: Vec<(f64, f64)>,
     pending: Vec<Option<Request>>,
     joints: Vec<JointState>,
-    step_time_ms: u16,
+    /// Per joint (module space): the target of the last step sent, where the next step starts.
+    step_targets: Vec<Option<f64>>,
     phase: Phase,
     /// Velocities of the actuated joints, in joint order, and when they arrived.
     command: Vec<f64>,
@@ -402,7 +400,7 @@ impl<B: CanBus> ArmDriver<B> {
             limits: layout.limits,
             pending: vec![None; n],
             joints: layout.joints,
-            step_time_ms: layout.step_time_ms,
+            step_targets: vec![None; n],
             phase: Phase::Idle,
             command: vec![0.0; layout.actuated],
             command_time: None,
@@ -437,7 +435,7 @@ impl<B: CanBus> ArmDriver<B> {
         self.limits = layout.limits;
         self.pending = vec![None; n];
         self.joints = layout.joints;
-        self.step_time_ms = layout.step_time_ms;
+        self.step_targets = vec![None; n];
         self.phase = Phase::Idle;
         self.command = vec![0.0; layout.actuated];
         self.command_time = None;
@@ -610,9 +608,8 @@ impl<B: CanBus> ArmDriver<B> {
             frames_sent: 0,
             tx_retries: 0,
         };
-        if let Some(last) = self.last_tick
-            && now.saturating_sub(last) > self.config.period * 3 / 2
-        {
+        let interval = self.last_tick.map(|last| now.saturating_sub(last));
+        if interval.is_some_and(|i| i > self.config.period * 3 / 2) {
             report.overrun = true;
             self.stats.overruns += 1;
         }
@@ -624,7 +621,7 @@ impl<B: CanBus> ArmDriver<B> {
                 if let Some(j) = self.pending.iter().position(Option::is_some) {
                     self.fault_no_reply(now, j);
                 } else {
-                    self.send_cycle(now, &mut report);
+                    self.send_cycle(now, interval, &mut report);
                 }
             }
             Phase::Faulted(_) => self.poll_positions(),
@@ -689,6 +686,7 @@ impl<B: CanBus> ArmDriver<B> {
         self.cycle_sent = None;
         self.load_window_start = None;
         self.pending.fill(None);
+        self.step_targets.fill(None);
         self.last_tick = None;
         self.phase = Phase::Starting(Startup::new(&self.config, &self.modules));
         self.advance_startup(now);
@@ -759,7 +757,9 @@ impl<B: CanBus> ArmDriver<B> {
         }
     }
 
-    fn send_cycle(&mut self, now: Duration, report: &mut CycleReport) {
+    /// `interval`: since the previous tick (`None`: the first of a run), the measured cycle time
+    /// a step lasts (bounded, [`ArmConfig::step_time`]).
+    fn send_cycle(&mut self, now: Duration, interval: Option<Duration>, report: &mut CycleReport) {
         let fresh = self
             .command_time
             .is_some_and(|t| now.saturating_sub(t) <= self.config.command_timeout);
@@ -772,7 +772,8 @@ impl<B: CanBus> ArmDriver<B> {
         {
             return;
         }
-        let horizon = f64::from(self.step_time_ms) / 1000.0;
+        let step_time = self.config.step_time(interval);
+        let (_, longest_step) = self.config.step_time_range();
         let mut k = 0;
         for j in 0..self.joints.len() {
             let cfg = &self.config.joints[j];
@@ -789,15 +790,20 @@ impl<B: CanBus> ArmDriver<B> {
                 let pv = cfg.sign * v;
                 let motion = match self.config.scheme {
                     CommandScheme::Step => {
-                        let mut target = p + pv * horizon;
+                        let anchor =
+                            step_anchor(self.step_targets[j], p, cfg.max_velocity, longest_step);
+                        let mut target = anchor + pv * step_time.as_secs_f64();
                         if pv > 0.0 {
-                            target = target.min(hi.max(p));
+                            target = target.min(hi.max(anchor));
                         } else if pv < 0.0 {
-                            target = target.max(lo.min(p));
+                            target = target.max(lo.min(anchor));
                         }
+                        // As the module will see it (f32 on the wire).
+                        let target = target as f32;
+                        self.step_targets[j] = Some(f64::from(target));
                         Motion::Step {
-                            position: target as f32,
-                            time_ms: self.step_time_ms,
+                            position: target,
+                            time_ms: whole_ms(step_time),
                         }
                     }
                     CommandScheme::Velocity => {
@@ -1037,6 +1043,7 @@ impl<B: CanBus> ArmDriver<B> {
         self.command_time = None;
         self.cycle_sent = None;
         self.pending.fill(None);
+        self.step_targets.fill(None);
         for js in &mut self.joints {
             js.commanded_velocity = 0.0;
         }
@@ -1071,4 +1078,21 @@ impl<B: CanBus> ArmDriver<B> {
             }
         }
     }
+}
+
+/// Where a joint's next step starts (module space): the previous step's target while the module
+/// follows (its reported position, a cycle old, at most two of the longest steps at max velocity
+/// behind it), else the reported position (the first step of a run, or a module that fell
+/// behind: steps it dropped or that a limit cut short are not made up).
+fn step_anchor(previous: Option<f64>, reported: f64, max_velocity: f64, longest: Duration) -> f64 {
+    match previous {
+        Some(t) if (t - reported).abs() <= 2.0 * max_velocity * longest.as_secs_f64() => t,
+        _ => reported,
+    }
+}
+
+/// A step time in whole ms as the wire has it (validated configurations keep it far below the
+/// wire's 65.535 s).
+fn whole_ms(d: Duration) -> u16 {
+    u16::try_from(d.as_millis()).unwrap_or(u16::MAX)
 }

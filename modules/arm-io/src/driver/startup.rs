@@ -143,7 +143,7 @@ impl<B: CanBus> ArmDriver<B> {
                 let motion = match self.config.scheme {
                     CommandScheme::Step => Motion::Step {
                         position: p,
-                        time_ms: self.step_time_ms,
+                        time_ms: super::whole_ms(self.config.step_time(None)),
                     },
                     CommandScheme::Velocity => Motion::Velocity { velocity: 0.0 },
                 };
