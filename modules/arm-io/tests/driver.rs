@@ -5,7 +5,8 @@ use std::time::Duration;
 use dualarm_arm_io::candump::Record;
 use dualarm_arm_io::driver::{ArmConfig, CommandScheme, DriverState, FaultKind, JointConfig};
 use dualarm_arm_io::protocol::{
-    IdRole, ModuleId, Motion, ParamId, ParamValue, Request, ShortState, StateWord,
+    AckForm, AckedCommand, IdRole, ModuleId, Motion, ParamId, ParamValue, ReplyKind, Request,
+    ShortState, StateWord,
 };
 use dualarm_arm_io::sim::{ModuleSpec, SimRig, StepSemantics};
 use dualarm_arm_io::{CanBus, CanFrame, DriverError, SimError};
@@ -604,7 +605,7 @@ fn a_stale_command_stops_the_joints() {
 fn fstep_stops_every_joint_within_the_stated_bound_whether_steps_replace_or_buffer() {
     let v_max = 20.0 * DEG;
     for semantics in [StepSemantics::Replace, StepSemantics::Buffer] {
-        let mut buffered = 0;
+        let (mut buffered, mut reported_full) = (0, 0);
         for seed in 1..=25u64 {
             let mut r = started(thesis_arm(&[2, 4]));
             r.chain.set_step_semantics(semantics);
@@ -638,6 +639,7 @@ fn fstep_stops_every_joint_within_the_stated_bound_whether_steps_replace_or_buff
                 last_command = t;
             }
             let reported: Vec<f64> = [1, 3].map(|j| r.driver.joints()[j].module_position).into();
+            reported_full += r.driver.stats().replies_buffer_full;
             r.chain.advance_to(last_command + d_max * 4);
             for (i, module) in [2u8, 4].into_iter().enumerate() {
                 let m = r.chain.module(module).unwrap();
@@ -663,9 +665,37 @@ fn fstep_stops_every_joint_within_the_stated_bound_whether_steps_replace_or_buff
                 );
             }
         }
+        // The driver reads the buffer-full bit (0x80) of the motion replies.
         if semantics == StepSemantics::Buffer {
             assert!(buffered > 0, "the jitter made steps wait behind others");
+            assert!(reported_full > 0, "and the replies said so");
+        } else {
+            assert_eq!((buffered, reported_full), (0, 0));
         }
+    }
+}
+
+/// Reset, home and halt acknowledged as `[cmd]` (pcio-sns's only form) or `[cmd][0x64]`: the
+/// start-up runs either way, and the driver records the form it saw.
+#[test]
+fn the_start_up_takes_short_and_long_acknowledges_and_records_the_form() {
+    for (form, dlc) in [(AckForm::Short, 1), (AckForm::Long, 2)] {
+        let mut r = rig(thesis_arm(&[2, 4]));
+        r.chain.set_ack_form(form);
+        r.start().unwrap();
+        let reset = r
+            .driver
+            .reply_forms()
+            .iter()
+            .find(|f| f.kind == ReplyKind::Ack(AckedCommand::Reset))
+            .copied()
+            .expect("a reset acknowledge");
+        assert_eq!(reset.dlc, dlc, "{form:?}");
+        for _ in 0..20 {
+            let report = r.cycle(Some(&[0.1, 0.1])).unwrap();
+            assert_eq!(report.state, DriverState::Running, "{form:?}");
+        }
+        assert!(r.driver.joints()[1].position > 0.01, "{form:?}: it moves");
     }
 }
 

@@ -78,7 +78,7 @@
 mod config;
 mod startup;
 
-use std::collections::VecDeque;
+use std::collections::{BTreeSet, VecDeque};
 use std::fmt;
 use std::time::Duration;
 
@@ -89,7 +89,7 @@ use crate::bus::BusError;
 use crate::bus::{BusState, CanBus, SendOutcome, send_with_backoff};
 use crate::frame::{BusErrorEvent, CanFrame, ErrorClass};
 use crate::protocol::{
-    IdRole, ModuleId, Motion, ParamValue, Reply, Request, ShortState, StateWord,
+    IdRole, ModuleId, Motion, ParamValue, Reply, ReplyForm, Request, ShortState, StateWord,
 };
 
 /// Why the driver refused a call (the driver area's errors; bus trouble is a [`Fault`], not an
@@ -337,6 +337,10 @@ pub struct DriverStats {
     /// From a cycle's first command to its last reply.
     pub last_cycle_latency: Duration,
     pub max_cycle_latency: Duration,
+    /// Motion replies whose short state says a step was in progress when the command arrived
+    /// (0x40), and those saying a step was waiting behind it (0x80, buffer full).
+    pub replies_step_in_progress: u64,
+    pub replies_buffer_full: u64,
     /// Bits on the wire per second (worst-case stuffing) over the last full second of ticks.
     pub bus_bits_per_second: f64,
     /// `bus_bits_per_second` as a fraction of the configured bitrate.
@@ -382,6 +386,9 @@ pub struct ArmDriver<B: CanBus> {
     command_time: Option<Duration>,
     cycle_sent: Option<Duration>,
     halts: VecDeque<CanFrame>,
+    /// Every reply form seen, each logged the first time (a capture of the real modules
+    /// settles which acknowledge forms they send).
+    reply_forms: BTreeSet<ReplyForm>,
     info: ArmInfo,
     stats: DriverStats,
     last_tick: Option<Duration>,
@@ -406,6 +413,7 @@ impl<B: CanBus> ArmDriver<B> {
             command_time: None,
             cycle_sent: None,
             halts: VecDeque::new(),
+            reply_forms: BTreeSet::new(),
             info: ArmInfo::new(n),
             stats: DriverStats::default(),
             last_tick: None,
@@ -474,6 +482,11 @@ impl<B: CanBus> ArmDriver<B> {
             Phase::Faulted(f) => Some(f),
             _ => None,
         }
+    }
+
+    /// Every reply form seen since the driver was made.
+    pub fn reply_forms(&self) -> &BTreeSet<ReplyForm> {
+        &self.reply_forms
     }
 
     /// Per joint, in the configuration's order.
@@ -885,8 +898,18 @@ impl<B: CanBus> ArmDriver<B> {
             self.stats.foreign_frames += 1;
             return;
         };
-        let reply = match Reply::from_frame(frame) {
-            Ok(reply) => reply,
+        let reply = match Reply::decode(frame) {
+            Ok((reply, form)) => {
+                if self.reply_forms.insert(form) {
+                    tracing::info!(
+                        arm = %self.config.name,
+                        module = module.get(),
+                        frame = %frame,
+                        "first {form}"
+                    );
+                }
+                reply
+            }
             Err(e) => {
                 if matches!(self.phase, Phase::Starting(_) | Phase::Running) {
                     self.enter_fault(
@@ -970,6 +993,10 @@ impl<B: CanBus> ArmDriver<B> {
                 },
             ) if mode == motion.mode() => {
                 self.pending[j] = None;
+                self.stats.replies_step_in_progress +=
+                    u64::from(state.contains(ShortState::STEP_IN_PROGRESS));
+                self.stats.replies_buffer_full +=
+                    u64::from(state.contains(ShortState::BUFFER_FULL));
                 if !self.take_position(now, j, position, Some(state)) {
                     return;
                 }

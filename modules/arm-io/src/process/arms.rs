@@ -479,6 +479,11 @@ impl CanArms {
         ctx.set_counter(counters::RX_FRAMES, sum(&|s| s.rx_frames));
         ctx.set_counter(counters::UNEXPECTED_REPLIES, sum(&|s| s.unexpected_replies));
         ctx.set_counter(counters::FOREIGN_FRAMES, sum(&|s| s.foreign_frames));
+        ctx.set_counter(
+            counters::STEPS_IN_PROGRESS,
+            sum(&|s| s.replies_step_in_progress),
+        );
+        ctx.set_counter(counters::STEPS_BUFFER_FULL, sum(&|s| s.replies_buffer_full));
         if let Some(log) = &self.log {
             let log = log.borrow();
             ctx.set_counter(counters::CANDUMP_FRAMES, log.frames() as i64);

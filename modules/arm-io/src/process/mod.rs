@@ -90,6 +90,10 @@ pub mod counters {
     pub const RX_FRAMES: &str = "rx_frames";
     /// Replies answering nothing outstanding (late, duplicate).
     pub const UNEXPECTED_REPLIES: &str = "unexpected_replies";
+    /// Motion replies saying a step was in progress when the command came (short state 0x40),
+    /// and saying one was already waiting behind it (0x80): how the modules treat steps.
+    pub const STEPS_IN_PROGRESS: &str = "steps_in_progress";
+    pub const STEPS_BUFFER_FULL: &str = "steps_buffer_full";
     /// Frames of other devices (the gripper, other masters).
     pub const FOREIGN_FRAMES: &str = "foreign_frames";
     pub const FAULTS: &str = "faults";
