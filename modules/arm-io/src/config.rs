@@ -141,6 +141,26 @@ pub enum SimStart {
     Home,
 }
 
+/// What a simulated module does with a step command arriving during another (`--sim-steps`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimSteps {
+    /// The new step starts at once, from where the module is.
+    #[default]
+    Replace,
+    /// The new step waits behind the one in progress (one deep), as RobWork documents.
+    Buffer,
+}
+
+/// How simulated modules acknowledge reset, home and halt (`--sim-ack`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum SimAck {
+    /// `[cmd]`, one byte.
+    Short,
+    /// `[cmd][0x64]`, two bytes.
+    #[default]
+    Long,
+}
+
 /// arm-io's command-line flags (besides the module contract's).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Args {
@@ -174,6 +194,14 @@ pub struct Args {
     #[arg(long, value_name = "SECONDS", default_value = "0", value_parser = sim_homing_time,
           allow_negative_numbers = true)]
     pub sim_homing_time: Duration,
+    /// With --bus sim: a step command arriving during another replaces it or waits behind it
+    /// (docs/arm-io-can.md#stop-bound).
+    #[arg(long, value_enum, default_value = "replace")]
+    pub sim_steps: SimSteps,
+    /// With --bus sim: reset, home and halt are acknowledged in one byte (`[cmd]`) or two
+    /// (`[cmd][0x64]`).
+    #[arg(long, value_enum, default_value = "long")]
+    pub sim_ack: SimAck,
 }
 
 /// Longest `--sim-reply-delay`: a module that takes longer is no module (start-up waits at most
@@ -208,6 +236,8 @@ pub struct SimChainArgs {
     pub start: SimStart,
     pub reply_delay: Duration,
     pub homing_time: Duration,
+    pub steps: SimSteps,
+    pub ack: SimAck,
 }
 
 impl Args {
@@ -221,6 +251,8 @@ impl Args {
             start: self.sim_start,
             reply_delay: self.sim_reply_delay,
             homing_time: self.sim_homing_time,
+            steps: self.sim_steps,
+            ack: self.sim_ack,
         }
     }
 
@@ -232,6 +264,8 @@ impl Args {
         [
             (!self.sim_reply_delay.is_zero(), "--sim-reply-delay"),
             (!self.sim_homing_time.is_zero(), "--sim-homing-time"),
+            (self.sim_steps != SimSteps::default(), "--sim-steps"),
+            (self.sim_ack != SimAck::default(), "--sim-ack"),
         ]
         .into_iter()
         .find_map(|(given, flag)| given.then_some(flag))

@@ -263,6 +263,18 @@ fn the_simulated_chains_timing_flags_are_validated_naming_the_flag() {
         let (code, err) = check(&[flag, "0.25"]);
         assert_eq!(code, Some(0), "{flag} 0.25: {err}");
     }
+    for (flag, good, bad) in [
+        ("--sim-steps", ["replace", "buffer"], "queue"),
+        ("--sim-ack", ["short", "long"], "medium"),
+    ] {
+        for value in good {
+            let (code, err) = check(&[flag, value]);
+            assert_eq!(code, Some(0), "{flag} {value}: {err}");
+        }
+        let (code, err) = check(&[flag, bad]);
+        assert_eq!(code, Some(2), "{flag} {bad}: {err}");
+        assert!(err.contains(flag), "{flag} {bad}: {err}");
+    }
     let (code, err) = check(&["--sim-reply-delay", "1.5"]);
     assert_eq!(code, Some(2), "beyond a second: {err}");
     assert!(err.contains("[0, 1] s"), "{err}");

@@ -79,6 +79,52 @@ fn starts_at_the_initial_joints_holding_after_the_real_start_up() {
     }
 }
 
+/// The process with `--sim-ack short|long` and `--sim-steps buffer`: starts, and each arm
+/// follows the commands (lockstep: a step ends as the next comes, so buffering changes nothing).
+#[test]
+fn the_simulated_chains_ack_and_step_flags_start_and_follow() {
+    use dualarm_arm_io::config::{SimAck, SimSteps};
+    for (ack, steps) in [
+        (SimAck::Short, SimSteps::Replace),
+        (SimAck::Long, SimSteps::Replace),
+        (SimAck::Long, SimSteps::Buffer),
+    ] {
+        let mut r = Rig::try_new(
+            module_kit::RunMode::Lockstep,
+            |a| {
+                a.sim_ack = ack;
+                a.sim_steps = steps;
+            },
+            &[],
+        )
+        .unwrap_or_else(|e| panic!("{ack:?} {steps:?}: {e:#}"));
+        let mut last = None;
+        for k in 0..100 {
+            r.answer(k, &v24(0.2, -0.3), &v24(-0.2, 0.3));
+            last = r.take(0).pop();
+            r.take(1);
+        }
+        let reset_ack = if ack == SimAck::Short {
+            "0A1#00"
+        } else {
+            "0A1#0064"
+        };
+        r.h.terminate();
+        assert!(
+            r.candump()
+                .iter()
+                .any(|rec| rec.frame.to_string() == reset_ack),
+            "{ack:?}: the reset acknowledge {reset_ack} on the bus"
+        );
+        let last = last.expect("statuses");
+        let moved = last.position[1] - q0()[0][1];
+        assert!(
+            (moved - 0.2 * 0.01 * 99.0).abs() < 1e-3 * 0.2,
+            "{ack:?} {steps:?}: joint 2 moved {moved}"
+        );
+    }
+}
+
 #[test]
 fn each_answered_status_is_one_period_and_one_cycle() {
     let mut r = Rig::lockstep();

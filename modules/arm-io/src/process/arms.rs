@@ -17,9 +17,10 @@ use module_kit::{Context, RunMode};
 use super::counters;
 use crate::bus::logging::{FrameLog, LogClock, LoggingBus};
 use crate::bus::memory::{MemoryBus, MemoryHub};
-use crate::config::{ArmSetup, BusKind, SimChainArgs, SimStart};
+use crate::config::{ArmSetup, BusKind, SimAck, SimChainArgs, SimStart, SimSteps};
 use crate::driver::{ArmConfig, ArmDriver, CycleReport, DriverState, Fault};
-use crate::sim::{ModuleSpec, SimChain};
+use crate::protocol::AckForm;
+use crate::sim::{ModuleSpec, SimChain, StepSemantics};
 use crate::{CanBus, ModuleId};
 
 /// The candump log reaches the disk at least this often (and at stop).
@@ -259,6 +260,14 @@ impl CanArms {
                     let hub = MemoryHub::new(&setup.interface);
                     let mut chain = SimChain::new(hub.endpoint("modules"), sim_specs(setup, sim)?)?;
                     chain.set_reply_delay(sim.reply_delay);
+                    chain.set_step_semantics(match sim.steps {
+                        SimSteps::Replace => StepSemantics::Replace,
+                        SimSteps::Buffer => StepSemantics::Buffer,
+                    });
+                    chain.set_ack_form(match sim.ack {
+                        SimAck::Short => AckForm::Short,
+                        SimAck::Long => AckForm::Long,
+                    });
                     (Box::new(hub.endpoint("arm-io")), Some(chain))
                 }
                 BusKind::Socketcan => (

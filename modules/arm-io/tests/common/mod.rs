@@ -53,6 +53,8 @@ pub fn sim_args(dir: &Path) -> Args {
         sim_start: SimStart::Initial,
         sim_reply_delay: Duration::ZERO,
         sim_homing_time: Duration::ZERO,
+        sim_steps: Default::default(),
+        sim_ack: Default::default(),
     }
 }
 
