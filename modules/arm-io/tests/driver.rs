@@ -5,8 +5,8 @@ use std::time::Duration;
 use dualarm_arm_io::candump::Record;
 use dualarm_arm_io::driver::{ArmConfig, CommandScheme, DriverState, FaultKind, JointConfig};
 use dualarm_arm_io::protocol::{
-    AckForm, AckedCommand, IdRole, ModuleId, Motion, ParamId, ParamValue, ReplyKind, Request,
-    ShortState, StateWord,
+    AckForm, AckedCommand, ConfigWord, IdRole, ModuleId, Motion, ParamId, ParamValue, ReplyKind,
+    Request, ShortState, StateWord,
 };
 use dualarm_arm_io::sim::{ModuleSpec, SimRig, StepSemantics};
 use dualarm_arm_io::{CanBus, CanFrame, DriverError, SimError};
@@ -115,6 +115,8 @@ fn startup_sends_the_sequence_in_order_and_each_request_is_answered() {
     };
     let mut expected = vec!["0C1#0A1A".to_owned()];
     expected.extend(get(ParamId::Firmware));
+    // The config words: read, and written back only if masking changes them.
+    expected.extend(get(ParamId::Config));
     expected.extend((1..=7).map(|i| format!("0E{i}#00")));
     expected.extend(get(ParamId::State));
     let max_vel = Request::SetParam(m(1), ParamValue::MaxVelocity((20.0 * DEG) as f32))
@@ -672,6 +674,43 @@ fn fstep_stops_every_joint_within_the_stated_bound_whether_steps_replace_or_buff
         } else {
             assert_eq!((buffered, reported_full), (0, 0));
         }
+    }
+}
+
+/// A module whose config word has sync motion (it would wait for a start broadcast arm-io never
+/// sends) or disable-ack (its SETs would go unanswered): start-up writes the word back with both
+/// cleared, the rest kept, reads it back, and the arm moves.
+#[test]
+fn the_config_word_is_written_back_without_sync_motion_and_disable_ack() {
+    for bits in [
+        ConfigWord::SYNC_MOTION,
+        ConfigWord::DISABLE_ACK,
+        ConfigWord::SYNC_MOTION | ConfigWord::DISABLE_ACK,
+    ] {
+        let mut r = rig(thesis_arm(&[2, 4]));
+        let kept = ConfigWord::BRAKE_PRESENT | ConfigWord::SWR_ENABLED;
+        r.chain.module_mut(2).unwrap().set_config(kept | bits);
+        r.start().unwrap_or_else(|e| panic!("{bits:?}: {e}"));
+        let written = Request::SetParam(m(2), ParamValue::Config(kept))
+            .to_frame()
+            .to_string();
+        let startup = master_text(&r.hub.take_trace());
+        assert!(
+            startup.contains(&written),
+            "{bits:?}: {written} not in {startup:?}"
+        );
+        assert!(
+            !startup.iter().any(|f| f.starts_with("0E4#0839")),
+            "module 4 needed no write"
+        );
+        assert_eq!(r.chain.module(2).unwrap().config(), kept, "{bits:?}");
+        for _ in 0..20 {
+            r.cycle(Some(&[0.1, 0.1])).unwrap();
+        }
+        assert!(
+            r.chain.module(2).unwrap().position() > 0.015,
+            "{bits:?}: it moves"
+        );
     }
 }
 

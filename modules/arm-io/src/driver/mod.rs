@@ -5,9 +5,10 @@
 //!
 //! - [`ArmDriver::start`] begins the start-up sequence; [`ArmDriver::poll`] (call it when the bus fd is
 //!   readable, and at [`ArmDriver::next_deadline`]) reads replies and advances it. Start-up: identify the
-//!   arm by module 1's serial number, read each module's firmware, reset every module, check each is homed
-//!   and error-free, write min/max position and max velocity (and acceleration when configured), enable
-//!   the module watchdog (FVEL scheme only), read the positions, halt the braked joints and command the
+//!   arm by module 1's serial number, read each module's firmware, read each config word and write it
+//!   back without sync motion and disable-ack (with the watchdog for the FVEL scheme) where that
+//!   changes it, reset every module, check each is homed and error-free, write min/max position and
+//!   max velocity (and acceleration when configured), read the positions, halt the braked joints and command the
 //!   actuated ones to hold.
 //! - [`ArmDriver::set_command`] stores the latest joint velocities; [`ArmDriver::tick`], once per period,
 //!   sends one motion command per actuated module (see [`CommandScheme`]) and one position poll per braked

@@ -26,7 +26,11 @@ enum Step {
     CheckState(usize),
     Set(usize, ParamValue),
     ReadConfig(usize),
+    /// The config word read, masked ([`ConfigWord::masked`]) and, for the Velocity scheme, with
+    /// the watchdog on; skipped when that is the word read.
     WriteConfig(usize),
+    /// The config word read back after a write.
+    VerifyConfig(usize),
     ReadPosition(usize),
     Halt(usize),
     Hold(usize),
@@ -57,6 +61,15 @@ impl Startup {
             steps.push(Step::Identify);
         }
         steps.extend(joints.clone().map(Step::Firmware));
+        // Before everything acknowledged (reset, SETs, halts): a module with acknowledges
+        // disabled would leave those unanswered; GETs are always answered.
+        for j in joints.clone() {
+            steps.extend([
+                Step::ReadConfig(j),
+                Step::WriteConfig(j),
+                Step::VerifyConfig(j),
+            ]);
+        }
         steps.extend(joints.clone().map(Step::Reset));
         steps.extend(joints.clone().map(Step::CheckState));
         for (j, cfg) in config.joints.iter().enumerate() {
@@ -79,11 +92,6 @@ impl Startup {
                 .filter(|(_, c)| c.actuated)
                 .map(|(j, _)| j)
         };
-        if config.scheme == CommandScheme::Velocity {
-            for j in actuated() {
-                steps.extend([Step::ReadConfig(j), Step::WriteConfig(j)]);
-            }
-        }
         steps.extend(joints.clone().map(Step::ReadPosition));
         steps.extend(
             config
@@ -114,12 +122,26 @@ impl Startup {
 
 enum Action {
     Wait,
+    /// Steps done without a request.
+    Skip(usize),
     Send(Request),
     Fault(FaultKind),
     Done,
 }
 
 impl<B: CanBus> ArmDriver<B> {
+    /// What start-up writes as joint `j`'s config word: the one read, masked, with the watchdog
+    /// on for the Velocity scheme.
+    fn config_to_write(&self, startup: &Startup, j: usize) -> ConfigWord {
+        let word = startup.config_words[j]
+            .unwrap_or(ConfigWord::empty())
+            .masked();
+        match self.config.scheme {
+            CommandScheme::Velocity => word | ConfigWord::WATCHDOG_ENABLE,
+            CommandScheme::Step => word,
+        }
+    }
+
     fn startup_request(&self, step: Step, startup: &Startup) -> Request {
         let m = |j: usize| self.modules[j];
         match step {
@@ -130,11 +152,9 @@ impl<B: CanBus> ArmDriver<B> {
             Step::Reset(j) => Request::Reset(m(j)),
             Step::CheckState(j) => Request::GetParam(m(j), ParamId::State),
             Step::Set(j, value) => Request::SetParam(m(j), value),
-            Step::ReadConfig(j) => Request::GetParam(m(j), ParamId::Config),
+            Step::ReadConfig(j) | Step::VerifyConfig(j) => Request::GetParam(m(j), ParamId::Config),
             Step::WriteConfig(j) => {
-                let word = startup.config_words[j].unwrap_or(ConfigWord::empty())
-                    | ConfigWord::WATCHDOG_ENABLE;
-                Request::SetParam(m(j), ParamValue::Config(word))
+                Request::SetParam(m(j), ParamValue::Config(self.config_to_write(startup, j)))
             }
             Step::ReadPosition(j) => Request::GetParam(m(j), ParamId::ActualPosition),
             Step::Halt(j) => Request::Halt(m(j)),
@@ -174,11 +194,25 @@ impl<B: CanBus> ArmDriver<B> {
                 Some(f) => Action::Send(f.request),
                 None if s.next == s.steps.len() => Action::Done,
                 None if s.homing.is_some_and(|(_, again)| now < again) => Action::Wait,
-                None => Action::Send(self.startup_request(s.steps[s.next], s)),
+                None => match s.steps[s.next] {
+                    // Nothing to change: no write, nothing to verify.
+                    Step::WriteConfig(j)
+                        if s.config_words[j] == Some(self.config_to_write(s, j)) =>
+                    {
+                        Action::Skip(2)
+                    }
+                    step => Action::Send(self.startup_request(step, s)),
+                },
             }
         };
         match action {
             Action::Wait => {}
+            Action::Skip(n) => {
+                if let Phase::Starting(s) = &mut self.phase {
+                    s.next += n;
+                }
+                self.advance_startup(now);
+            }
             Action::Fault(kind) => self.enter_fault(now, kind),
             Action::Done => self.phase = Phase::Running,
             Action::Send(request) => {
@@ -200,6 +234,19 @@ impl<B: CanBus> ArmDriver<B> {
                     }
                 }
                 self.send(now, &request);
+                // A module with acknowledges disabled does not acknowledge the write that
+                // enables them again: the read-back verifies it instead.
+                if let Phase::Starting(s) = &mut self.phase
+                    && let Some(InFlight {
+                        step: Step::WriteConfig(j),
+                        ..
+                    }) = s.in_flight
+                    && s.config_words[j].is_some_and(|w| w.contains(ConfigWord::DISABLE_ACK))
+                {
+                    s.in_flight = None;
+                    s.next += 1;
+                    self.advance_startup(now);
+                }
             }
         }
     }
@@ -308,6 +355,30 @@ impl<B: CanBus> ArmDriver<B> {
             ) => {
                 config_word = Some(word);
                 Some(Ok(()))
+            }
+            (
+                Step::VerifyConfig(_),
+                Reply::Param {
+                    value: ParamValue::Config(word),
+                    ..
+                },
+            ) => {
+                let Phase::Starting(s) = &self.phase else {
+                    return;
+                };
+                let written = self.config_to_write(s, j);
+                Some(if word == written {
+                    Ok(())
+                } else {
+                    Err(FaultKind::BadReply {
+                        module,
+                        detail: format!(
+                            "config word reads {} after writing {}",
+                            word.describe(),
+                            written.describe()
+                        ),
+                    })
+                })
             }
             (
                 Step::ReadPosition(_),
