@@ -19,6 +19,7 @@ use serde::Deserialize;
 use crate::bus::Backoff;
 use crate::driver::{ArmConfig, JointConfig};
 use crate::protocol::ParamId;
+use crate::sim::SimFault;
 
 /// The file as written.
 #[derive(Debug, Clone, Deserialize)]
@@ -202,6 +203,68 @@ pub struct Args {
     /// (`[cmd][0x64]`).
     #[arg(long, value_enum, default_value = "long")]
     pub sim_ack: SimAck,
+    /// With --bus sim: a fault of the simulated chain at SECONDS of arm-io's own clock (0: during
+    /// start-up), in every module of every arm or in one module of one arm; KIND is error,
+    /// no-reply, garbled, bus-off or slow-reply=DELAY (seconds). Repeatable.
+    #[arg(long, value_name = "KIND@SECONDS[:ARM:MODULE]", value_parser = sim_fault)]
+    pub sim_fault: Vec<SimFaultArg>,
+}
+
+/// One `--sim-fault`: what, when (since arm-io started), and where (every module of every arm
+/// when `None`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimFaultArg {
+    pub fault: SimFault,
+    pub at: Duration,
+    pub target: Option<(String, u8)>,
+}
+
+/// Longest `--sim-fault` time.
+pub const MAX_SIM_FAULT_TIME: f64 = 86_400.0;
+
+fn sim_fault(text: &str) -> Result<SimFaultArg, String> {
+    let (kind, rest) = text
+        .split_once('@')
+        .ok_or_else(|| format!("`{text}`: expected KIND@SECONDS[:ARM:MODULE]"))?;
+    let fault = match kind.split_once('=') {
+        None => match kind {
+            "error" => SimFault::Error,
+            "no-reply" => SimFault::NoReply,
+            "garbled" => SimFault::Garbled,
+            "bus-off" => SimFault::BusOff,
+            _ => {
+                return Err(format!(
+                    "`{kind}`: KIND is error, no-reply, garbled, bus-off or slow-reply=DELAY"
+                ));
+            }
+        },
+        Some(("slow-reply", delay)) => SimFault::SlowReply(
+            seconds(delay, MAX_SIM_REPLY_DELAY).map_err(|e| format!("slow-reply delay: {e}"))?,
+        ),
+        Some(_) => {
+            return Err(format!(
+                "`{kind}`: KIND is error, no-reply, garbled, bus-off or slow-reply=DELAY"
+            ));
+        }
+    };
+    let mut parts = rest.split(':');
+    let at = seconds(parts.next().unwrap_or(""), MAX_SIM_FAULT_TIME)?;
+    let target = match (parts.next(), parts.next(), parts.next()) {
+        (None, _, _) => None,
+        (Some(arm), Some(module), None) if !arm.is_empty() => {
+            let module: u8 = module
+                .parse()
+                .ok()
+                .filter(|m| (1..=31).contains(m))
+                .ok_or_else(|| format!("`{module}`: a module id is 1..31"))?;
+            Some((arm.to_string(), module))
+        }
+        _ => return Err(format!("`{text}`: expected KIND@SECONDS[:ARM:MODULE]")),
+    };
+    if fault == SimFault::BusOff && target.is_some() {
+        return Err("bus-off is the whole bus's: give no ARM:MODULE".to_string());
+    }
+    Ok(SimFaultArg { fault, at, target })
 }
 
 /// Longest `--sim-reply-delay`: a module that takes longer is no module (start-up waits at most
@@ -266,6 +329,7 @@ impl Args {
             (!self.sim_homing_time.is_zero(), "--sim-homing-time"),
             (self.sim_steps != SimSteps::default(), "--sim-steps"),
             (self.sim_ack != SimAck::default(), "--sim-ack"),
+            (!self.sim_fault.is_empty(), "--sim-fault"),
         ]
         .into_iter()
         .find_map(|(given, flag)| given.then_some(flag))

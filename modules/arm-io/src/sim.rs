@@ -139,7 +139,9 @@ pub enum StepSemantics {
 /// A fault of the simulated chain, injected at a time of the caller's choosing.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum SimFault {
-    /// The module errors (a following error) and stops; a reset clears it.
+    /// The module errors (a following error) and stops, and errors again at every reset until
+    /// [`SimChain::clear_injected`] (the cause is still there: a start-up's reset does not
+    /// clear it, the operator's fix does).
     Error,
     /// The module acts on what it receives but sends nothing.
     NoReply,
@@ -197,6 +199,8 @@ pub struct SimModule {
     buffered: Option<(f64, Duration)>,
     /// A motion accepted under sync motion, waiting for a start broadcast.
     waiting_for_start: Option<Motion>,
+    /// An injected error that every reset brings back ([`SimFault::Error`]).
+    stuck_error: Option<StateWord>,
     mute: bool,
     garbled: bool,
     /// Answers this long after a request instead of the chain's delay.
@@ -236,6 +240,7 @@ impl SimModule {
             watchdog_deadline: None,
             buffered: None,
             waiting_for_start: None,
+            stuck_error: None,
             mute: false,
             garbled: false,
             reply_delay: None,
@@ -410,6 +415,9 @@ impl SimModule {
                     .set(StateWord::ERROR, keep.intersects(PERSISTENT));
                 self.watchdog_deadline = None;
                 self.ramp_ended = false;
+                if let Some(cause) = self.stuck_error {
+                    self.state |= cause | StateWord::ERROR;
+                }
                 Some(Reply::Ack {
                     module,
                     command: AckedCommand::Reset,
@@ -933,7 +941,10 @@ impl SimChain<MemoryBus> {
             .filter(|m| module.is_none_or(|id| m.id() == id))
         {
             match fault {
-                SimFault::Error => m.inject_error(StateWord::FOLLOWING_ERROR),
+                SimFault::Error => {
+                    m.inject_error(StateWord::FOLLOWING_ERROR);
+                    m.stuck_error = Some(StateWord::FOLLOWING_ERROR);
+                }
                 SimFault::NoReply => m.set_mute(true),
                 SimFault::Garbled => m.set_garbled(true),
                 SimFault::SlowReply(delay) => m.set_reply_delay(Some(delay)),
@@ -943,9 +954,10 @@ impl SimChain<MemoryBus> {
     }
 
     /// Ends what [`inject`](Self::inject) made of the modules and the bus (the operator fixed the
-    /// cause); a module's own error stays until a reset clears it.
+    /// cause); a module's error state stays until the next reset clears it.
     pub fn clear_injected(&mut self) {
         for m in &mut self.modules {
+            m.stuck_error = None;
             m.set_mute(false);
             m.set_garbled(false);
             m.set_reply_delay(None);

@@ -275,6 +275,32 @@ fn the_simulated_chains_timing_flags_are_validated_naming_the_flag() {
         assert_eq!(code, Some(2), "{flag} {bad}: {err}");
         assert!(err.contains(flag), "{flag} {bad}: {err}");
     }
+    for good in [
+        "error@0",
+        "no-reply@1.5:left_arm:2",
+        "garbled@2:right_arm:7",
+        "bus-off@3",
+        "slow-reply=0.05@0.5:left_arm:4",
+    ] {
+        let (code, err) = check(&["--sim-fault", good, "--sim-fault", "error@9"]);
+        assert_eq!(code, Some(0), "--sim-fault {good}: {err}");
+    }
+    for bad in [
+        "error",
+        "melt@1",
+        "error@-1",
+        "error@nan",
+        "error@1:left_arm",
+        "error@1:left_arm:0",
+        "error@1:left_arm:2:3",
+        "slow-reply=2@1",
+        "slow-reply@1",
+        "bus-off@1:left_arm:2",
+    ] {
+        let (code, err) = check(&["--sim-fault", bad]);
+        assert_eq!(code, Some(2), "--sim-fault {bad}: {err}");
+        assert!(err.contains("--sim-fault"), "--sim-fault {bad}: {err}");
+    }
     let (code, err) = check(&["--sim-reply-delay", "1.5"]);
     assert_eq!(code, Some(2), "beyond a second: {err}");
     assert!(err.contains("[0, 1] s"), "{err}");

@@ -6,6 +6,8 @@
 
 mod common;
 
+use std::time::Duration;
+
 use common::*;
 use dualarm_arm_io::candump::Record;
 use dualarm_arm_io::process::counters;
@@ -285,6 +287,97 @@ fn an_injected_module_fault_halts_both_arms_until_reset() {
     }
     assert!(r.module_position(0, 2) > p[0] + 0.005);
     assert!(r.module_position(1, 2) > p[1] + 0.005);
+}
+
+/// Each `--sim-fault` kind, given on the command line, at 0.2 s of arm-io's clock in one
+/// module of the left arm (bus-off: the left bus... every arm's, it names no module): both arms
+/// halted, Faulted, nothing moves; after a reset the run goes on. A fault at 0 faults the
+/// start-up itself.
+#[test]
+fn each_sim_fault_from_the_command_line_halts_both_arms_until_reset() {
+    use dualarm_arm_io::config::SimFaultArg;
+    use dualarm_arm_io::sim::SimFault;
+    let left_2 = Some(("left_arm".to_string(), 2));
+    for (fault, target, cause) in [
+        (SimFault::Error, left_2.clone(), "module 2 reports"),
+        (SimFault::NoReply, left_2.clone(), "no reply from module 2"),
+        (SimFault::Garbled, left_2.clone(), "bad reply from module 2"),
+        (SimFault::BusOff, None, "CAN bus off"),
+        (
+            SimFault::SlowReply(Duration::from_millis(50)),
+            left_2.clone(),
+            "no reply from module 2",
+        ),
+    ] {
+        let arg = SimFaultArg {
+            fault,
+            at: Duration::from_millis(200),
+            target: target.clone(),
+        };
+        let mut r = Rig::try_new(
+            module_kit::RunMode::Lockstep,
+            |a| a.sim_fault = vec![arg],
+            &[],
+        )
+        .unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
+        let mut k = 0;
+        while r.h.state() != State::Faulted && k < 100 {
+            r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+            k += 1;
+        }
+        assert_eq!(r.h.state(), State::Faulted, "{fault:?}");
+        assert!((15..=30).contains(&k), "{fault:?}: faulted at status {k}");
+        let s = r.last(0);
+        assert!(
+            s.fault.contains("left_arm") && s.fault.contains(cause),
+            "{fault:?}: {}",
+            s.fault
+        );
+        assert!(
+            has(&r.last(1), ArmStatus::FLAG_FAULT),
+            "{fault:?}: both arms"
+        );
+        let p = [r.module_position(0, 2), r.module_position(1, 2)];
+        for k in k..k + 10 {
+            r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+        }
+        assert_eq!(
+            [r.module_position(0, 2), r.module_position(1, 2)],
+            p,
+            "{fault:?}: nothing moves"
+        );
+        r.h.control(StackControl::COMMAND_RESET, "", "test");
+        r.h.step();
+        assert_eq!(r.h.state(), State::Running, "{fault:?}: after the reset");
+        let seq = r.h.module().seq();
+        for k in seq..seq + 10 {
+            r.answer(k, &v24(0.2, 0.2), &v24(0.2, 0.2));
+        }
+        assert!(
+            r.module_position(0, 2) > p[0] + 0.005,
+            "{fault:?}: moves again"
+        );
+        r.h.terminate();
+        let halts = r
+            .candump()
+            .iter()
+            .filter(|rec| rec.frame.to_string() == "100#02")
+            .count();
+        assert!(halts >= 2, "{fault:?}: halt-all on both buses, {halts}");
+    }
+    // At 0 s: the start-up faults.
+    let arg = SimFaultArg {
+        fault: SimFault::Error,
+        at: Duration::ZERO,
+        target: left_2,
+    };
+    let started = Rig::try_new(
+        module_kit::RunMode::Lockstep,
+        |a| a.sim_fault = vec![arg],
+        &[],
+    );
+    let err = format!("{:#}", started.err().expect("the start-up faults"));
+    assert!(err.contains("module 2"), "{err}");
 }
 
 #[test]

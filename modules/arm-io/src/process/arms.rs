@@ -17,10 +17,10 @@ use module_kit::{Context, RunMode};
 use super::counters;
 use crate::bus::logging::{FrameLog, LogClock, LoggingBus};
 use crate::bus::memory::{MemoryBus, MemoryHub};
-use crate::config::{ArmSetup, BusKind, SimAck, SimChainArgs, SimStart, SimSteps};
+use crate::config::{ArmSetup, BusKind, SimAck, SimChainArgs, SimFaultArg, SimStart, SimSteps};
 use crate::driver::{ArmConfig, ArmDriver, CycleReport, DriverState, Fault};
 use crate::protocol::AckForm;
-use crate::sim::{ModuleSpec, SimChain, StepSemantics};
+use crate::sim::{ModuleSpec, SimChain, SimFault, StepSemantics};
 use crate::{CanBus, ModuleId};
 
 /// The candump log reaches the disk at least this often (and at stop).
@@ -39,6 +39,11 @@ pub(crate) struct ArmUnit {
     pub(crate) setup: ArmSetup,
     pub(crate) driver: ArmDriver<Box<dyn CanBus>>,
     pub(crate) chain: Option<SimChain<MemoryBus>>,
+    /// `--sim-fault`s still to come, by time since arm-io's clock origin (the first settle).
+    faults: Vec<(Duration, SimFault, Option<ModuleId>)>,
+    /// A `--sim-fault` was injected and not yet cleared by a reset.
+    injected: bool,
+    clock_origin: Option<Duration>,
     pub(crate) fd: Option<RawFd>,
     /// Joint indices of the actuated joints.
     actuated: Vec<usize>,
@@ -64,6 +69,9 @@ impl ArmUnit {
             setup,
             driver,
             chain,
+            faults: Vec::new(),
+            injected: false,
+            clock_origin: None,
             fd,
             limited: Limited::default(),
         })
@@ -90,6 +98,15 @@ impl ArmUnit {
             return Ok(());
         };
         chain.advance_to(now);
+        let since = now.saturating_sub(*self.clock_origin.get_or_insert(now));
+        while let Some(&(at, fault, module)) = self.faults.first()
+            && at <= since
+        {
+            tracing::warn!(arm = %self.setup.name, ?fault, ?module, "injecting a simulated fault");
+            chain.inject(fault, module);
+            self.injected = true;
+            self.faults.remove(0);
+        }
         for _ in 0..256 {
             let served = chain.serve().context("simulated chain")?;
             self.driver.poll(now);
@@ -250,9 +267,20 @@ impl CanArms {
         bus: BusKind,
         candump: Option<&std::path::Path>,
         sim: &SimChainArgs,
+        faults: &[SimFaultArg],
     ) -> anyhow::Result<()> {
         if let Some(path) = candump {
             self.open_log(path)?;
+        }
+        for f in faults {
+            if let Some((arm, module)) = &f.target {
+                let Some(setup) = setups.iter().find(|s| &s.name == arm) else {
+                    anyhow::bail!("--sim-fault: no arm `{arm}` in this arm-io's config");
+                };
+                if !setup.driver.joints.iter().any(|j| j.module == *module) {
+                    anyhow::bail!("--sim-fault: arm `{arm}` has no module {module}");
+                }
+            }
         }
         for setup in setups {
             let (bus, chain): (Box<dyn CanBus>, _) = match bus {
@@ -280,7 +308,19 @@ impl CanArms {
                 Some(log) => Box::new(LoggingBus::new(bus, log.clone())),
                 None => bus,
             };
-            self.units.push(ArmUnit::new(setup.clone(), bus, chain)?);
+            let mut unit = ArmUnit::new(setup.clone(), bus, chain)?;
+            unit.faults = faults
+                .iter()
+                .filter_map(|f| match &f.target {
+                    None => Some((f.at, f.fault, None)),
+                    Some((arm, module)) if *arm == setup.name => {
+                        Some((f.at, f.fault, ModuleId::new(*module).ok()))
+                    }
+                    Some(_) => None,
+                })
+                .collect();
+            unit.faults.sort_by_key(|f| f.0);
+            self.units.push(unit);
         }
         Ok(())
     }
@@ -454,6 +494,11 @@ impl CanArms {
         let mut restarted = false;
         for unit in &mut self.units {
             if unit.driver.state() == DriverState::Faulted {
+                // The operator fixed what was injected (a module's error is the reset's).
+                if let Some(chain) = unit.chain.as_mut().filter(|_| unit.injected) {
+                    chain.clear_injected();
+                    unit.injected = false;
+                }
                 unit.driver
                     .reset(t)
                     .map_err(|e| format!("arm `{}`: {e}", unit.name()))?;

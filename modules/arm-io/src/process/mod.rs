@@ -601,6 +601,7 @@ impl Module for ArmIo {
             self.args.bus,
             self.args.candump.as_deref(),
             &self.args.sim_chain(),
+            &self.args.sim_fault,
         )?;
         let fds: Vec<RawFd> = self.arms.fds().collect();
         for fd in fds {

@@ -55,6 +55,7 @@ pub fn sim_args(dir: &Path) -> Args {
         sim_homing_time: Duration::ZERO,
         sim_steps: Default::default(),
         sim_ack: Default::default(),
+        sim_fault: Vec::new(),
     }
 }
 
