@@ -277,7 +277,7 @@ impl ArmConfig {
         }
         if self.scheme == CommandScheme::Step
             && (self.period < Duration::from_millis(2)
-                || self.period.subsec_nanos() % 1_000_000 != 0)
+                || !self.period.subsec_nanos().is_multiple_of(1_000_000))
         {
             return Some(P::StepPeriod(self.period));
         }
