@@ -57,10 +57,28 @@ pub struct LoadedFile {
 }
 
 impl LoadedFile {
+    /// Reads a regular file. Anything else (a FIFO, a device, a directory) is an error, not
+    /// a wait: it is opened without blocking and checked before a byte is read.
     pub fn read(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        use std::io::Read as _;
+        use std::os::unix::fs::OpenOptionsExt as _;
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| ConfigError::file(path, format!("cannot read: {e}")))?;
+        let cannot = |e: std::io::Error| ConfigError::file(path, format!("cannot read: {e}"));
+        // O_NONBLOCK: opening a FIFO for reading would otherwise wait for a writer.
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NONBLOCK)
+            .open(path)
+            .map_err(cannot)?;
+        let kind = file.metadata().map_err(cannot)?.file_type();
+        if !kind.is_file() {
+            return Err(ConfigError::file(
+                path,
+                format!("not a regular file ({})", file_kind(kind)),
+            ));
+        }
+        let mut text = String::new();
+        file.read_to_string(&mut text).map_err(cannot)?;
         Ok(LoadedFile {
             path: path.to_path_buf(),
             text,
@@ -78,6 +96,26 @@ impl LoadedFile {
     /// Resolves a path written inside this file (relative to the file's folder).
     pub fn resolve(&self, relative: impl AsRef<Path>) -> PathBuf {
         resolve_path(&self.path, relative)
+    }
+}
+
+/// What a file that is not a regular file is, for errors.
+pub fn file_kind(kind: std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt as _;
+    if kind.is_dir() {
+        "a directory"
+    } else if kind.is_fifo() {
+        "a FIFO"
+    } else if kind.is_socket() {
+        "a socket"
+    } else if kind.is_char_device() {
+        "a character device"
+    } else if kind.is_block_device() {
+        "a block device"
+    } else if kind.is_file() {
+        "a regular file"
+    } else {
+        "not a file"
     }
 }
 
@@ -186,6 +224,22 @@ impl<'a> Validator<'a> {
         let ok = value.is_finite() && value >= lo && value <= hi;
         self.check(ok, key, || format!("must be in [{lo}, {hi}], got {value}"));
         ok
+    }
+
+    /// A duration in seconds within `range`, else an error at `key`.
+    pub fn seconds(
+        &mut self,
+        key: &str,
+        value: f64,
+        range: crate::SecondsRange,
+    ) -> Option<std::time::Duration> {
+        match range.check(value) {
+            Ok(d) => Some(d),
+            Err(why) => {
+                self.error(key, why);
+                None
+            }
+        }
     }
 
     /// Checks a module's channel names, each at its key: a usable LCM channel name (not
@@ -342,11 +396,20 @@ fn is_ident(b: u8) -> bool {
     b.is_ascii_alphanumeric() || b == b'_'
 }
 
+/// `name:` (a struct field), or `"name":` (a map key; the offset is the opening quote's).
 fn find_field(bytes: &[u8], start: usize, name: &str) -> Option<usize> {
     let n = name.as_bytes();
     for at in code_offsets(bytes, start) {
-        if bytes[at..].starts_with(n) && (at == 0 || !is_ident(bytes[at - 1])) {
-            let mut j = at + n.len();
+        let end = if bytes[at] == b'"' {
+            let inner = at + 1;
+            (bytes[inner..].starts_with(n) && bytes.get(inner + n.len()) == Some(&b'"'))
+                .then_some(inner + n.len() + 1)
+        } else {
+            (bytes[at..].starts_with(n) && (at == 0 || !is_ident(bytes[at - 1])))
+                .then_some(at + n.len())
+        };
+        if let Some(end) = end {
+            let mut j = end;
             while j < bytes.len() && bytes[j].is_ascii_whitespace() {
                 j += 1;
             }
@@ -480,6 +543,21 @@ mod tests {
     }
 
     #[test]
+    fn a_fifo_or_a_directory_is_an_error_not_a_wait() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("launch.ron");
+        let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: mkfifo on a NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+        // No writer ever opens it: a blocking open or read would hang this test.
+        let e = load::<Top>(&fifo).unwrap_err();
+        assert!(e.message.contains("not a regular file (a FIFO)"), "{e}");
+        assert!(e.to_string().starts_with(fifo.to_str().unwrap()), "{e}");
+        let e = load::<Top>(dir.path()).unwrap_err();
+        assert!(e.message.contains("a directory"), "{e}");
+    }
+
+    #[test]
     fn validator_locates_keys() {
         let file = LoadedFile {
             path: "a.ron".into(),
@@ -520,6 +598,13 @@ mod tests {
         let text = "(after: [\"a\", \"b,c\", \"d\"])";
         assert_eq!(locate_key(text, "after[2]"), Some((1, 22)));
         assert_eq!(locate_key(text, "after[1]"), Some((1, 15)));
+    }
+
+    #[test]
+    fn locate_finds_quoted_map_keys() {
+        let text = "(routes: {\n  \"A\": \"x\",\n  \"EE_STATE\": \"EE_STATE:\"})";
+        assert_eq!(locate_key(text, "routes.EE_STATE"), Some((3, 3)));
+        assert_eq!(locate_key(text, "routes.A"), Some((2, 3)));
     }
 
     #[test]

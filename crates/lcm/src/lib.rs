@@ -6,7 +6,8 @@
 //! subscriptions decode with [`Message`] and count what fails to decode per subscription
 //! instead of calling the handler; [`eventlog`] writes LCM log files through liblcm's
 //! eventlog API and [`logreader`] reads them in pure Rust, bounded against any damage
-//! (liblcm's reader crashes on some lengths). One [`Error`] type for the crate.
+//! (liblcm's reader crashes on some lengths); [`url`] checks an LCM URL's provider and
+//! options without opening it ([`check_url`]). One [`Error`] type for the crate.
 //!
 //! Threading: an [`Lcm`] and its subscriptions belong to the thread that created them (the
 //! type is neither `Send` nor `Sync`); handlers run on that thread inside
@@ -19,15 +20,19 @@
 pub mod eventlog;
 mod lcm;
 pub mod logreader;
+pub mod url;
 
 pub use crate::lcm::{DEFAULT_URL, Lcm, RawMessage, Subscription, SubscriptionStats};
 pub use eventlog::{Event, EventLog};
 pub use lcm_codec::{DecodeError, EncodeError, Message};
 pub use logreader::{LogContents, LogProblem, LogReader, LogWarning, read_log};
+pub use url::check_url;
 
 /// Errors of the LCM binding.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
+    #[error("invalid LCM URL {url:?}: {reason}")]
+    InvalidUrl { url: String, reason: String },
     #[error("cannot create LCM instance for {url:?}{hint}")]
     Create { url: String, hint: &'static str },
     #[error("invalid channel name {channel:?}: {reason}")]

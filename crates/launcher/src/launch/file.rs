@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use dualarm_config::{ConfigError, LoadedFile, Validator};
+use dualarm_config::{ConfigError, LoadedFile, SecondsRange, Validator};
 use module_kit::RunMode;
 use module_kit::bus::Routes;
 use serde::Deserialize;
@@ -146,8 +146,13 @@ fn yes() -> bool {
     true
 }
 
-pub const DEFAULT_READY_TIMEOUT: f64 = 10.0;
-pub const DEFAULT_STOP_TIMEOUT: f64 = 5.0;
+pub const DEFAULT_READY_TIMEOUT: Duration = Duration::from_secs(10);
+pub const DEFAULT_STOP_TIMEOUT: Duration = Duration::from_secs(5);
+/// `ready_timeout` and `stop_timeout`: (0, 1 h] (a start-up with a homing or an approach
+/// move takes minutes, not hours).
+pub const TIMEOUT_RANGE: SecondsRange = SecondsRange::positive(3600.0);
+/// `exit_when: [Duration(s), SimTime(s)]`: (0, 10^6 s] (11.6 days).
+pub const TIME_LIMIT_RANGE: SecondsRange = SecondsRange::positive(1e6);
 
 /// A process with every setting resolved.
 #[derive(Debug, Clone)]
@@ -256,14 +261,12 @@ pub fn load(path: &Path, search: &BinarySearch) -> Result<Launch, Vec<ConfigErro
     validate(file, &loaded, path, search)
 }
 
-fn positive_seconds(v: &mut Validator<'_>, key: &str, value: Option<f64>, default: f64) -> f64 {
-    match value {
-        Some(s) => {
-            v.positive(key, s);
-            s
-        }
-        None => default,
-    }
+/// A timeout as written (checked at `key`), else `default`; an invalid one is reported and
+/// replaced by the default so that validation goes on.
+fn timeout(v: &mut Validator<'_>, key: &str, value: Option<f64>, default: Duration) -> Duration {
+    value
+        .and_then(|s| v.seconds(key, s, TIMEOUT_RANGE))
+        .unwrap_or(default)
 }
 
 fn validate(
@@ -281,10 +284,15 @@ fn validate(
     v.check(valid_name(&file.name), "name", || {
         format!("`{}` must be non-empty [A-Za-z0-9_-]+", file.name)
     });
-    if let Some(url) = &file.lcm_url {
-        v.check(!url.trim().is_empty(), "lcm_url", || {
-            "must not be empty".into()
-        });
+    if let Some(url) = &file.lcm_url
+        && let Err(e) = lcm::check_url(url)
+    {
+        v.error("lcm_url", e.to_string());
+    }
+    for (channel, url) in &file.lcm_routes {
+        if let Err(e) = lcm::check_url(url.trim()) {
+            v.error(format!("lcm_routes.{channel}"), e.to_string());
+        }
     }
     let lcm_routes = match Routes::new(file.lcm_routes.clone()) {
         Ok(r) if r.is_empty() => None,
@@ -295,13 +303,13 @@ fn validate(
         }
     };
     let d = &file.defaults;
-    let default_ready = positive_seconds(
+    let default_ready = timeout(
         &mut v,
         "defaults.ready_timeout",
         d.ready_timeout,
         DEFAULT_READY_TIMEOUT,
     );
-    let default_stop = positive_seconds(
+    let default_stop = timeout(
         &mut v,
         "defaults.stop_timeout",
         d.stop_timeout,
@@ -350,11 +358,20 @@ fn validate(
         let config = match &p.config {
             Some(c) => {
                 let resolved = normalize(&dir.join(c));
-                if !resolved.is_file() {
-                    v.error(
+                match std::fs::metadata(&resolved) {
+                    Ok(m) if m.is_file() => {}
+                    Ok(m) => v.error(
+                        format!("{key}.config"),
+                        format!(
+                            "`{c}`: not a regular file ({}, {})",
+                            dualarm_config::load::file_kind(m.file_type()),
+                            resolved.display()
+                        ),
+                    ),
+                    Err(_) => v.error(
                         format!("{key}.config"),
                         format!("`{c}`: no such file ({})", resolved.display()),
-                    );
+                    ),
                 }
                 Some(resolved)
             }
@@ -379,13 +396,13 @@ fn validate(
                 || format!("`{k}` is not a valid environment variable name"),
             );
         }
-        let ready = positive_seconds(
+        let ready_timeout = timeout(
             &mut v,
             &format!("{key}.ready_timeout"),
             p.ready_timeout,
             default_ready,
         );
-        let stop = positive_seconds(
+        let stop_timeout = timeout(
             &mut v,
             &format!("{key}.stop_timeout"),
             p.stop_timeout,
@@ -428,17 +445,9 @@ fn validate(
             after: Vec::new(),
             hardware: p.hardware,
             module: p.module,
-            ready_timeout: Duration::from_secs_f64(if ready > 0.0 && ready.is_finite() {
-                ready
-            } else {
-                DEFAULT_READY_TIMEOUT
-            }),
+            ready_timeout,
             stop_signal: p.stop_signal.or(d.stop_signal).unwrap_or(StopSignal::Term),
-            stop_timeout: Duration::from_secs_f64(if stop > 0.0 && stop.is_finite() {
-                stop
-            } else {
-                DEFAULT_STOP_TIMEOUT
-            }),
+            stop_timeout,
             restart,
             required: p.required.or(d.required).unwrap_or(true),
             rt_priority: p.rt_priority,
@@ -480,10 +489,10 @@ fn validate(
     }
 
     for (i, c) in file.exit_when.iter().enumerate() {
-        if let ExitCondition::Duration(s) | ExitCondition::SimTime(s) = c {
-            v.check(s.is_finite() && *s > 0.0, format!("exit_when[{i}]"), || {
-                format!("{c:?}: the time limit must be > 0 s")
-            });
+        if let ExitCondition::Duration(s) | ExitCondition::SimTime(s) = c
+            && let Err(why) = TIME_LIMIT_RANGE.check(*s)
+        {
+            v.error(format!("exit_when[{i}]"), format!("{c:?}: the time limit {why}"));
         }
     }
 
@@ -726,6 +735,100 @@ mod tests {
                 "exit_when[0]"
             ],
             "{errs:#?}"
+        );
+    }
+
+    #[test]
+    fn every_duration_out_of_range_is_a_located_error() {
+        // Each duration field of the format, with each value it must refuse.
+        let fields = [
+            ("defaults: (ready_timeout: V), ", "", "", "defaults.ready_timeout"),
+            ("defaults: (stop_timeout: V), ", "", "", "defaults.stop_timeout"),
+            ("", ", ready_timeout: V", "", "processes[0].ready_timeout"),
+            ("", ", stop_timeout: V", "", "processes[0].stop_timeout"),
+            ("", "", "Duration(V)", "exit_when[0]"),
+            ("", "", "SimTime(V)", "exit_when[0]"),
+        ];
+        for (defaults, process, exit, key) in fields {
+            let max = if exit.is_empty() { "3600" } else { "1000000" };
+            for value in ["1e300", "inf", "NaN", "-1", "0", "1e20", &format!("{max}.5")] {
+                let text = format!(
+                    "(name: \"t\", {}\nprocesses: [(name: \"a\", binary: \"mod\", config: \"c.ron\"{})],\n\
+                     exit_when: [{}])",
+                    defaults.replace('V', value),
+                    process.replace('V', value),
+                    exit.replace('V', value)
+                );
+                let (dir, path) = setup(&text);
+                let errs = load(&path, &search_in(dir.path())).unwrap_err();
+                assert_eq!(errs.len(), 1, "{key} = {value}: {errs:?}");
+                let e = &errs[0];
+                assert_eq!(e.key, key, "{value}: {e}");
+                assert!(e.line.is_some() && e.column.is_some(), "{key} = {value}: {e}");
+                assert!(
+                    e.message.contains(&format!("must be in (0, {max}] s")),
+                    "{key} = {value}: {e}"
+                );
+            }
+            // The largest value allowed loads.
+            let text = format!(
+                "(name: \"t\", {}processes: [(name: \"a\", binary: \"mod\", config: \"c.ron\"{})], \
+                 exit_when: [{}])",
+                defaults.replace('V', max),
+                process.replace('V', max),
+                exit.replace('V', max)
+            );
+            let (dir, path) = setup(&text);
+            assert!(load(&path, &search_in(dir.path())).is_ok(), "{key} = {max}");
+        }
+    }
+
+    #[test]
+    fn lcm_urls_are_checked_at_their_keys() {
+        let text = format!(
+            "(name: \"t\", lcm_url: \"garbage://%%%\",\n lcm_routes: {{\n\"EE_STATE\": \"udpm://10.0.0.1:7701\"}},\n\
+             processes: [\n{}])",
+            entry("a", "")
+        );
+        let (dir, path) = setup(&text);
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        assert_eq!(errs.len(), 2, "{errs:?}");
+        assert_eq!((errs[0].key.as_str(), errs[0].line), ("lcm_url", Some(1)));
+        assert!(
+            errs[0].message.contains("unknown provider `garbage`"),
+            "{}",
+            errs[0]
+        );
+        assert_eq!(
+            (errs[1].key.as_str(), errs[1].line),
+            ("lcm_routes.EE_STATE", Some(3))
+        );
+        assert!(
+            errs[1].message.contains("not a multicast group"),
+            "{}",
+            errs[1]
+        );
+    }
+
+    #[test]
+    fn a_fifo_as_launch_file_or_config_is_an_error_not_a_hang() {
+        let (dir, path) = setup(&format!("(name: \"t\", processes: [\n{}])", entry("a", "")));
+        let mkfifo = |p: &Path| {
+            let _ = std::fs::remove_file(p);
+            let c = std::ffi::CString::new(p.to_str().unwrap()).unwrap();
+            // SAFETY: mkfifo on a NUL-terminated path.
+            assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+        };
+        mkfifo(&dir.path().join("c.ron"));
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        assert_eq!(errs[0].key, "processes[0].config");
+        assert!(errs[0].message.contains("a FIFO"), "{}", errs[0]);
+        mkfifo(&path);
+        let errs = load(&path, &search_in(dir.path())).unwrap_err();
+        assert!(
+            errs[0].message.contains("not a regular file (a FIFO)"),
+            "{}",
+            errs[0]
         );
     }
 

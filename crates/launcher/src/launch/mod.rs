@@ -50,17 +50,37 @@ pub struct LaunchOptions {
     pub stack: StackChoice,
 }
 
-/// `--lcm-url`, else the file's, else `$LCM_DEFAULT_URL`, else liblcm's default.
-fn lcm_url(opts: &LaunchOptions, launch: &Launch) -> String {
-    opts.lcm_url
-        .clone()
-        .or_else(|| launch.lcm_url.clone())
-        .or_else(|| {
-            std::env::var("LCM_DEFAULT_URL")
-                .ok()
-                .filter(|u| !u.is_empty())
-        })
-        .unwrap_or_else(|| lcm::DEFAULT_URL.to_string())
+/// `--lcm-url`, else the file's, else `$LCM_DEFAULT_URL`, else liblcm's default; checked
+/// (provider, form, options) without opening it. The error names where the URL came from.
+fn lcm_url(opts: &LaunchOptions, launch: &Launch) -> Result<String, String> {
+    let (url, from) = if let Some(u) = &opts.lcm_url {
+        (u.clone(), "--lcm-url")
+    } else if let Some(u) = &launch.lcm_url {
+        // Checked with the file (located at its key).
+        return Ok(u.clone());
+    } else if let Some(u) = std::env::var("LCM_DEFAULT_URL")
+        .ok()
+        .filter(|u| !u.is_empty())
+    {
+        (u, "$LCM_DEFAULT_URL")
+    } else {
+        return Ok(lcm::DEFAULT_URL.to_string());
+    };
+    lcm::check_url(&url).map_err(|e| format!("{from}: {e}"))?;
+    Ok(url)
+}
+
+/// The file's routes, else `$DUALARM_LCM_ROUTES` with every URL checked.
+fn routes(launch: &Launch) -> Result<Routes, String> {
+    if let Some(r) = &launch.lcm_routes {
+        return Ok(r.clone());
+    }
+    let routes = Routes::from_env()?;
+    for (channel, url) in routes.pairs() {
+        lcm::check_url(url)
+            .map_err(|e| format!("{}: route of `{channel}`: {e}", module_kit::bus::ROUTES_ENV))?;
+    }
+    Ok(routes)
 }
 
 /// `--mode`, else the file's, else `$DUALARM_MODE`, else lockstep.
@@ -85,6 +105,15 @@ fn print_check_failures(failures: &[CheckFailure]) {
 
 /// Runs `dualarm launch` (or `--check`); returns the exit code.
 pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
+    // The flag is reported with the file's errors, not instead of them.
+    let flag_error = opts
+        .lcm_url
+        .as_deref()
+        .and_then(|u| lcm::check_url(u).err())
+        .map(|e| format!("--lcm-url: {e}"));
+    if let Some(e) = &flag_error {
+        eprintln!("error: {e}");
+    }
     let launch = match file::load(&opts.file, &BinarySearch::from_env()) {
         Ok(l) => l,
         Err(errors) => {
@@ -94,10 +123,15 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
             return Ok(exit_codes::INVALID);
         }
     };
-    let routes = match launch.lcm_routes.clone().map_or_else(Routes::from_env, Ok) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("error: {e}");
+    if flag_error.is_some() {
+        return Ok(exit_codes::INVALID);
+    }
+    let (lcm_url, routes) = match (lcm_url(opts, &launch), routes(&launch)) {
+        (Ok(u), Ok(r)) => (u, r),
+        (u, r) => {
+            for e in [u.err(), r.err()].into_iter().flatten() {
+                eprintln!("error: {e}");
+            }
             return Ok(exit_codes::INVALID);
         }
     };
@@ -109,7 +143,7 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         }
     };
     let env = RunEnv {
-        lcm_url: lcm_url(opts, &launch),
+        lcm_url,
         mode: mode(opts, &launch),
         routes,
         stack_id,
