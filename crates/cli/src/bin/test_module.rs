@@ -118,11 +118,12 @@ impl Module for TestModule {
             v.positive("fault_after", s);
         }
         if let Some(p) = &c.planner {
-            v.positive("planner.rate", p.rate);
+            // Its period becomes a ticker: 1 / rate must be a duration.
+            v.in_range("planner.rate", p.rate, 1e-3, 1e5);
             v.positive("planner.dt", p.dt);
         }
         if let Some(a) = &c.arms {
-            v.positive("arms.rate", a.rate);
+            v.in_range("arms.rate", a.rate, 1e-3, 1e5);
             v.check(!a.names.is_empty(), "arms.names", || {
                 "at least one arm".into()
             });
