@@ -3,7 +3,6 @@
 //! (spy, demo) and `dualarm_offline` (replay, plot, export on recorded runs).
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use dualarm_bus_tools::{demo, spy};
@@ -216,12 +215,12 @@ struct ControlArgs {
     /// LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default].
     #[arg(long, value_name = "URL")]
     lcm_url: Option<String>,
-    /// stop: how long to wait for the launcher to finish, in seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = 30.0)]
-    timeout: f64,
-    /// The stack commanded (`dualarm status` shows it). Without it (or 0) a stop goes to
-    /// every stack on the bus, and hold, resume and reset to the one stack heard on it
-    /// (none or several: exit 2, naming them).
+    /// stop: how long to wait for the launcher to finish, in seconds, (0, 3600] [default:
+    /// 30]. Read after the stop went out: a wrong value is reported then (exit 2).
+    #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
+    timeout: Option<String>,
+    /// The stack commanded (`dualarm status` shows it); 0: every stack on the bus, which
+    /// modules obey for a stop only.
     #[arg(
         long,
         value_name = "ID",
@@ -286,13 +285,62 @@ fn control(command: ControlCommand, a: ControlArgs) -> anyhow::Result<i32> {
         reason: a.reason,
         target: a.target,
         lcm_url: a.lcm_url,
-        timeout: Duration::from_secs_f64(a.timeout.max(0.0)),
+        timeout: a.timeout,
         stack_id: a.stack_id,
     })
 }
 
+/// The value of `--NAME VALUE` or `--NAME=VALUE` among `args`, read without a parser (for a
+/// command line the parser refused).
+fn raw_flag<'a>(args: &'a [String], name: &str) -> Option<&'a str> {
+    let long = format!("--{name}");
+    let with_value = format!("--{name}=");
+    args.iter().enumerate().find_map(|(i, a)| {
+        if *a == long {
+            args.get(i + 1).map(String::as_str)
+        } else {
+            a.strip_prefix(&with_value)
+        }
+    })
+}
+
+/// The command line as clap parses it; a `dualarm stop` it refuses still stops the stack
+/// first (on the `--lcm-url`, to the `--target` and the `--stack-id` it can read), then the
+/// error exits 2.
+fn parse_command_line() -> Cli {
+    let error = match Cli::try_parse() {
+        Ok(cli) => return cli,
+        Err(e) => e,
+    };
+    use clap::error::ErrorKind;
+    let args: Vec<String> = std::env::args().collect();
+    let informational = matches!(
+        error.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    );
+    if !informational && args.get(1).map(String::as_str) == Some("stop") {
+        // A stack id that does not read stops every stack: a stop is always safe to obey.
+        let stack_id = raw_flag(&args, "stack-id")
+            .and_then(|t| t.trim().parse().ok())
+            .unwrap_or(lcmtypes::header::EVERY_STACK);
+        let sent = control::emergency_stop(
+            raw_flag(&args, "lcm-url"),
+            raw_flag(&args, "target"),
+            stack_id,
+        );
+        let _ = error.print();
+        if sent {
+            eprintln!("(the stop was sent before this error was reported)");
+        }
+        std::process::exit(control::USAGE);
+    }
+    error.exit()
+}
+
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
+    let cli = parse_command_line();
     console::init_tracing();
     let result = match cli.command {
         Command::Launch {

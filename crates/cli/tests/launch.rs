@@ -489,7 +489,7 @@ fn check_names_file_line_and_key_of_each_launch_file_error() {
                 "",
             ),
             ":6:",
-            "key `processes[0].stop_timeout`: must be > 0",
+            "key `processes[0].stop_timeout`: must be in (0, 3600] s, got 0.0",
         ),
     ];
     for (what, text, line, message) in cases {
@@ -502,6 +502,98 @@ fn check_names_file_line_and_key_of_each_launch_file_error() {
             "{what}: want {at:?} and {message:?} in:\n{err}\n{text}"
         );
     }
+}
+
+#[test]
+fn check_refuses_every_bad_duration_and_url_with_a_located_error_and_no_panic() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.write("c.ron", &relay_config("A", "B"));
+    // (what is replaced in launch_text's output, by what, the key and line it is reported at)
+    let fields = [
+        (
+            "ready_timeout: 10.0",
+            "ready_timeout: V",
+            "defaults.ready_timeout",
+            4,
+        ),
+        (
+            "stop_timeout: 3.0",
+            "stop_timeout: V",
+            "defaults.stop_timeout",
+            4,
+        ),
+        (
+            "\"c.ron\")",
+            "\"c.ron\", ready_timeout: V)",
+            "processes[0].ready_timeout",
+            6,
+        ),
+        (
+            "\"c.ron\")",
+            "\"c.ron\", stop_timeout: V)",
+            "processes[0].stop_timeout",
+            6,
+        ),
+        (
+            "    ],\n)",
+            "    ],\nexit_when: [Duration(V)])",
+            "exit_when[0]",
+            8,
+        ),
+        (
+            "    ],\n)",
+            "    ],\nexit_when: [Fault, SimTime(V)])",
+            "exit_when[1]",
+            8,
+        ),
+    ];
+    let base = launch_text("t", &f.url, &[entry("a", RELAY, "c.ron", "")], "");
+    for (from, to, key, line) in fields {
+        assert!(base.contains(from), "{from:?} in {base}");
+        for value in ["1e300", "inf", "NaN", "-1", "1e20"] {
+            let launch = f.write("bad.ron", &base.replacen(from, &to.replace('V', value), 1));
+            let (code, out, err) = f.check(&launch);
+            assert_eq!(code, 2, "{key} = {value}: {out}\n{err}");
+            assert!(!err.contains("panicked"), "{key} = {value}: {err}");
+            let at = format!("{}:{line}:", launch.display());
+            assert!(
+                err.contains(&at) && err.contains(&format!("key `{key}`: ")),
+                "{key} = {value}: want {at:?} in\n{err}"
+            );
+        }
+    }
+    // The URL: in the file at its key, on the command line naming the flag; no bus opened.
+    let launch = f.write("bad.ron", &base.replace(&f.url, "garbage://%%%"));
+    let (code, _, err) = f.check(&launch);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains(&format!("{}:3:", launch.display()))
+            && err.contains("key `lcm_url`: invalid LCM URL \"garbage://%%%\": unknown provider"),
+        "{err}"
+    );
+    let good = f.write("good.ron", &base);
+    let out = f.dualarm(&[
+        "launch",
+        "--check",
+        good.to_str().unwrap(),
+        "--lcm-url",
+        "udpm://239.255.76.67:7667?tll=0",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--lcm-url: invalid LCM URL") && err.contains("unknown option `tll`"),
+        "{err}"
+    );
+    // A FIFO nobody writes to: an error at once (a blocking open would hang here).
+    let fifo = f.path("fifo.ron");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo on a NUL-terminated path.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o644) }, 0);
+    let (code, _, err) = f.check(&fifo);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("not a regular file (a FIFO)"), "{err}");
 }
 
 #[test]
@@ -1270,6 +1362,83 @@ fn a_targeted_stop_ends_that_module_only() {
     assert_eq!(a.state, ProcessStatus::STATE_RUNNING);
     l.signal(libc::SIGTERM);
     assert_eq!(l.wait(&bus, Duration::from_secs(15)), 128 + libc::SIGTERM);
+}
+
+#[test]
+fn a_stop_goes_out_before_its_arguments_are_judged() {
+    let _s = serial();
+    let f = Fixture::new();
+    let launch = three_relays(&f, "");
+    let url = f.url.clone();
+    let cases: [(&[&str], &str); 6] = [
+        (
+            &["--timeout", "abc"],
+            "--timeout: `abc` is not a number of seconds",
+        ),
+        (
+            &["--timeout", "1e300"],
+            "--timeout: must be in (0, 3600] s, got 1e300",
+        ),
+        (
+            &["--timeout", "nan"],
+            "--timeout: must be in (0, 3600] s, got NaN",
+        ),
+        (
+            &["--timeout", "inf"],
+            "--timeout: must be in (0, 3600] s, got inf",
+        ),
+        (
+            &["--timeout", "-1"],
+            "--timeout: must be in (0, 3600] s, got -1.0",
+        ),
+        // Not even the parser's: the stop still goes out first.
+        (&["--tiemout", "5"], "unexpected argument '--tiemout'"),
+    ];
+    for (k, (extra, problem)) in cases.iter().enumerate() {
+        let bus = Bus::new(&url);
+        let mut l = f.launch(&launch, &[]);
+        assert!(
+            bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)),
+            "{}",
+            l.output()
+        );
+        if k == 0 {
+            // An unusable URL is the one thing that prevents the stop, and it says so.
+            let out = f.dualarm(&["stop", "--lcm-url", "garbage://%%%", "--timeout", "abc"]);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{err}");
+            assert!(
+                err.contains("--lcm-url: invalid LCM URL") && err.contains("no stop was sent"),
+                "{err}"
+            );
+            assert!(!String::from_utf8_lossy(&out.stdout).contains("sent STACK_CONTROL"));
+            bus.pump(Duration::from_millis(1500));
+            assert!(
+                l.child.try_wait().unwrap().is_none() && bus.all_running(3),
+                "nothing was sent, the run goes on:\n{}",
+                l.output()
+            );
+        }
+        let mut args = vec!["stop", "--lcm-url", url.as_str()];
+        args.extend_from_slice(extra);
+        let out = f.dualarm(&args);
+        let (stdout, stderr) = (
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr),
+        );
+        assert_eq!(out.status.code(), Some(2), "{extra:?}: {stdout}\n{stderr}");
+        assert!(
+            stdout.contains("sent STACK_CONTROL stop to every module"),
+            "{extra:?}: {stdout}\n{stderr}"
+        );
+        assert!(stderr.contains(problem), "{extra:?}: {stderr}");
+        assert_eq!(
+            l.wait(&bus, Duration::from_secs(15)),
+            4,
+            "{extra:?}: {}",
+            l.output()
+        );
+    }
 }
 
 #[test]

@@ -2,21 +2,22 @@
 //! a few times over ~200 ms because UDP may drop one (each command is idempotent), then
 //! what the stack did about it: for stop, the launcher's end (if a launcher is running);
 //! for hold and resume, which modules report `held` accordingly.
+//!
+//! A stop goes out before anything else can fail: its other arguments (`--timeout`, and
+//! whatever the command line could not parse, [`emergency_stop`]) are judged after the stop
+//! was published, then reported with exit 2. Only an unusable LCM URL prevents it, and the
+//! command then says that no stop was sent.
 
 use std::time::{Duration, Instant};
 
-use anyhow::Context as _;
+use dualarm_config::SecondsRange;
 use lcm::Lcm;
 use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus, StackControl};
 use module_kit::channels;
 use module_kit::identity::random_id;
 use module_kit::wall_utime;
 
-use lcmtypes::header::EVERY_STACK;
-
-use crate::status::{
-    Heard, listen_stack, listen_stacks, module_state_name, process_state_name, pump,
-};
+use crate::status::{Heard, listen, module_state_name, process_state_name, pump};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Command {
@@ -52,11 +53,19 @@ pub struct ControlOptions {
     pub reason: String,
     pub target: Option<String>,
     pub lcm_url: Option<String>,
-    /// How long `stop` waits for the launcher to finish.
-    pub timeout: Duration,
+    /// `--timeout` as typed: how long `stop` waits for the launcher to finish. Parsed only
+    /// once the stop went out.
+    pub timeout: Option<String>,
     /// The stack commanded; 0: every stack on the bus (modules obey only a stop from it).
     pub stack_id: i64,
 }
+
+/// `--timeout`: (0, 1 h], 30 s by default.
+pub const TIMEOUT_RANGE: SecondsRange = SecondsRange::positive(3600.0);
+pub const DEFAULT_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// The exit code of an argument problem (as clap's own).
+pub const USAGE: i32 = 2;
 
 /// Copies sent, and the spacing between them (~200 ms in all).
 const REPEATS: u32 = 4;
@@ -70,39 +79,37 @@ const LAUNCHER_SILENT: Duration = Duration::from_secs(3);
 const ACK_WAIT: Duration = Duration::from_secs(3);
 const RESET_LISTEN: Duration = Duration::from_millis(1200);
 
-/// How long hold/resume/reset without `--stack-id` listen for the stacks on the bus: longer
-/// than the 1 Hz period of LAUNCH_STATUS and MODULE_STATUS.
-const STACK_LISTEN: Duration = Duration::from_millis(1500);
-
-/// Sends the command; returns the exit code (0 done, 1 not confirmed in time, 2 a command
-/// other than stop that finds no single stack to address).
-pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
-    let lcm = Lcm::new(opts.lcm_url.as_deref()).context("creating the LCM instance")?;
-    // Modules obey only a stop from "every stack"; anything else goes to one stack: the
-    // one given, else the only one on the bus.
-    let stack_id = if opts.command != Command::Stop && opts.stack_id == EVERY_STACK {
-        match the_one_stack(&lcm, opts.command)? {
-            Ok(id) => id,
-            Err(problem) => {
-                eprintln!("error: {problem}");
-                return Ok(2);
-            }
-        }
-    } else {
-        opts.stack_id
+/// `--lcm-url`, else `$LCM_DEFAULT_URL`, else liblcm's default, checked without opening it;
+/// the error names where the URL came from.
+pub fn resolve_url(flag: Option<&str>) -> Result<String, String> {
+    let (url, from) = match flag {
+        Some(u) => (u.to_string(), "--lcm-url"),
+        None => match std::env::var("LCM_DEFAULT_URL")
+            .ok()
+            .filter(|u| !u.is_empty())
+        {
+            Some(u) => (u, "$LCM_DEFAULT_URL"),
+            None => return Ok(lcm::DEFAULT_URL.to_string()),
+        },
     };
-    let (heard, _subs) = listen_stack(&lcm, (stack_id != EVERY_STACK).then_some(stack_id))?;
-    // The launcher's status times, to tell "finished" from "gone quiet".
-    let last_launch = std::rc::Rc::new(std::cell::Cell::new(None::<Instant>));
-    let l = last_launch.clone();
-    let _launch_seen = lcm
-        .subscribe(channels::LAUNCH_STATUS, move |_: &str, _: LaunchStatus| {
-            l.set(Some(Instant::now()))
-        })?;
-    let started = Instant::now();
-    let msg = StackControl {
+    lcm::check_url(&url).map_err(|e| format!("{from}: {e}"))?;
+    Ok(url)
+}
+
+/// `--timeout` as typed, or the default.
+pub fn parse_timeout(text: Option<&str>) -> Result<Duration, String> {
+    match text {
+        None => Ok(DEFAULT_TIMEOUT),
+        Some(t) => TIMEOUT_RANGE
+            .parse(t)
+            .map_err(|e| format!("--timeout: {e}")),
+    }
+}
+
+fn control_message(opts: &ControlOptions) -> StackControl {
+    StackControl {
         utime: wall_utime(),
-        stack_id,
+        stack_id: opts.stack_id,
         // One id for every copy: each module acts on the command once.
         command_id: random_id(),
         command: opts.command.code(),
@@ -113,14 +120,34 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
             opts.command.name(),
             std::process::id()
         ),
-    };
-    for k in 0..REPEATS {
-        lcm.publish(channels::STACK_CONTROL, &msg)
-            .context("publishing STACK_CONTROL")?;
-        if k + 1 < REPEATS {
-            pump(&lcm, Instant::now() + SPACING)?;
+    }
+}
+
+/// Publishes copies `copies` of `msg` (of [`REPEATS`], each after [`SPACING`] but the
+/// first, handling what arrives in between); the number sent and the first error.
+fn publish_copies(
+    lcm: &Lcm,
+    msg: &StackControl,
+    copies: std::ops::Range<u32>,
+) -> (u32, Option<String>) {
+    let (mut sent, mut error) = (0, None);
+    for k in copies {
+        if k > 0
+            && let Err(e) = pump(lcm, Instant::now() + SPACING)
+        {
+            error.get_or_insert_with(|| e.to_string());
+        }
+        match lcm.publish(channels::STACK_CONTROL, msg) {
+            Ok(()) => sent += 1,
+            Err(e) => {
+                error.get_or_insert_with(|| e.to_string());
+            }
         }
     }
+    (sent, error)
+}
+
+fn print_sent(opts: &ControlOptions) {
     let whom = opts.target.as_deref().unwrap_or("every module");
     println!(
         "sent STACK_CONTROL {} to {whom}{}",
@@ -131,8 +158,95 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
             format!(" (reason: {})", opts.reason)
         }
     );
+}
+
+/// What the stack says: LAUNCH_STATUS and MODULE_STATUS, and when the launcher last spoke
+/// (to tell "finished" from "gone quiet"); the subscriptions keep it alive.
+type Answers = (
+    std::rc::Rc<std::cell::RefCell<Heard>>,
+    std::rc::Rc<std::cell::Cell<Option<Instant>>>,
+    Vec<lcm::Subscription>,
+);
+
+fn listen_for_answers(lcm: &Lcm) -> anyhow::Result<Answers> {
+    let (heard, mut subs) = listen(lcm)?;
+    let last_launch = std::rc::Rc::new(std::cell::Cell::new(None::<Instant>));
+    let l = last_launch.clone();
+    subs.push(
+        lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, _: LaunchStatus| {
+            l.set(Some(Instant::now()))
+        })?,
+    );
+    Ok((heard, last_launch, subs))
+}
+
+/// Sends the command; returns the exit code (0 done, 1 not confirmed in time or the bus
+/// failed, 2 an argument was wrong: for stop, only after the stop went out; for the others,
+/// a command other than stop without a stack id).
+pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
+    let stop = opts.command == Command::Stop;
+    // Modules obey only a stop from "every stack"; anything else needs its stack.
+    if !stop && opts.stack_id == lcmtypes::header::EVERY_STACK {
+        eprintln!(
+            "error: {} needs the stack's id: --stack-id ID (`dualarm status` shows it); only a \
+             stop goes to every stack",
+            opts.command.name()
+        );
+        return Ok(USAGE);
+    }
+    let not_sent = if stop { ": no stop was sent" } else { "" };
+    let url = match resolve_url(opts.lcm_url.as_deref()) {
+        Ok(u) => u,
+        Err(e) => {
+            eprintln!("error: {e}{not_sent}");
+            return Ok(USAGE);
+        }
+    };
+    let timeout = parse_timeout(opts.timeout.as_deref());
+    if !stop && let Err(e) = &timeout {
+        eprintln!("error: {e}");
+        return Ok(USAGE);
+    }
+    let lcm = match Lcm::new(Some(&url)) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: creating the LCM instance: {e}{not_sent}");
+            return Ok(1);
+        }
+    };
+    let started = Instant::now();
+    let msg = control_message(opts);
+    // A stop's first copy goes out before anything else that could fail (subscribing); the
+    // other commands listen first, so that no module's answer is missed.
+    let mut listening = (!stop).then(|| listen_for_answers(&lcm));
+    let (first, first_error) = publish_copies(&lcm, &msg, 0..1);
+    let listening = listening.take().unwrap_or_else(|| listen_for_answers(&lcm));
+    let (rest, rest_error) = publish_copies(&lcm, &msg, 1..REPEATS);
+    let sent = first + rest;
+    let error = first_error.or(rest_error);
+    if sent == 0 {
+        eprintln!(
+            "error: publishing STACK_CONTROL: {}{not_sent}",
+            error.unwrap_or_default()
+        );
+        return Ok(1);
+    }
+    print_sent(opts);
+    if let Err(e) = &timeout {
+        // Only a stop gets here with a bad argument: it went out, the argument is reported.
+        eprintln!("error: {e} (the stop was sent; not waiting for the launcher)");
+        return Ok(USAGE);
+    }
+    let timeout = timeout.unwrap_or(DEFAULT_TIMEOUT);
+    let (heard, last_launch, _subs) = match listening {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: listening for the stack's answer: {e:#}");
+            return Ok(1);
+        }
+    };
     match opts.command {
-        Command::Stop => wait_stopped(&lcm, opts, &heard, &last_launch, started),
+        Command::Stop => wait_stopped(&lcm, opts, timeout, &heard, &last_launch, started),
         Command::Hold | Command::Resume => {
             let want_held = opts.command == Command::Hold;
             wait_held(&lcm, opts, &heard, want_held)
@@ -146,50 +260,44 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
     }
 }
 
-/// The stack id of the one stack heard on the bus within [`STACK_LISTEN`], or what to tell
-/// the operator: no stack, or several (each named by its launch and host, or its modules).
-fn the_one_stack(lcm: &Lcm, command: Command) -> anyhow::Result<Result<i64, String>> {
-    let (stacks, _subs) = listen_stacks(lcm)?;
-    pump(lcm, Instant::now() + STACK_LISTEN)?;
-    let stacks = stacks.borrow();
-    let ids: Vec<i64> = stacks
-        .keys()
-        .copied()
-        .filter(|&id| id != EVERY_STACK)
-        .collect();
-    Ok(match ids.as_slice() {
-        [id] => Ok(*id),
-        [] => Err(format!(
-            "{}: no stack heard on the bus within {:.1} s (nothing to address; --stack-id ID \
-             names one)",
-            command.name(),
-            STACK_LISTEN.as_secs_f64()
-        )),
-        _ => {
-            let named: Vec<String> = ids
-                .iter()
-                .map(|id| {
-                    let h = &stacks[id];
-                    let what = match &h.launch {
-                        Some(l) => {
-                            format!("launch {} on {} (pid {})", l.launch_name, l.host, l.pid)
-                        }
-                        None => format!(
-                            "modules {}",
-                            h.modules.keys().cloned().collect::<Vec<_>>().join(", ")
-                        ),
-                    };
-                    format!("stack {id}: {what}")
-                })
-                .collect();
-            Err(format!(
-                "{}: {} stacks on the bus, choose one with --stack-id ID:\n  {}",
-                command.name(),
-                ids.len(),
-                named.join("\n  ")
-            ))
+/// A `dualarm stop` whose command line did not parse: the stop goes out anyway (to
+/// `target` when one could be read, else every module) on `lcm_url` when one could be read,
+/// else the default URL, to `stack_id` (the caller's reading of `--stack-id`, else 0: every
+/// stack); the caller then reports the command line's problem (exit 2).
+/// Returns whether the stop was sent.
+pub fn emergency_stop(lcm_url: Option<&str>, target: Option<&str>, stack_id: i64) -> bool {
+    let opts = ControlOptions {
+        command: Command::Stop,
+        reason: "dualarm stop with arguments it could not parse".into(),
+        target: target.map(str::to_string),
+        lcm_url: lcm_url.map(str::to_string),
+        timeout: None,
+        stack_id,
+    };
+    let url = match resolve_url(lcm_url) {
+        Ok(u) => u,
+        Err(e) => {
+            eprintln!("error: {e}: no stop was sent");
+            return false;
         }
-    })
+    };
+    let lcm = match Lcm::new(Some(&url)) {
+        Ok(l) => l,
+        Err(e) => {
+            eprintln!("error: creating the LCM instance: {e}: no stop was sent");
+            return false;
+        }
+    };
+    let (sent, error) = publish_copies(&lcm, &control_message(&opts), 0..REPEATS);
+    if sent == 0 {
+        eprintln!(
+            "error: publishing STACK_CONTROL: {}: no stop was sent",
+            error.unwrap_or_default()
+        );
+        return false;
+    }
+    print_sent(&opts);
+    true
 }
 
 fn list_or_none(names: &[String]) -> String {
@@ -230,11 +338,12 @@ fn target_done(p: &ProcessStatus) -> bool {
 fn wait_stopped(
     lcm: &Lcm,
     opts: &ControlOptions,
+    timeout: Duration,
     heard: &std::rc::Rc<std::cell::RefCell<Heard>>,
     last_launch: &std::rc::Rc<std::cell::Cell<Option<Instant>>>,
     started: Instant,
 ) -> anyhow::Result<i32> {
-    let deadline = started + opts.timeout;
+    let deadline = started + timeout;
     let seen_by = started + LAUNCHER_SEEN_WITHIN;
     loop {
         let now = Instant::now();
@@ -302,7 +411,7 @@ fn wait_stopped(
         if now >= deadline {
             eprintln!(
                 "error: the launcher did not report the end within {} s",
-                opts.timeout.as_secs_f64()
+                timeout.as_secs_f64()
             );
             if let Some(l) = &launch {
                 print_launch(l);
