@@ -70,7 +70,16 @@ mod tests {
         let r = SecondsRange::positive(3600.0);
         assert_eq!(r.check(2.5), Ok(Duration::from_millis(2500)));
         assert_eq!(r.check(3600.0), Ok(Duration::from_secs(3600)));
-        for bad in [0.0, -1.0, -0.0, 3600.5, 1e20, 1e300, f64::INFINITY, f64::NAN] {
+        for bad in [
+            0.0,
+            -1.0,
+            -0.0,
+            3600.5,
+            1e20,
+            1e300,
+            f64::INFINITY,
+            f64::NAN,
+        ] {
             let e = r.check(bad).unwrap_err();
             assert!(e.starts_with("must be in (0, 3600] s, got"), "{bad}: {e}");
         }
@@ -83,9 +92,15 @@ mod tests {
     fn flags_parse_or_say_why() {
         let r = SecondsRange::positive(60.0);
         assert_eq!(r.parse(" 1.5 "), Ok(Duration::from_millis(1500)));
-        assert_eq!(r.parse("abc").unwrap_err(), "`abc` is not a number of seconds");
+        assert_eq!(
+            r.parse("abc").unwrap_err(),
+            "`abc` is not a number of seconds"
+        );
         for bad in ["1e300", "inf", "nan", "-1", "0"] {
-            assert!(r.parse(bad).unwrap_err().contains("must be in (0, 60] s"), "{bad}");
+            assert!(
+                r.parse(bad).unwrap_err().contains("must be in (0, 60] s"),
+                "{bad}"
+            );
         }
     }
 }

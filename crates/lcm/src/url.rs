@@ -168,7 +168,9 @@ fn check_network(provider: &str, network: &str) -> Result<(), String> {
             if network.is_empty() {
                 Ok(())
             } else {
-                Err(format!("memq:// takes nothing after the `://`, not `{network}`"))
+                Err(format!(
+                    "memq:// takes nothing after the `://`, not `{network}`"
+                ))
             }
         }
         "file" => {

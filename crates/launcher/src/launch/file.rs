@@ -492,7 +492,10 @@ fn validate(
         if let ExitCondition::Duration(s) | ExitCondition::SimTime(s) = c
             && let Err(why) = TIME_LIMIT_RANGE.check(*s)
         {
-            v.error(format!("exit_when[{i}]"), format!("{c:?}: the time limit {why}"));
+            v.error(
+                format!("exit_when[{i}]"),
+                format!("{c:?}: the time limit {why}"),
+            );
         }
     }
 
@@ -742,8 +745,18 @@ mod tests {
     fn every_duration_out_of_range_is_a_located_error() {
         // Each duration field of the format, with each value it must refuse.
         let fields = [
-            ("defaults: (ready_timeout: V), ", "", "", "defaults.ready_timeout"),
-            ("defaults: (stop_timeout: V), ", "", "", "defaults.stop_timeout"),
+            (
+                "defaults: (ready_timeout: V), ",
+                "",
+                "",
+                "defaults.ready_timeout",
+            ),
+            (
+                "defaults: (stop_timeout: V), ",
+                "",
+                "",
+                "defaults.stop_timeout",
+            ),
             ("", ", ready_timeout: V", "", "processes[0].ready_timeout"),
             ("", ", stop_timeout: V", "", "processes[0].stop_timeout"),
             ("", "", "Duration(V)", "exit_when[0]"),
@@ -751,7 +764,15 @@ mod tests {
         ];
         for (defaults, process, exit, key) in fields {
             let max = if exit.is_empty() { "3600" } else { "1000000" };
-            for value in ["1e300", "inf", "NaN", "-1", "0", "1e20", &format!("{max}.5")] {
+            for value in [
+                "1e300",
+                "inf",
+                "NaN",
+                "-1",
+                "0",
+                "1e20",
+                &format!("{max}.5"),
+            ] {
                 let text = format!(
                     "(name: \"t\", {}\nprocesses: [(name: \"a\", binary: \"mod\", config: \"c.ron\"{})],\n\
                      exit_when: [{}])",
@@ -764,7 +785,10 @@ mod tests {
                 assert_eq!(errs.len(), 1, "{key} = {value}: {errs:?}");
                 let e = &errs[0];
                 assert_eq!(e.key, key, "{value}: {e}");
-                assert!(e.line.is_some() && e.column.is_some(), "{key} = {value}: {e}");
+                assert!(
+                    e.line.is_some() && e.column.is_some(),
+                    "{key} = {value}: {e}"
+                );
                 assert!(
                     e.message.contains(&format!("must be in (0, {max}] s")),
                     "{key} = {value}: {e}"
