@@ -1370,7 +1370,7 @@ fn a_stop_goes_out_before_its_arguments_are_judged() {
     let f = Fixture::new();
     let launch = three_relays(&f, "");
     let url = f.url.clone();
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 7] = [
         (
             &["--timeout", "abc"],
             "--timeout: `abc` is not a number of seconds",
@@ -1393,6 +1393,11 @@ fn a_stop_goes_out_before_its_arguments_are_judged() {
         ),
         // Not even the parser's: the stop still goes out first.
         (&["--tiemout", "5"], "unexpected argument '--tiemout'"),
+        // A stack id that does not read: the stop goes to every stack.
+        (
+            &["--stack-id", "abc"],
+            "invalid value 'abc' for '--stack-id <ID>'",
+        ),
     ];
     for (k, (extra, problem)) in cases.iter().enumerate() {
         let bus = Bus::new(&url);
