@@ -61,6 +61,7 @@ Exit codes:
   2    invalid launch file or module config (nothing was started)
   3    time limit reached without reaching the goal (GoalReached listed)
   4    stopped by an operator (dualarm stop)
+  5    another stack is live on the bus (its URL or a routed one): nothing was started
   130  Ctrl-C (SIGINT); 143 SIGTERM; 129 SIGHUP";
 
 #[derive(Subcommand)]

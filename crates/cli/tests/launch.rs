@@ -650,6 +650,7 @@ fn launch_help_documents_the_format_and_the_exit_codes() {
         "2    invalid launch file or module config",
         "3    time limit reached without reaching the goal",
         "4    stopped by an operator",
+        "5    another stack is live on the bus",
         "130  Ctrl-C",
         "--record <FILE.lcmlog>",
         "--log-dir <DIR>",
@@ -1521,4 +1522,203 @@ fn status_and_stop_without_a_launcher_list_the_modules_on_the_bus() {
         bus.pump(Duration::from_millis(20));
     };
     assert_eq!(code, Some(0));
+}
+
+// ---------------------------------------------------------------------------------------
+// One bus, one stack
+
+/// `dualarm launch FILE` in the background, output to `NAME.stdout`/`NAME.stderr`, the bus
+/// handled until it exits (at most `within`): (exit code, stdout, stderr).
+fn launch_to_end(
+    f: &Fixture,
+    launch: &Path,
+    name: &str,
+    bus: &Bus,
+    within: Duration,
+) -> (i32, String, String) {
+    let (stdout, stderr) = (
+        f.path(&format!("{name}.stdout")),
+        f.path(&format!("{name}.stderr")),
+    );
+    let mut child = Command::new(dualarm())
+        .arg("launch")
+        .arg(launch)
+        .args(["--log-dir", "runs"])
+        .current_dir(f.dir.path())
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .stdout(File::create(&stdout).unwrap())
+        .stderr(File::create(&stderr).unwrap())
+        .spawn()
+        .unwrap();
+    let end = Instant::now() + within;
+    let code = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status.code().expect("the launcher exits, it is not killed");
+        }
+        if Instant::now() >= end {
+            let _ = child.kill();
+            panic!("{name} did not exit within {within:?}");
+        }
+        bus.pump(Duration::from_millis(20));
+    };
+    bus.pump(Duration::from_millis(200));
+    let read = |p: &Path| std::fs::read_to_string(p).unwrap_or_default();
+    (code, read(&stdout), read(&stderr))
+}
+
+/// A second launch file of two relays (x → y) on `url` (and `extra`); it would end by itself
+/// after 5 s if it ran.
+fn second_launch(f: &Fixture, url: &str, extra: &str) -> PathBuf {
+    f.write("config/x.ron", &relay_config("PING2", "X1"));
+    f.write("config/y.ron", &relay_config("X1", "Y1"));
+    let procs = [
+        entry("x", RELAY, "../config/x.ron", ""),
+        entry("y", RELAY, "../config/y.ron", ", after: [\"x\"]"),
+    ];
+    f.write(
+        "launch/second.ron",
+        &launch_text(
+            "second",
+            url,
+            &procs,
+            &format!("    exit_when: [Duration(5.0)],\n{extra}"),
+        ),
+    )
+}
+
+/// Nothing of the launch `second` reached the bus, and it made no run folder.
+fn assert_second_started_nothing(f: &Fixture, bus: &Bus, stdout: &str) {
+    assert!(!stdout.contains("[dualarm] second:"), "{stdout}");
+    assert!(
+        bus.modules
+            .borrow()
+            .iter()
+            .all(|m| m.name != "x" && m.name != "y"),
+        "a module of the refused launch ran"
+    );
+    assert!(
+        bus.launches
+            .borrow()
+            .iter()
+            .all(|l| l.launch_name != "second"),
+        "the refused launcher published its status"
+    );
+    let runs: Vec<String> = std::fs::read_dir(f.path("runs"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with("-second"))
+        .collect();
+    assert!(
+        runs.is_empty(),
+        "run folders of the refused launch: {runs:?}"
+    );
+}
+
+#[test]
+fn a_second_stack_on_a_live_bus_is_refused_naming_the_first() {
+    let _s = serial();
+    let f = Fixture::new();
+    let first = three_relays(&f, "");
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(&first, &[]);
+    assert!(
+        bus.wait_for(Duration::from_secs(15), |b| b.all_running(3)),
+        "{}",
+        l.output()
+    );
+    let host = bus.latest_launch().unwrap().host;
+    let first_stack = bus.latest_launch().unwrap().stack_id;
+    // The same URL, then only a routed channel on it: both refused, nothing started.
+    let other_url = unique_url();
+    for (case, url, extra) in [
+        ("same URL", f.url.clone(), String::new()),
+        (
+            "a routed URL",
+            other_url.clone(),
+            format!("    lcm_routes: {{\"A1\": \"{}\"}},\n", f.url),
+        ),
+    ] {
+        let second = second_launch(&f, &url, &extra);
+        let (code, stdout, stderr) =
+            launch_to_end(&f, &second, "second", &bus, Duration::from_secs(30));
+        assert_eq!(code, 5, "{case}: {stdout}\n{stderr}");
+        let named = format!(
+            "another stack is live on the bus: stack {first_stack}: launch relays ({}) on host \
+             {host}, launcher pid {}; heard on {}",
+            first.display(),
+            l.pid(),
+            f.url
+        );
+        assert!(stderr.contains(&named), "{case}: {stderr}\nwanted: {named}");
+        assert!(
+            stderr.contains(&format!("dualarm stop --stack-id {first_stack}")),
+            "{case}: {stderr}"
+        );
+        assert_second_started_nothing(&f, &bus, &stdout);
+    }
+    // The first stack went on undisturbed.
+    assert!(l.child.try_wait().unwrap().is_none(), "{}", l.output());
+    bus.pump(Duration::from_millis(1200));
+    assert!(bus.all_running(3), "{}", l.output());
+    // `--check` does not listen: the same file is valid, whoever is on the bus.
+    let (code, out, err) = f.check(&second_launch(&f, &f.url, ""));
+    assert_eq!(code, 0, "{out}\n{err}");
+    l.signal(libc::SIGTERM);
+    assert_eq!(l.wait(&bus, Duration::from_secs(15)), 128 + libc::SIGTERM);
+    // Once the first stack ended, the bus is free.
+    let second = second_launch(&f, &f.url, "");
+    let (code, stdout, stderr) =
+        launch_to_end(&f, &second, "second-after", &bus, Duration::from_secs(30));
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+}
+
+#[test]
+fn modules_without_a_launcher_are_a_live_stack_too() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.write("config/lonely.ron", &relay_config("PING", "L1"));
+    let bus = Bus::new(&f.url);
+    let mut lonely = Command::new(Path::new(dualarm()).with_file_name(RELAY))
+        .args(["--config", "config/lonely.ron", "--lcm-url", &f.url])
+        .args(["--name", "lonely", "--mode", "lockstep"])
+        .current_dir(f.dir.path())
+        .env_remove("RUST_LOG")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    assert!(
+        bus.wait_for(Duration::from_secs(10), |b| {
+            b.modules
+                .borrow()
+                .iter()
+                .any(|m| m.name == "lonely" && m.state == ModuleStatus::STATE_RUNNING)
+        }),
+        "the standalone relay runs"
+    );
+    let status = bus
+        .modules
+        .borrow()
+        .iter()
+        .rfind(|m| m.name == "lonely")
+        .cloned()
+        .unwrap();
+    let second = second_launch(&f, &f.url, "");
+    let (code, stdout, stderr) =
+        launch_to_end(&f, &second, "second", &bus, Duration::from_secs(30));
+    let _ = lonely.kill();
+    let _ = lonely.wait();
+    assert_eq!(code, 5, "{stdout}\n{stderr}");
+    let named = format!(
+        "stack {}: no launcher heard; modules lonely (pid {} on host {})",
+        status.stack_id,
+        lonely.id(),
+        status.host
+    );
+    assert!(stderr.contains(&named), "{stderr}\nwanted: {named}");
+    assert_second_started_nothing(&f, &bus, &stdout);
 }

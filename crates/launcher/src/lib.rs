@@ -43,6 +43,9 @@ pub mod exit_codes {
     pub const TIME_LIMIT: i32 = 3;
     /// Stopped by an operator (STACK_CONTROL stop, `dualarm stop`).
     pub const OPERATOR_STOP: i32 = 4;
+    /// Another stack is live on the launch's URL or a routed one (its LAUNCH_STATUS or
+    /// MODULE_STATUS heard with another stack id): nothing was started.
+    pub const ANOTHER_STACK: i32 = 5;
     /// SIGINT (Ctrl-C); SIGTERM gives 143 and SIGHUP 129 (128 + the signal).
     pub const INTERRUPTED: i32 = 130;
 }

@@ -1,13 +1,15 @@
 //! The launch's stack identity (docs/architecture.md#stack-identity): the stack id a launch
 //! runs with (random, `--stack-id`, or `--stack-id-from LOG` for a replay of that log), the
-//! launch file's digest, and what the launcher hears of other stacks on its bus.
+//! launch file's digest, what the launcher hears of other stacks on its bus, and the survey
+//! of the bus before a launch ([`BusSurvey`], docs/architecture.md#one-bus-one-stack): which
+//! other stacks are live there, named for the refusal.
 
 use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context as _, anyhow};
 use lcm::LogReader;
-use lcmtypes::dualarm::{LaunchConfig, LaunchStatus};
+use lcmtypes::dualarm::{LaunchConfig, LaunchStatus, ModuleStatus};
 use lcmtypes::{Message, header, legacy};
 use module_kit::identity::random_id;
 use sha2::{Digest, Sha256};
@@ -103,6 +105,124 @@ impl OtherStacks {
     }
 }
 
+/// What one stack said on the bus during a survey: each launcher's and each module's latest
+/// status (by instance), and the URLs it was heard on.
+#[derive(Debug, Clone, Default)]
+pub struct HeardStack {
+    pub stack_id: i64,
+    pub launchers: BTreeMap<i64, LaunchStatus>,
+    pub modules: BTreeMap<i64, ModuleStatus>,
+    pub urls: Vec<String>,
+}
+
+impl HeardStack {
+    fn heard_on(&mut self, url: &str) {
+        if !self.urls.iter().any(|u| u == url) {
+            self.urls.push(url.to_string());
+        }
+    }
+
+    /// A launcher that has not finished, or a module starting, running, stopping or faulted
+    /// (the runtime's notion of a live instance).
+    pub fn is_live(&self) -> bool {
+        self.launchers
+            .values()
+            .any(|l| l.state != LaunchStatus::STATE_FINISHED)
+            || self.modules.values().any(|m| {
+                matches!(
+                    m.state,
+                    ModuleStatus::STATE_STARTING
+                        | ModuleStatus::STATE_RUNNING
+                        | ModuleStatus::STATE_STOPPING
+                        | ModuleStatus::STATE_FAULTED
+                )
+            })
+    }
+
+    /// Names the stack: its launch (name, file, host, launcher pid) from LAUNCH_STATUS, else
+    /// its modules (name, pid, host) from MODULE_STATUS; and where it was heard.
+    pub fn describe(&self) -> String {
+        let on = |host: &str| {
+            if host.is_empty() {
+                "an unnamed host".to_string()
+            } else {
+                format!("host {host}")
+            }
+        };
+        let who = match self
+            .launchers
+            .values()
+            .find(|l| l.state != LaunchStatus::STATE_FINISHED)
+            .or_else(|| self.launchers.values().next())
+        {
+            Some(l) => format!(
+                "launch {} ({}) on {}, launcher pid {}",
+                l.launch_name,
+                if l.launch_path.is_empty() {
+                    "launch file not given"
+                } else {
+                    &l.launch_path
+                },
+                on(&l.host),
+                l.pid
+            ),
+            None => {
+                let modules: Vec<String> = self
+                    .modules
+                    .values()
+                    .map(|m| format!("{} (pid {} on {})", m.name, m.pid, on(&m.host)))
+                    .collect();
+                format!("no launcher heard; modules {}", modules.join(", "))
+            }
+        };
+        format!(
+            "stack {}: {who}; heard on {}",
+            self.stack_id,
+            self.urls.join(", ")
+        )
+    }
+}
+
+/// The bus as heard before a launch: every stack's LAUNCH_STATUS and MODULE_STATUS.
+#[derive(Debug, Clone, Default)]
+pub struct BusSurvey {
+    pub stacks: BTreeMap<i64, HeardStack>,
+}
+
+impl BusSurvey {
+    fn stack(&mut self, stack_id: i64, url: &str) -> &mut HeardStack {
+        let s = self.stacks.entry(stack_id).or_insert_with(|| HeardStack {
+            stack_id,
+            ..Default::default()
+        });
+        s.heard_on(url);
+        s
+    }
+
+    /// A LAUNCH_STATUS heard on `url` (stack id 0 names no stack: ignored).
+    pub fn launch_status(&mut self, url: &str, l: LaunchStatus) {
+        if l.stack_id != header::EVERY_STACK {
+            self.stack(l.stack_id, url).launchers.insert(l.instance, l);
+        }
+    }
+
+    /// A MODULE_STATUS heard on `url` (stack id 0 names no stack: ignored).
+    pub fn module_status(&mut self, url: &str, m: ModuleStatus) {
+        if m.stack_id != header::EVERY_STACK {
+            self.stack(m.stack_id, url).modules.insert(m.instance, m);
+        }
+    }
+
+    /// The live stacks other than `own`: a launch with this stack id refuses to start while
+    /// there is one. `own` itself may be live (a replay of its log, another host's part).
+    pub fn live_others(&self, own: i64) -> Vec<&HeardStack> {
+        self.stacks
+            .values()
+            .filter(|s| s.stack_id != own && s.is_live())
+            .collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,6 +281,94 @@ mod tests {
                 .unwrap_err()
                 .to_string()
                 .contains("no message of a stack")
+        );
+    }
+
+    fn launch(stack_id: i64, instance: i64, state: i8) -> LaunchStatus {
+        LaunchStatus {
+            stack_id,
+            instance,
+            state,
+            launch_name: "exp1".into(),
+            launch_path: "launch/exp1.ron".into(),
+            host: "lab-pc".into(),
+            pid: 4242,
+            ..Default::default()
+        }
+    }
+
+    fn module(stack_id: i64, instance: i64, name: &str, state: i8) -> ModuleStatus {
+        ModuleStatus {
+            stack_id,
+            instance,
+            state,
+            name: name.into(),
+            host: "lab-pc".into(),
+            pid: 77,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_survey_names_the_other_live_stacks_only() {
+        let mut survey = BusSurvey::default();
+        // Our own stack (a replay of its log): never a reason to refuse.
+        survey.launch_status("udpm://a", launch(5, 1, LaunchStatus::STATE_RUNNING));
+        // A stack whose launcher finished and whose modules stopped: not live.
+        survey.launch_status("udpm://a", launch(6, 2, LaunchStatus::STATE_RUNNING));
+        survey.launch_status("udpm://a", launch(6, 2, LaunchStatus::STATE_FINISHED));
+        survey.module_status(
+            "udpm://a",
+            module(6, 3, "planner", ModuleStatus::STATE_STOPPED),
+        );
+        // Stack id 0 is no stack.
+        survey.module_status(
+            "udpm://a",
+            module(0, 4, "planner", ModuleStatus::STATE_RUNNING),
+        );
+        assert!(survey.live_others(5).is_empty(), "{survey:?}");
+        // A live launch, heard on two URLs.
+        survey.launch_status("udpm://a", launch(9, 5, LaunchStatus::STATE_STARTING));
+        survey.module_status(
+            "udpm://b",
+            module(9, 6, "sim-arm", ModuleStatus::STATE_RUNNING),
+        );
+        let others = survey.live_others(5);
+        assert_eq!(others.len(), 1, "{survey:?}");
+        assert_eq!(
+            others[0].describe(),
+            "stack 9: launch exp1 (launch/exp1.ron) on host lab-pc, launcher pid 4242; heard on \
+             udpm://a, udpm://b"
+        );
+        // Our stack id makes the stack ours; theirs makes ours the other.
+        assert_eq!(survey.live_others(9)[0].stack_id, 5);
+    }
+
+    #[test]
+    fn a_stack_of_modules_alone_is_named_by_its_modules() {
+        let mut survey = BusSurvey::default();
+        for state in [
+            ModuleStatus::STATE_STARTING,
+            ModuleStatus::STATE_RUNNING,
+            ModuleStatus::STATE_STOPPING,
+            ModuleStatus::STATE_FAULTED,
+        ] {
+            survey.module_status("udpm://a", module(3, 1, "planner", state));
+            assert_eq!(survey.live_others(5).len(), 1, "state {state}");
+        }
+        survey.module_status(
+            "udpm://a",
+            module(3, 1, "planner", ModuleStatus::STATE_STOPPED),
+        );
+        assert!(survey.live_others(5).is_empty());
+        survey.module_status(
+            "udpm://a",
+            module(3, 2, "kinematics", ModuleStatus::STATE_RUNNING),
+        );
+        assert_eq!(
+            survey.live_others(5)[0].describe(),
+            "stack 3: no launcher heard; modules planner (pid 77 on host lab-pc), kinematics \
+             (pid 77 on host lab-pc); heard on udpm://a"
         );
     }
 

@@ -7,7 +7,7 @@
 //! [`runner`] (the shell around it: the ppoll loop, spawning, signalling, reaping, the bus,
 //! LAUNCH_STATUS and LAUNCH_CONFIG, the progress line), [`spawn`] (one child: command line,
 //! process group, parent-death signal, output reader), [`signals`] (the launcher's
-//! signalfd).
+//! signalfd), [`survey`] (the bus heard before anything starts: one bus, one stack).
 
 pub mod check;
 pub mod file;
@@ -15,6 +15,7 @@ pub mod runner;
 pub mod signals;
 pub mod spawn;
 pub mod supervisor;
+pub mod survey;
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -167,6 +168,16 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         );
         return Ok(128 + sig);
     }
+    if let Some(code) = refuse_another_stack(&env)? {
+        return Ok(code);
+    }
+    if let Some(sig) = signals.stop_signal() {
+        eprintln!(
+            "interrupted by {} while listening to the bus: nothing was started",
+            crate::summary::signal_name(sig)
+        );
+        return Ok(128 + sig);
+    }
     let files = config_files(&launch, &files).context("reading the config files")?;
     let run_dir = create_run_dir(&opts.log_dir, &launch.name)?;
     let console = Console::global();
@@ -212,6 +223,36 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
     let _ = std::fs::write(run_dir.join("summary.txt"), &text);
     console.set_log(None);
     Ok(summary.exit_code)
+}
+
+/// One bus, one stack: another live stack on the launch's URL or a routed one refuses the
+/// launch (exit 5), naming it. No override: two stacks on one bus command each other's arms.
+fn refuse_another_stack(env: &RunEnv) -> anyhow::Result<Option<i32>> {
+    let mut urls = vec![env.lcm_url.as_str()];
+    for url in env.routes.urls() {
+        if !urls.contains(&url) {
+            urls.push(url);
+        }
+    }
+    let heard = survey::survey(&urls, survey::SURVEY_WINDOW)?;
+    let others = heard.live_others(env.stack_id);
+    if others.is_empty() {
+        return Ok(None);
+    }
+    for other in &others {
+        eprintln!(
+            "error: another stack is live on the bus: {}",
+            other.describe()
+        );
+    }
+    let ids: Vec<String> = others.iter().map(|o| o.stack_id.to_string()).collect();
+    eprintln!(
+        "error: one bus, one stack: nothing was started; stop {} first (`dualarm stop \
+         --stack-id {}`) or launch on another --lcm-url",
+        if others.len() == 1 { "it" } else { "them" },
+        ids.join("`, `dualarm stop --stack-id ")
+    );
+    Ok(Some(exit_codes::ANOTHER_STACK))
 }
 
 fn check_only(launch: &Launch, env: &RunEnv) -> anyhow::Result<i32> {
