@@ -220,15 +220,11 @@ struct ControlArgs {
     /// 30]. Read after the stop went out: a wrong value is reported then (exit 2).
     #[arg(long, value_name = "SECONDS", allow_hyphen_values = true)]
     timeout: Option<String>,
-    /// The stack commanded (`dualarm status` shows it); 0: every stack on the bus, which
-    /// modules obey for a stop only.
-    #[arg(
-        long,
-        value_name = "ID",
-        default_value_t = 0,
-        allow_negative_numbers = true
-    )]
-    stack_id: i64,
+    /// The stack commanded (`dualarm status` shows it). Without it (or 0) a stop goes to
+    /// every stack on the bus, and hold, resume and reset to the one live stack heard on it
+    /// within 1.5 s (none or several: exit 2, naming them, nothing sent).
+    #[arg(long, value_name = "ID", allow_negative_numbers = true)]
+    stack_id: Option<i64>,
 }
 
 #[derive(Args)]

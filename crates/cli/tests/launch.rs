@@ -1675,15 +1675,21 @@ fn a_second_stack_on_a_live_bus_is_refused_naming_the_first() {
     assert_eq!(code, 0, "{stdout}\n{stderr}");
 }
 
-#[test]
-fn modules_without_a_launcher_are_a_live_stack_too() {
-    let _s = serial();
-    let f = Fixture::new();
-    f.write("config/lonely.ron", &relay_config("PING", "L1"));
-    let bus = Bus::new(&f.url);
-    let mut lonely = Command::new(Path::new(dualarm()).with_file_name(RELAY))
-        .args(["--config", "config/lonely.ron", "--lcm-url", &f.url])
-        .args(["--name", "lonely", "--mode", "lockstep"])
+/// A relay started by hand (no launcher, no --stack-id: a stack of its own) on the fixture's
+/// URL, once it runs: the child and its Running status.
+fn standalone_relay(f: &Fixture, bus: &Bus, name: &str) -> (Child, ModuleStatus) {
+    f.write(
+        &format!("config/{name}.ron"),
+        &relay_config("PING", &format!("{name}-out")),
+    );
+    let child = Command::new(Path::new(dualarm()).with_file_name(RELAY))
+        .args([
+            "--config",
+            &format!("config/{name}.ron"),
+            "--lcm-url",
+            &f.url,
+        ])
+        .args(["--name", name, "--mode", "lockstep"])
         .current_dir(f.dir.path())
         .env_remove("RUST_LOG")
         .stdin(Stdio::null())
@@ -1691,22 +1697,88 @@ fn modules_without_a_launcher_are_a_live_stack_too() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let running = |b: &Bus| {
+        b.modules
+            .borrow()
+            .iter()
+            .rfind(|m| m.name == name && m.state == ModuleStatus::STATE_RUNNING)
+            .cloned()
+    };
     assert!(
-        bus.wait_for(Duration::from_secs(10), |b| {
-            b.modules
-                .borrow()
-                .iter()
-                .any(|m| m.name == "lonely" && m.state == ModuleStatus::STATE_RUNNING)
-        }),
-        "the standalone relay runs"
+        bus.wait_for(Duration::from_secs(10), |b| running(b).is_some()),
+        "the standalone relay {name} runs"
     );
-    let status = bus
-        .modules
-        .borrow()
-        .iter()
-        .rfind(|m| m.name == "lonely")
-        .cloned()
-        .unwrap();
+    (child, running(bus).unwrap())
+}
+
+#[test]
+fn hold_without_a_stack_id_needs_exactly_one_stack_on_the_bus() {
+    let _s = serial();
+    let f = Fixture::new();
+    let url = f.url.clone();
+    // Nobody there: nothing to command.
+    let out = f.dualarm(&["hold", "--lcm-url", &url]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!("hold: no stack heard on {url}")) && err.contains("nothing was sent"),
+        "{err}"
+    );
+    // Two stacks (two relays started by hand, each its own): which one is meant?
+    let bus = Bus::new(&url);
+    let (mut p, p_status) = standalone_relay(&f, &bus, "p");
+    let (mut q, q_status) = standalone_relay(&f, &bus, "q");
+    let out = f.dualarm(&["hold", "--lcm-url", &url]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for s in [&p_status, &q_status] {
+        assert!(
+            err.contains(&format!(
+                "a stack on the bus: stack {}: no launcher heard; modules {} (pid {}",
+                s.stack_id, s.name, s.pid
+            )),
+            "{err}"
+        );
+    }
+    assert!(
+        err.contains("2 stacks on") && err.contains("--stack-id ID"),
+        "{err}"
+    );
+    bus.pump(Duration::from_millis(1200));
+    assert!(
+        bus.modules.borrow().iter().all(|m| !m.held),
+        "nothing was sent: no module held"
+    );
+    // With its stack id, one of them.
+    let q_id = q_status.stack_id.to_string();
+    let out = f.dualarm(&["hold", "--lcm-url", &url, "--stack-id", &q_id]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    assert!(text.contains("held: q") && !text.contains(" p"), "{text}");
+    // One stack left: hold finds it by itself.
+    let _ = q.kill();
+    let _ = q.wait();
+    bus.pump(Duration::from_millis(3500));
+    let out = f.dualarm(&["hold", "--lcm-url", &url]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{text}");
+    assert!(
+        text.contains(&format!(
+            "hold: the one stack on the bus: stack {}",
+            p_status.stack_id
+        )) && text.contains("held: p"),
+        "{text}"
+    );
+    let _ = p.kill();
+    let _ = p.wait();
+}
+
+#[test]
+fn modules_without_a_launcher_are_a_live_stack_too() {
+    let _s = serial();
+    let f = Fixture::new();
+    let bus = Bus::new(&f.url);
+    let (mut lonely, status) = standalone_relay(&f, &bus, "lonely");
     let second = second_launch(&f, &f.url, "");
     let (code, stdout, stderr) =
         launch_to_end(&f, &second, "second", &bus, Duration::from_secs(30));

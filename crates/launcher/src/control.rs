@@ -3,6 +3,10 @@
 //! what the stack did about it: for stop, the launcher's end (if a launcher is running);
 //! for hold and resume, which modules report `held` accordingly.
 //!
+//! The stack commanded: `--stack-id`, else for a stop every stack on the bus (stack id 0,
+//! which modules obey for a stop only), else the one live stack heard on the bus within
+//! 1.5 s ([`crate::launch::survey`]); none or several: exit 2, naming them, nothing sent.
+//!
 //! A stop goes out before anything else can fail: its other arguments (`--timeout`, and
 //! whatever the command line could not parse, [`emergency_stop`]) are judged after the stop
 //! was published, then reported with exit 2. Only an unusable LCM URL prevents it, and the
@@ -17,7 +21,8 @@ use module_kit::channels;
 use module_kit::identity::random_id;
 use module_kit::wall_utime;
 
-use crate::status::{Heard, listen, module_state_name, process_state_name, pump};
+use crate::launch::survey::survey;
+use crate::status::{Heard, listen_stack, module_state_name, process_state_name, pump};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Command {
@@ -56,8 +61,10 @@ pub struct ControlOptions {
     /// `--timeout` as typed: how long `stop` waits for the launcher to finish. Parsed only
     /// once the stop went out.
     pub timeout: Option<String>,
-    /// The stack commanded; 0: every stack on the bus (modules obey only a stop from it).
-    pub stack_id: i64,
+    /// `--stack-id`: the stack commanded; 0: every stack on the bus (modules obey only a
+    /// stop from it). `None` (or 0 for another command than stop): a stop to every stack,
+    /// another command to the one stack heard.
+    pub stack_id: Option<i64>,
 }
 
 /// `--timeout`: (0, 1 h], 30 s by default.
@@ -106,10 +113,10 @@ pub fn parse_timeout(text: Option<&str>) -> Result<Duration, String> {
     }
 }
 
-fn control_message(opts: &ControlOptions) -> StackControl {
+fn control_message(opts: &ControlOptions, stack_id: i64) -> StackControl {
     StackControl {
         utime: wall_utime(),
-        stack_id: opts.stack_id,
+        stack_id,
         // One id for every copy: each module acts on the command once.
         command_id: random_id(),
         command: opts.command.code(),
@@ -168,8 +175,9 @@ type Answers = (
     Vec<lcm::Subscription>,
 );
 
-fn listen_for_answers(lcm: &Lcm) -> anyhow::Result<Answers> {
-    let (heard, mut subs) = listen(lcm)?;
+fn listen_for_answers(lcm: &Lcm, stack_id: i64) -> anyhow::Result<Answers> {
+    let every = stack_id == lcmtypes::header::EVERY_STACK;
+    let (heard, mut subs) = listen_stack(lcm, (!every).then_some(stack_id))?;
     let last_launch = std::rc::Rc::new(std::cell::Cell::new(None::<Instant>));
     let l = last_launch.clone();
     subs.push(
@@ -182,18 +190,9 @@ fn listen_for_answers(lcm: &Lcm) -> anyhow::Result<Answers> {
 
 /// Sends the command; returns the exit code (0 done, 1 not confirmed in time or the bus
 /// failed, 2 an argument was wrong: for stop, only after the stop went out; for the others,
-/// a command other than stop without a stack id).
+/// also no single live stack to address).
 pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
     let stop = opts.command == Command::Stop;
-    // Modules obey only a stop from "every stack"; anything else needs its stack.
-    if !stop && opts.stack_id == lcmtypes::header::EVERY_STACK {
-        eprintln!(
-            "error: {} needs the stack's id: --stack-id ID (`dualarm status` shows it); only a \
-             stop goes to every stack",
-            opts.command.name()
-        );
-        return Ok(USAGE);
-    }
     let not_sent = if stop { ": no stop was sent" } else { "" };
     let url = match resolve_url(opts.lcm_url.as_deref()) {
         Ok(u) => u,
@@ -207,6 +206,15 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
         eprintln!("error: {e}");
         return Ok(USAGE);
     }
+    // Modules obey only a stop from "every stack" (0); anything else goes to one stack.
+    let stack_id = match opts.stack_id.filter(|&id| stop || id != lcmtypes::header::EVERY_STACK) {
+        Some(id) => id,
+        None if stop => lcmtypes::header::EVERY_STACK,
+        None => match the_one_stack(opts.command, &url)? {
+            Ok(id) => id,
+            Err(code) => return Ok(code),
+        },
+    };
     let lcm = match Lcm::new(Some(&url)) {
         Ok(l) => l,
         Err(e) => {
@@ -215,12 +223,14 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
         }
     };
     let started = Instant::now();
-    let msg = control_message(opts);
+    let msg = control_message(opts, stack_id);
     // A stop's first copy goes out before anything else that could fail (subscribing); the
     // other commands listen first, so that no module's answer is missed.
-    let mut listening = (!stop).then(|| listen_for_answers(&lcm));
+    let mut listening = (!stop).then(|| listen_for_answers(&lcm, stack_id));
     let (first, first_error) = publish_copies(&lcm, &msg, 0..1);
-    let listening = listening.take().unwrap_or_else(|| listen_for_answers(&lcm));
+    let listening = listening
+        .take()
+        .unwrap_or_else(|| listen_for_answers(&lcm, stack_id));
     let (rest, rest_error) = publish_copies(&lcm, &msg, 1..REPEATS);
     let sent = first + rest;
     let error = first_error.or(rest_error);
@@ -272,7 +282,7 @@ pub fn emergency_stop(lcm_url: Option<&str>, target: Option<&str>, stack_id: i64
         target: target.map(str::to_string),
         lcm_url: lcm_url.map(str::to_string),
         timeout: None,
-        stack_id,
+        stack_id: Some(stack_id),
     };
     let url = match resolve_url(lcm_url) {
         Ok(u) => u,
@@ -288,7 +298,7 @@ pub fn emergency_stop(lcm_url: Option<&str>, target: Option<&str>, stack_id: i64
             return false;
         }
     };
-    let (sent, error) = publish_copies(&lcm, &control_message(&opts), 0..REPEATS);
+    let (sent, error) = publish_copies(&lcm, &control_message(&opts, stack_id), 0..REPEATS);
     if sent == 0 {
         eprintln!(
             "error: publishing STACK_CONTROL: {}: no stop was sent",
@@ -298,6 +308,40 @@ pub fn emergency_stop(lcm_url: Option<&str>, target: Option<&str>, stack_id: i64
     }
     print_sent(&opts);
     true
+}
+
+/// The stack a command without `--stack-id` goes to: the one live stack heard on `url`
+/// within [`LAUNCHER_SEEN_WITHIN`]; else (none or several) the error is printed and the
+/// exit code returned.
+fn the_one_stack(command: Command, url: &str) -> anyhow::Result<Result<i64, i32>> {
+    let heard = survey(&[url], LAUNCHER_SEEN_WITHIN)?;
+    let live = heard.live_others(lcmtypes::header::EVERY_STACK);
+    let name = command.name();
+    match live.as_slice() {
+        [one] => {
+            println!("{name}: the one stack on the bus: {}", one.describe());
+            Ok(Ok(one.stack_id))
+        }
+        [] => {
+            eprintln!(
+                "error: {name}: no stack heard on {url} within {} s (no live LAUNCH_STATUS or \
+                 MODULE_STATUS): nothing was sent; give it one with --stack-id ID",
+                LAUNCHER_SEEN_WITHIN.as_secs_f64()
+            );
+            Ok(Err(USAGE))
+        }
+        several => {
+            for s in several {
+                eprintln!("error: {name}: a stack on the bus: {}", s.describe());
+            }
+            eprintln!(
+                "error: {name}: {} stacks on {url}: nothing was sent; choose one with \
+                 --stack-id ID",
+                several.len()
+            );
+            Ok(Err(USAGE))
+        }
+    }
 }
 
 fn list_or_none(names: &[String]) -> String {
