@@ -5,6 +5,9 @@
 //! gap; `seq > last + 1` counts the seqs in between as missing; `seq < last` is a restart of
 //! the sequence (a module restarted, or a planner reset) and counts nothing missing. UDP on
 //! one host does not reorder one publisher's datagrams, so a late message is not expected.
+//! A seq of −1 is a waiting status (PLANNER_STATUS before the first state of a run): no
+//! position in the sequence, so no gap and no baseline. An operator reset starts a new
+//! baseline on every channel ([`GapTracker::new_baseline`]): what follows is a new run.
 
 use std::collections::BTreeMap;
 
@@ -20,20 +23,38 @@ pub struct SeqStats {
     pub repeats: u64,
     /// The seq went backwards (the publisher started over).
     pub restarts: u64,
+    /// Waiting statuses (seq −1): not in the sequence.
+    pub waiting: u64,
 }
 
 impl SeqStats {
     pub fn observe(&mut self, seq: i64) {
         self.messages += 1;
+        if seq == WAITING_SEQ {
+            self.waiting += 1;
+            return;
+        }
         match self.last {
-            None => self.first = Some(seq),
+            None => {
+                // After a new baseline the first seq of the recording stays the first.
+                self.first.get_or_insert(seq);
+            }
             Some(last) if seq == last => self.repeats += 1,
             Some(last) if seq > last => self.missing += (seq - last - 1) as u64,
             Some(_) => self.restarts += 1,
         }
         self.last = Some(seq);
     }
+
+    /// The next seq starts a new baseline (counts kept).
+    pub fn new_baseline(&mut self) {
+        self.last = None;
+    }
 }
+
+/// The seq of a status that is not in the sequence: PLANNER_STATUS waiting for a run's first
+/// state (after the start and after every reset).
+pub const WAITING_SEQ: i64 = -1;
 
 /// Seq statistics of every channel seen with a seq-carrying type.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -50,6 +71,13 @@ impl GapTracker {
                 s.observe(seq);
                 self.channels.insert(channel.to_string(), s);
             }
+        }
+    }
+
+    /// An operator reset: every channel's next seq is a new baseline, not a gap.
+    pub fn new_baseline(&mut self) {
+        for s in self.channels.values_mut() {
+            s.new_baseline();
         }
     }
 
@@ -110,6 +138,32 @@ mod tests {
     fn going_backwards_is_a_restart() {
         let s = run(&[0, 1, 2, 0, 1, 2]);
         assert_eq!((s.missing, s.repeats, s.restarts), (0, 0, 1));
+    }
+
+    #[test]
+    fn a_waiting_status_is_not_a_gap() {
+        // The planner's seq −1 between runs (after a reset), then the run goes on.
+        let s = run(&[4998, 4999, 5000, -1, -1, 5001, 5002]);
+        assert_eq!((s.missing, s.repeats, s.restarts, s.waiting), (0, 0, 0, 2));
+        assert_eq!((s.first, s.last), (Some(4998), Some(5002)));
+        // A run that starts waiting.
+        let s = run(&[-1, 0, 1]);
+        assert_eq!((s.missing, s.restarts, s.first), (0, 0, Some(0)));
+    }
+
+    #[test]
+    fn a_reset_starts_a_new_baseline() {
+        let mut g = GapTracker::default();
+        for q in [0, 1, 2] {
+            g.observe("EE_STATE", q);
+        }
+        g.new_baseline();
+        // The new run's first seq, far ahead: not thousands missing, not a restart.
+        g.observe("EE_STATE", 9000);
+        g.observe("EE_STATE", 9001);
+        g.observe("EE_STATE", 9003);
+        let s = &g.channels["EE_STATE"];
+        assert_eq!((s.missing, s.restarts, s.messages), (1, 0, 6));
     }
 
     #[test]

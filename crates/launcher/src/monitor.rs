@@ -221,6 +221,10 @@ impl BusStats {
             channels::STACK_CONTROL => match StackControl::decode(data) {
                 Ok(c) => {
                     if self.seen_commands.first_time(c.command_id) {
+                        if c.command == StackControl::COMMAND_RESET {
+                            // A new run in every module: its seqs are no gap.
+                            self.gaps.new_baseline();
+                        }
                         self.controls.push(c);
                     }
                 }

@@ -45,7 +45,14 @@ pub struct RecordReport {
     /// Messages of a stack type (by fingerprint or by channel) that failed to decode.
     pub decode_errors: u64,
     /// Messages of no stack type on no stack channel (other tools' traffic): kept, not checked.
+    /// A stack channel is a fixed one or one that has carried a stack type in this recording
+    /// (the arms' `<ARM>_STATUS` and `<ARM>_COMMAND`): garbage there is a decode error.
     pub foreign: u64,
+    /// Channels that carried a stack type.
+    pub stack_channels: std::collections::BTreeSet<String>,
+    /// The command ids of the operator resets seen (each starts one new gap baseline,
+    /// however many copies arrive).
+    pub resets: std::collections::BTreeSet<i64>,
     pub write_errors: u64,
     pub first_write_error: Option<String>,
     /// Set when the kernel caps the receive buffer below [`RECEIVE_BUFFER`].
@@ -64,10 +71,21 @@ impl RecordReport {
         };
         entry.messages += 1;
         entry.bytes += data.len() as u64;
-        match check_message(channel, data) {
+        let learned = self.stack_channels.contains(channel);
+        match check_message(channel, data, learned) {
             Check::Ok => {
+                if !learned {
+                    self.stack_channels.insert(channel.to_string());
+                }
                 if let Some(seq) = peek_seq(data) {
                     self.gaps.observe(channel, seq);
+                }
+                if channel == channels::STACK_CONTROL
+                    && let Ok(c) = StackControl::decode(data)
+                    && c.command == StackControl::COMMAND_RESET
+                    && (c.command_id == 0 || self.resets.insert(c.command_id))
+                {
+                    self.gaps.new_baseline();
                 }
             }
             Check::Foreign => self.foreign += 1,
@@ -107,7 +125,9 @@ fn expected_type(channel: &str) -> Option<u64> {
     })
 }
 
-fn check_message(channel: &str, data: &[u8]) -> Check {
+/// `stack_channel`: the channel carried a stack type before (it is a stack channel even if
+/// [`expected_type`] does not name it).
+fn check_message(channel: &str, data: &[u8], stack_channel: bool) -> Check {
     let fingerprint = data
         .get(..8)
         .and_then(|b| b.try_into().ok())
@@ -127,13 +147,11 @@ fn check_message(channel: &str, data: &[u8]) -> Check {
         _ if let Some(old) = lcmtypes::legacy::older_format(data) => {
             Err(format!("{old}: {}", lcmtypes::legacy::LIVE_NOTE))
         }
-        _ => match expected_type(channel) {
-            Some(_) => Err(format!(
-                "not the channel's type (fingerprint {})",
-                fingerprint.map_or_else(|| "missing".into(), |f| format!("{f:#018x}"))
-            )),
-            None => return Check::Foreign,
-        },
+        _ if expected_type(channel).is_some() || stack_channel => Err(format!(
+            "not the channel's type (fingerprint {})",
+            fingerprint.map_or_else(|| "missing".into(), |f| format!("{f:#018x}"))
+        )),
+        _ => return Check::Foreign,
     };
     match result {
         Ok(()) => match (expected_type(channel), fingerprint) {
@@ -370,5 +388,67 @@ mod tests {
         );
         assert_eq!(r.foreign, 1);
         assert_eq!(r.gaps.channels["PLANNER_STATUS"].messages, 1);
+    }
+
+    #[test]
+    fn garbage_on_an_arm_channel_is_a_decode_error_not_foreign() {
+        let mut r = RecordReport::default();
+        let status = |seq| {
+            ArmStatus {
+                seq,
+                ..Default::default()
+            }
+            .encode()
+            .unwrap()
+        };
+        let command = ArmCommand::default().encode().unwrap();
+        r.observe("LEFT_ARM_STATUS", &status(0));
+        r.observe("LEFT_ARM_COMMAND", &command);
+        r.observe("LEFT_ARM_STATUS", b"garbage, not an arm status");
+        r.observe("LEFT_ARM_COMMAND", &[0u8; 3]);
+        r.observe("LEFT_ARM_STATUS", &status(1));
+        assert_eq!((r.decode_errors, r.foreign), (2, 0));
+        assert_eq!(r.channels["LEFT_ARM_STATUS"].decode_errors, 1);
+        assert_eq!(r.channels["LEFT_ARM_COMMAND"].decode_errors, 1);
+        // A channel that never carried a stack type is somebody else's.
+        r.observe("PING", b"garbage");
+        assert_eq!((r.decode_errors, r.foreign), (2, 1));
+    }
+
+    #[test]
+    fn a_waiting_status_and_a_reset_are_no_gaps() {
+        let mut r = RecordReport::default();
+        let planner = |seq| {
+            PlannerStatus {
+                seq,
+                ..Default::default()
+            }
+            .encode()
+            .unwrap()
+        };
+        let reset = |command_id| {
+            StackControl {
+                command: StackControl::COMMAND_RESET,
+                command_id,
+                ..Default::default()
+            }
+            .encode()
+            .unwrap()
+        };
+        for seq in [0, 1, 2] {
+            r.observe("PLANNER_STATUS", &planner(seq));
+        }
+        // The reset (four copies of one command), the waiting status, the new run.
+        for _ in 0..4 {
+            r.observe("STACK_CONTROL", &reset(77));
+        }
+        r.observe("PLANNER_STATUS", &planner(-1));
+        r.observe("PLANNER_STATUS", &planner(4000));
+        r.observe("PLANNER_STATUS", &planner(4001));
+        let s = &r.gaps.channels["PLANNER_STATUS"];
+        assert_eq!((s.missing, s.restarts, s.waiting), (0, 0, 1), "{s:?}");
+        // Without a reset the same jump is a gap.
+        r.observe("PLANNER_STATUS", &planner(4005));
+        assert_eq!(r.gaps.channels["PLANNER_STATUS"].missing, 3);
     }
 }
