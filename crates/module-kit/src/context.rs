@@ -317,20 +317,24 @@ impl<Msg: 'static> Context<Msg> {
     }
 
     /// Counts a decoded message the module refused (non-finite, wrong shape, unknown
-    /// sender). Logged at most once per second.
+    /// sender). Logged at most once per second. While a fault is latched, MODULE_STATUS
+    /// `last_error` keeps the fault's cause: the first fault wins over later bad inputs.
     pub fn bad_input(&mut self, what: impl Display) {
         self.counters.bad_inputs += 1;
-        self.last_error = format!("bad input: {what}");
+        let error = format!("bad input: {what}");
         let now = self.now();
         let due = self
             .last_bad_input_log
             .is_none_or(|t| now.duration_since(t) >= Duration::from_secs(1));
         if due {
             let suppressed = std::mem::take(&mut self.suppressed_bad_inputs);
-            tracing::warn!(suppressed, "{}", self.last_error);
+            tracing::warn!(suppressed, "{error}");
             self.last_bad_input_log = Some(now);
         } else {
             self.suppressed_bad_inputs += 1;
+        }
+        if self.latched_fault.is_none() {
+            self.last_error = error;
         }
     }
 
@@ -365,9 +369,14 @@ impl<Msg: 'static> Context<Msg> {
         &self.counters
     }
 
-    /// Records an error for MODULE_STATUS without changing state.
+    /// Records an error for MODULE_STATUS without changing state (not while a fault is
+    /// latched: its cause stays `last_error`).
     pub fn set_last_error(&mut self, error: impl Display) {
         let e = error.to_string();
+        if self.latched_fault.is_some() {
+            tracing::warn!("while faulted: {e}");
+            return;
+        }
         if e != self.last_error {
             self.last_error = e;
             self.status_dirty = true;
@@ -375,14 +384,20 @@ impl<Msg: 'static> Context<Msg> {
     }
 
     /// Enters Faulted but keeps running (a driver holding still until an explicit reset).
+    /// The first fault wins: while one is latched, a further one is logged, and the latched
+    /// cause (and `last_error`) stay the first one's until [`Context::clear_fault`].
     pub fn latch_fault(&mut self, reason: impl Display) {
         let reason = reason.to_string();
-        if self.latched_fault.as_deref() != Some(reason.as_str()) {
-            tracing::error!("fault: {reason}");
-            self.last_error = reason.clone();
-            self.latched_fault = Some(reason);
-            self.status_dirty = true;
+        if let Some(first) = &self.latched_fault {
+            if *first != reason {
+                tracing::warn!("while faulted ({first}): {reason}");
+            }
+            return;
         }
+        tracing::error!("fault: {reason}");
+        self.last_error = reason.clone();
+        self.latched_fault = Some(reason);
+        self.status_dirty = true;
     }
 
     /// Leaves a latched fault (back to Running).

@@ -81,6 +81,10 @@ impl Module for Echo {
         if c.flags == 99 {
             anyhow::bail!("injected failure");
         }
+        if c.flags == 98 {
+            ctx.latch_fault(format!("injected fault at seq {}", c.seq));
+            return Ok(());
+        }
         if c.velocity.is_empty() || c.velocity[0].iter().any(|v| !v.is_finite()) {
             ctx.bad_input("empty or non-finite velocity");
             return Ok(());
@@ -241,6 +245,42 @@ fn decode_errors_and_bad_inputs_are_counted_and_published() {
     assert_eq!(s.bad_inputs, 1);
     assert_eq!(s.messages_in, 1);
     assert!(s.last_error.contains("non-finite"));
+}
+
+#[test]
+fn the_first_latched_fault_stays_the_reported_cause() {
+    let (mut h, _) = harness();
+    let fault = |seq| EeVelocityCommand {
+        flags: 98,
+        ..command(seq, [0.0; 3])
+    };
+    h.publish("IN", &fault(1));
+    // What follows the fault (a second fault, a bad input, an error) does not replace it.
+    h.publish("IN", &fault(2));
+    h.publish("IN", &command(3, [f64::NAN, 0.0, 0.0]));
+    h.step();
+    h.advance(Duration::from_millis(1001));
+    let s = last_status(&h);
+    assert_eq!(s.state, ModuleStatus::STATE_FAULTED, "{s:?}");
+    assert_eq!(s.last_error, "injected fault at seq 1", "{s:?}");
+    assert_eq!(s.bad_inputs, 1, "the bad input is still counted");
+    assert_eq!(h.context().fault(), Some("injected fault at seq 1"));
+    assert!(
+        h.statuses()
+            .iter()
+            .filter(|m| m.state == ModuleStatus::STATE_FAULTED)
+            .all(|m| m.last_error == "injected fault at seq 1"),
+        "no Faulted status names another cause"
+    );
+    // After a reset the next problem is reported again.
+    h.control(StackControl::COMMAND_RESET, "", "");
+    h.step();
+    h.publish("IN", &command(4, [f64::NAN, 0.0, 0.0]));
+    h.publish("IN", &fault(5));
+    h.step();
+    h.advance(Duration::from_millis(1001));
+    let s = last_status(&h);
+    assert_eq!(s.last_error, "injected fault at seq 5", "{s:?}");
 }
 
 #[test]

@@ -819,8 +819,9 @@ impl<'a> Supervisor<'a> {
         }
     }
 
-    /// Fault first (any instance of a launched module, then the planner's own state), then
-    /// the goal, then the time limits in their listed order.
+    /// Fault first (the earliest Faulted status of any instance of a launched module: the
+    /// first cause, not a later consequence; then the planner's own state), then the goal,
+    /// then the time limits in their listed order.
     fn check_exit_conditions(&mut self, now: Instant, bus: &BusStats) {
         if !self.running_phase() {
             return;
@@ -833,16 +834,15 @@ impl<'a> Supervisor<'a> {
                 .processes
                 .iter()
                 .zip(&self.procs)
-                .find_map(|(spec, p)| {
-                    p.pids.iter().find_map(|&pid| {
+                .flat_map(|(spec, p)| {
+                    p.pids.iter().filter_map(|&pid| {
                         bus.faulted
                             .get(&(spec.name.clone(), pid))
-                            .map(|(_, error)| StopReason::Fault {
-                                module: spec.name.clone(),
-                                error: error.clone(),
-                            })
+                            .map(|(at, error)| (*at, spec.name.clone(), error.clone()))
                     })
                 })
+                .min_by_key(|(at, _, _)| *at)
+                .map(|(_, module, error)| StopReason::Fault { module, error })
                 .or_else(|| {
                     bus.planner.fault.as_ref().map(|error| StopReason::Fault {
                         module: "planner (PLANNER_STATUS)".into(),

@@ -669,6 +669,28 @@ fn fault_is_a_launched_modules_faulted_status_or_the_planners() {
     );
 }
 
+#[test]
+fn the_first_fault_is_the_stop_reason_not_a_later_one() {
+    // b faults first; a (earlier in the file) faults 10 ms later, before the next tick,
+    // because of b (its inputs stopped): the run stopped because of b.
+    let mut r = Rig::new(vec![module("a"), module("b")], vec![ExitCondition::Fault]);
+    r.start_all();
+    let (pid_a, pid_b) = (r.pid(0), r.pid(1));
+    r.module_status("b", pid_b, FAULTED, "first cause");
+    r.later(Duration::from_millis(10));
+    r.module_status("a", pid_a, FAULTED, "a consequence");
+    // And b's later statuses carry another error: the first one counts.
+    r.module_status("b", pid_b, FAULTED, "a later bad input");
+    r.tick();
+    assert_eq!(
+        r.reason(),
+        Some(StopReason::Fault {
+            module: "b".into(),
+            error: "first cause".into()
+        })
+    );
+}
+
 // --- operator stops ---
 
 #[test]
