@@ -207,7 +207,10 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
         return Ok(USAGE);
     }
     // Modules obey only a stop from "every stack" (0); anything else goes to one stack.
-    let stack_id = match opts.stack_id.filter(|&id| stop || id != lcmtypes::header::EVERY_STACK) {
+    let stack_id = match opts
+        .stack_id
+        .filter(|&id| stop || id != lcmtypes::header::EVERY_STACK)
+    {
         Some(id) => id,
         None if stop => lcmtypes::header::EVERY_STACK,
         None => match the_one_stack(opts.command, &url)? {
