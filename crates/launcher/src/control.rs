@@ -227,16 +227,11 @@ pub fn run(opts: &ControlOptions) -> anyhow::Result<i32> {
     };
     let started = Instant::now();
     let msg = control_message(opts, stack_id);
-    // A stop's first copy goes out before anything else that could fail (subscribing); the
-    // other commands listen first, so that no module's answer is missed.
-    let mut listening = (!stop).then(|| listen_for_answers(&lcm, stack_id));
-    let (first, first_error) = publish_copies(&lcm, &msg, 0..1);
-    let listening = listening
-        .take()
-        .unwrap_or_else(|| listen_for_answers(&lcm, stack_id));
-    let (rest, rest_error) = publish_copies(&lcm, &msg, 1..REPEATS);
-    let sent = first + rest;
-    let error = first_error.or(rest_error);
+    // Listening first, so that no answer is missed (a module stops within milliseconds of
+    // the first copy); its failure is only reported once the command went out: it cannot
+    // prevent a stop.
+    let listening = listen_for_answers(&lcm, stack_id);
+    let (sent, error) = publish_copies(&lcm, &msg, 0..REPEATS);
     if sent == 0 {
         eprintln!(
             "error: publishing STACK_CONTROL: {}{not_sent}",
