@@ -21,7 +21,8 @@
 //! is who a process is on the bus (stack id, instance, host) and the rules that follow: every
 //! subscription drops another stack's messages before decoding them (MODULE_STATUS counter
 //! `foreign_stack`), STACK_CONTROL acts once per command id, and the context knows the live
-//! instances of its stack.
+//! instances of its stack. [`seq_window`] is the one rule for which seq and utime a consumer
+//! accepts from each producer (the window, a producer's restart by its instance, the long gap).
 
 pub mod arm_command;
 pub mod arm_contract;
@@ -36,6 +37,7 @@ pub mod latency;
 mod module;
 pub mod process;
 mod runtime;
+pub mod seq_window;
 pub mod signals;
 pub mod timing;
 
