@@ -230,6 +230,19 @@ impl<M: Module> Harness<M> {
         self.publish_raw(channel, &bytes);
     }
 
+    /// Publishes a MODULE_STATUS of another process of the module's stack, `instance` in
+    /// `state` (a `ModuleStatus::STATE_*`): from the next step that instance is live or not
+    /// ([`crate::Context::is_live_instance`]), as a producer is once its status is heard.
+    pub fn hear_instance(&self, instance: i64, state: i8) {
+        let status = ModuleStatus {
+            name: format!("instance-{instance}"),
+            instance,
+            state,
+            ..Default::default()
+        };
+        self.publish(crate::channels::MODULE_STATUS, &status);
+    }
+
     /// Publishes raw bytes (malformed input tests).
     pub fn publish_raw(&self, channel: &str, data: &[u8]) {
         self.lcm.publish_raw(channel, data).expect("memq publish");

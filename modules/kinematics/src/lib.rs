@@ -12,19 +12,25 @@
 //! Lockstep: the statuses of one sim-arm seq from all arms form a set; a complete set is
 //! published once with the next EE_STATE seq; the same set sent again by every arm (a
 //! sim-arm retry) is published again unchanged, so the pipeline answers the retry; a status
-//! older than the newest set is refused; a newer seq abandons an incomplete set. No clock
+//! older than the newest set is refused; the next seq abandons an incomplete set. Each arm's
+//! statuses pass its producer's accepted window first (`module_kit::seq_window`, per arm:
+//! lockstep the seq in progress or the next, real time newer within a bounded jump, utime
+//! consistent with the jump; another instance only when live, a restart that starts the set
+//! over). No clock
 //! decides anything (only the diagnostic `host_utime` reads one), so a run is deterministic. Real time: the latest status of each arm is combined and
 //! published when every arm has sent a new one, unless one of them was received longer ago
 //! than `max_status_age` (monotonic clock).
 //!
 //! Refused, counted (`bad_inputs`, last error) and never forwarded: a wrong joint count, a
-//! non-finite position, an arm name other than the channel's arm, a negative seq, an
-//! out-of-order seq, a stale set (real time), a retry whose joints moved (lockstep).
+//! non-finite position, an arm name other than the channel's arm, a negative seq, a status
+//! outside its arm's window (an older, repeated or too-far seq, a utime inconsistent with
+//! it, an instance that is not live), a stale set (real time), a retry whose joints moved
+//! (lockstep).
 //! Undecodable bytes are counted by module-kit (`decode_errors`). An arm's flags (FLAG_FAULT
 //! included) are forwarded in `arm_flags`: the planner and joint-resolution decide. Custom
 //! counters: [`COUNTER_RETRIES`], [`COUNTER_SUPERSEDED`], [`COUNTER_STALE`]. Hold changes
 //! nothing here (nothing moves; the modules downstream answer states with zero motion); reset
-//! forgets the sets and seqs so a driver may start over at seq 0.
+//! forgets the sets, seqs and windows so the next status of each arm is its first.
 
 pub mod config;
 pub mod fk;
@@ -35,6 +41,7 @@ use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use dualarm_math::kinematics::{self, DynChain};
 use lcmtypes::dualarm::{ArmStatus, EeArmState, EeState};
 use module_kit::monotonic_utime;
+use module_kit::seq_window::{Admit, Limits, SeqWindow, Stamp};
 use module_kit::{Context, Meta, Module, NoArgs, RunMode};
 use nalgebra::DMatrix;
 
@@ -194,6 +201,15 @@ impl ArmModel {
     }
 }
 
+/// The status's place in its producer's stream.
+fn stamp(status: &ArmStatus) -> Stamp {
+    Stamp {
+        instance: status.instance,
+        seq: status.seq,
+        utime: status.utime,
+    }
+}
+
 /// One input: a status from arm `arm`'s channel (robot order).
 #[derive(Debug, Clone)]
 pub struct Msg {
@@ -202,8 +218,11 @@ pub struct Msg {
 }
 
 /// Per-arm bookkeeping of which status `out.arms[i]` holds.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct ArmTrack {
+    /// The arm's producer (its driver's instance) and the last accepted status's seq and
+    /// utime: the accepted window (docs/architecture.md#accepted-windows).
+    window: SeqWindow,
     /// Seq of the status in the arm's entry (real time: the newest accepted).
     seq: Option<i64>,
     /// When that status was dispatched (real time only).
@@ -211,6 +230,25 @@ struct ArmTrack {
     /// Lockstep: the arm has reported the current set's seq in this round. Real time: the
     /// arm has a status newer than the last publication.
     ready: bool,
+}
+
+impl ArmTrack {
+    fn new(limits: Limits) -> Self {
+        ArmTrack {
+            window: SeqWindow::new(limits),
+            seq: None,
+            received: None,
+            ready: false,
+        }
+    }
+
+    /// A new run: nothing held, the next status is the first.
+    fn reset(&mut self) {
+        self.window.reset();
+        self.seq = None;
+        self.received = None;
+        self.ready = false;
+    }
 }
 
 /// The lockstep set being assembled (or last published).
@@ -286,6 +324,36 @@ impl Kinematics {
         ));
     }
 
+    /// Where `status` is in its arm's stream, or `None` (counted as bad input) when it is
+    /// outside the window.
+    fn admit(
+        &self,
+        ctx: &mut Context<Msg>,
+        arm: usize,
+        status: &ArmStatus,
+        meta: &Meta,
+    ) -> Option<Admit> {
+        let window = &self.track[arm].window;
+        match window.check(stamp(status), meta.received, |i| ctx.is_live_instance(i)) {
+            Ok(admit) => {
+                if let Admit::Rebase(why) = admit {
+                    tracing::info!(
+                        channel = %self.channels[arm],
+                        instance = status.instance,
+                        seq = status.seq,
+                        ?why,
+                        "a new baseline of the arm's statuses"
+                    );
+                }
+                Some(admit)
+            }
+            Err(e) => {
+                self.refuse(ctx, arm, e);
+                None
+            }
+        }
+    }
+
     /// Updates arm `arm`'s entry from `status`; false (counted) when refused.
     fn accept(&mut self, ctx: &mut Context<Msg>, arm: usize, status: &ArmStatus) -> bool {
         match self.arms[arm].update(status, &mut self.out.arms[arm]) {
@@ -303,20 +371,41 @@ impl Kinematics {
         ctx: &mut Context<Msg>,
         arm: usize,
         status: &ArmStatus,
+        meta: &Meta,
     ) -> anyhow::Result<()> {
         if status.seq < 0 {
             self.refuse(ctx, arm, BadStatus::NegativeSeq(status.seq));
             return Ok(());
         }
-        match self.set.seq {
-            Some(current) if status.seq < current => {
-                self.refuse(
-                    ctx,
-                    arm,
-                    format_args!("seq {} is older than the current set {current}", status.seq),
-                );
-                return Ok(());
+        // (A status of another instance may be its producer's restart: the window decides.)
+        let same_producer = self.track[arm]
+            .window
+            .current()
+            .is_none_or(|c| c.instance == status.instance);
+        if let Some(current) = self.set.seq
+            && status.seq < current
+            && same_producer
+        {
+            self.refuse(
+                ctx,
+                arm,
+                format_args!("seq {} is older than the current set {current}", status.seq),
+            );
+            return Ok(());
+        }
+        let Some(admit) = self.admit(ctx, arm, status, meta) else {
+            return Ok(());
+        };
+        let set_begun = self.set.seq == Some(status.seq) && !self.set.published;
+        if matches!(admit, Admit::Rebase(_)) && !set_begun {
+            // The arm's producer restarted (or a provisional baseline gave way): its seqs
+            // start over, so does the set (unless another arm of the same restart began it).
+            self.set = LockstepSet::default();
+            for t in &mut self.track {
+                t.ready = false;
             }
+        }
+        match self.set.seq {
             Some(current) if status.seq == current => {}
             _ => {
                 if !self.set.published && self.track.iter().any(|t| t.ready) {
@@ -336,12 +425,10 @@ impl Kinematics {
                 }
             }
         }
-        if self.set.published {
-            // A retry round: the same set again. The entry already holds this seq's result,
-            // which is re-published unchanged; a retry must not move the arm.
-            if self.track[arm].ready {
-                return Ok(());
-            }
+        if self.set.published || self.track[arm].ready {
+            // A retry round (the same set again), or this arm's status of the set in progress
+            // sent again. The entry already holds this seq's result, which is re-published
+            // unchanged; a retry must not move the arm.
             if let Err(e) = self.arms[arm].check(status) {
                 self.refuse(ctx, arm, format_args!("seq {}: {e}", status.seq));
                 return Ok(());
@@ -358,7 +445,17 @@ impl Kinematics {
                 );
                 return Ok(());
             }
-        } else if !self.accept(ctx, arm, status) {
+            self.track[arm]
+                .window
+                .commit(stamp(status), admit, meta.received);
+            if self.track[arm].ready {
+                return Ok(());
+            }
+        } else if self.accept(ctx, arm, status) {
+            self.track[arm]
+                .window
+                .commit(stamp(status), admit, meta.received);
+        } else {
             return Ok(());
         }
         self.track[arm].ready = true;
@@ -386,20 +483,14 @@ impl Kinematics {
         status: &ArmStatus,
         meta: &Meta,
     ) -> anyhow::Result<()> {
-        if let Some(previous) = self.track[arm].seq
-            && status.seq <= previous
-        {
-            self.refuse(
-                ctx,
-                arm,
-                format_args!("seq {} is not newer than {previous}", status.seq),
-            );
+        let Some(admit) = self.admit(ctx, arm, status, meta) else {
             return Ok(());
-        }
+        };
         if !self.accept(ctx, arm, status) {
             return Ok(());
         }
         let track = &mut self.track[arm];
+        track.window.commit(stamp(status), admit, meta.received);
         track.seq = Some(status.seq);
         track.received = Some(meta.received);
         track.ready = true;
@@ -476,10 +567,11 @@ impl Module for Kinematics {
             arms: arms.iter().map(ArmModel::empty_entry).collect(),
             ..Default::default()
         };
+        let limits = Limits::new(ctx.mode(), Duration::from_secs_f64(setup.scenario.period));
         Ok(Kinematics {
             mode: ctx.mode(),
             max_status_age: setup.max_status_age,
-            track: vec![ArmTrack::default(); arms.len()],
+            track: vec![ArmTrack::new(limits); arms.len()],
             arms,
             channels: setup.status_channels,
             ee_state_channel: setup.ee_state_channel,
@@ -512,7 +604,7 @@ impl Module for Kinematics {
             return Ok(());
         }
         match self.mode {
-            RunMode::Lockstep => self.on_lockstep_status(ctx, arm, &status),
+            RunMode::Lockstep => self.on_lockstep_status(ctx, arm, &status, meta),
             RunMode::Realtime => self.on_realtime_status(ctx, arm, &status, meta),
         }
     }
@@ -521,7 +613,7 @@ impl Module for Kinematics {
     fn on_reset(&mut self, ctx: &mut Context<Msg>, _reason: &str) -> anyhow::Result<()> {
         self.set = LockstepSet::default();
         for t in &mut self.track {
-            *t = ArmTrack::default();
+            t.reset();
         }
         ctx.clear_fault();
         Ok(())

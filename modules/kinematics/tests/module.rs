@@ -666,3 +666,102 @@ fn huge_joint_positions_give_a_finite_ee_state() {
     }
     assert_eq!(rig.bad_inputs(), 0);
 }
+
+/// The accepted window (docs/architecture.md#accepted-windows), in both modes: a genuine
+/// driver (a live instance) at 5 kHz; forgeries of its statuses with seq +1e9, utime +1e12,
+/// seq −5, its current seq again with other joints, and a plausible next status from an
+/// instance nobody heard are each one bad input with nothing published, and the genuine
+/// statuses go on being combined; a live instance's restart at seq 0 is a new baseline (the
+/// old instance is out from then on), and after a reset any first status is.
+#[test]
+fn forged_seqs_and_utimes_are_bad_input_and_genuine_statuses_go_on() {
+    const GENUINE: i64 = 7001;
+    const RESTARTED: i64 = 7002;
+    for mode in [RunMode::Lockstep, RunMode::Realtime] {
+        let mut rig = Rig::new("thesis-sim", mode);
+        rig.h.hear_instance(GENUINE, ModuleStatus::STATE_RUNNING);
+        rig.h.step();
+        let period = 200;
+        let q = rig.setup.scenario.initial_q.clone();
+        let at = |rig: &Rig, i: usize, instance: i64, seq: i64, utime: i64| {
+            let mut s = rig.status(i, seq, utime, &q[i]);
+            s.instance = instance;
+            s
+        };
+        // Both arms' genuine status `seq`: one new EE_STATE with that arm seq.
+        let genuine = |rig: &mut Rig, instance: i64, seq: i64, utime: i64| {
+            for i in 0..2 {
+                let s = at(rig, i, instance, seq, utime);
+                rig.send(i, &s);
+            }
+            let got = rig.ee.take();
+            assert_eq!(got.len(), 1, "{mode:?}: genuine seq {seq} combined");
+            assert_eq!(
+                (got[0].arms[0].arm_seq, got[0].arms[1].arm_seq),
+                (seq, seq),
+                "{mode:?}"
+            );
+            assert_eq!(got[0].arms[0].arm_instance, instance);
+        };
+        // The first status is a provisional baseline; the second, in its window, confirms it.
+        genuine(&mut rig, GENUINE, 99, 99 * period);
+        genuine(&mut rig, GENUINE, 100, 100 * period);
+        let mut moved = q[0].clone();
+        moved[1] += 0.1;
+        let forgeries = [
+            (
+                "seq +1e9",
+                at(&rig, 0, GENUINE, 1_000_000_100, 101 * period),
+            ),
+            (
+                "utime +1e12",
+                at(&rig, 0, GENUINE, 101, 100 * period + 1_000_000_000_000),
+            ),
+            ("seq -5", at(&rig, 0, GENUINE, 95, 95 * period)),
+            ("an unknown instance", at(&rig, 0, 666, 101, 101 * period)),
+            ("seq -1", at(&rig, 0, GENUINE, -1, 0)),
+        ];
+        let mut seq = 101;
+        for (what, forged) in forgeries {
+            let before = rig.bad_inputs();
+            rig.send(0, &forged);
+            assert_eq!(
+                rig.bad_inputs(),
+                before + 1,
+                "{mode:?}: {what} is bad input"
+            );
+            assert!(rig.ee.is_empty(), "{mode:?}: nothing published for {what}");
+            genuine(&mut rig, GENUINE, seq, seq * period);
+            seq += 1;
+        }
+        // The current seq again with other joints (lockstep: a retry that moved; real time:
+        // not newer).
+        let mut repeated = at(&rig, 0, GENUINE, seq - 1, (seq - 1) * period);
+        repeated.position = moved.clone();
+        let before = rig.bad_inputs();
+        rig.send(0, &repeated);
+        rig.send(0, &repeated);
+        assert_eq!(rig.bad_inputs(), before + 2, "{mode:?}: repeated seqs");
+        assert!(rig.ee.is_empty());
+        genuine(&mut rig, GENUINE, seq, seq * period);
+        assert_eq!(rig.bad_inputs(), 7, "{mode:?}");
+
+        // The driver restarts: the old instance stopped, a new one is live, from seq 0.
+        rig.h.hear_instance(GENUINE, ModuleStatus::STATE_STOPPED);
+        rig.h.hear_instance(RESTARTED, ModuleStatus::STATE_RUNNING);
+        rig.h.step();
+        genuine(&mut rig, RESTARTED, 0, 0);
+        genuine(&mut rig, RESTARTED, 1, period);
+        let stale = at(&rig, 0, GENUINE, seq + 1, (seq + 1) * period);
+        rig.send(0, &stale);
+        assert_eq!(rig.bad_inputs(), 8, "{mode:?}: the old instance is out");
+        genuine(&mut rig, RESTARTED, 2, 2 * period);
+
+        // After a reset the next status is the first, whoever sent it and whatever its seq.
+        rig.h.control(StackControl::COMMAND_RESET, "", "new run");
+        rig.h.step();
+        genuine(&mut rig, 4242, 50, 0);
+        genuine(&mut rig, 4242, 51, period);
+        assert_eq!(rig.bad_inputs(), 8, "{mode:?}");
+    }
+}
