@@ -417,7 +417,11 @@ mod tests {
             Err(OutOfWindow::UtimeTooFar { .. })
         ));
         assert!(matches!(
-            w.check(stamp(PRODUCER, 102, 1_010_000 + 1_000_000_000_000), t0, live),
+            w.check(
+                stamp(PRODUCER, 102, 1_010_000 + 1_000_000_000_000),
+                t0,
+                live
+            ),
             Err(OutOfWindow::UtimeTooFar { .. })
         ));
         assert!(matches!(
@@ -455,7 +459,10 @@ mod tests {
             );
             assert_eq!(w.current(), Some(restarted));
             // The old instance is out now, however plausible its seq.
-            assert!(w.check(stamp(PRODUCER, 102, 1_020_000), t0, |_| false).is_err());
+            assert!(
+                w.check(stamp(PRODUCER, 102, 1_020_000), t0, |_| false)
+                    .is_err()
+            );
             assert_eq!(
                 w.check(stamp(OTHER, 1, 10_000), t0, |_| false),
                 Ok(Admit::Next { jump: 1 })
@@ -512,10 +519,7 @@ mod tests {
         let mut w = running(RunMode::Lockstep, 10_000, t0);
         w.reset();
         assert_eq!(w.current(), None);
-        assert_eq!(
-            w.check(stamp(OTHER, 5, 0), t0, |_| false),
-            Ok(Admit::First)
-        );
+        assert_eq!(w.check(stamp(OTHER, 5, 0), t0, |_| false), Ok(Admit::First));
     }
 
     #[test]
