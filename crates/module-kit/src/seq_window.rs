@@ -27,6 +27,8 @@
 
 use std::time::{Duration, Instant};
 
+use lcmtypes::dualarm::EeState;
+
 use crate::RunMode;
 
 /// Real time: the longest gap the window bridges (and the silence after which a live
@@ -147,6 +149,35 @@ pub enum OutOfWindow {
         jump: i64,
         max_period_us: i64,
     },
+}
+
+impl OutOfWindow {
+    /// Only the utime is outside the window (the seq is in it): what an EE_STATE looks like
+    /// when an arm's driver restarted (its utime starts again) while kinematics went on.
+    pub fn is_utime_only(&self) -> bool {
+        matches!(
+            self,
+            OutOfWindow::UtimeBack { .. } | OutOfWindow::UtimeTooFar { .. }
+        )
+    }
+}
+
+/// The first arm whose EE_STATE entry comes from another driver instance than `previous`
+/// (per arm, robot order): `(arm, its instance)`. An EE_STATE's utime is its arms' lineage,
+/// so a consumer that sees one accepts its utime going back only when that instance is live
+/// (the driver restarted).
+pub fn lineage_change(previous: &[i64], state: &EeState) -> Option<(usize, i64)> {
+    state
+        .arms
+        .iter()
+        .zip(previous)
+        .position(|(a, &p)| a.arm_instance != p)
+        .map(|arm| (arm, state.arms[arm].arm_instance))
+}
+
+/// The driver instance of each arm's entry (robot order).
+pub fn lineage(state: &EeState) -> Vec<i64> {
+    state.arms.iter().map(|a| a.arm_instance).collect()
 }
 
 #[derive(Debug, Clone, Copy)]

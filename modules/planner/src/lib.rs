@@ -12,13 +12,17 @@
 //! # Behaviour
 //! - Agent i is EE_STATE `arms[i]`; names and count must match the scenario's robot.
 //! - t = (utime − utime of the run's first state − time spent held) / 1e6 s. The first state of
-//!   a run anchors it (`start_run(p)`: e0, ρ0, branches). STACK_CONTROL reset, or a state whose
-//!   utime is older than the last answered one (a restarted simulation), starts a new run
-//!   (`run` + 1). The monotonic clock is never used for control, in either mode.
-//! - A state with the seq last answered and the same utime is a lockstep retry: answered again
-//!   from the same (t, p), so with the same content. An older seq, or the same seq with another
-//!   utime, is bad input.
-//! - Bad input (wrong arm count or names, a non-finite position, an out-of-order seq) is
+//!   a run anchors it (`start_run(p)`: e0, ρ0, branches). STACK_CONTROL reset, or an arm's
+//!   driver restarting (EE_STATE `arm_instance` changed to a live instance; its utime may start
+//!   again), starts a new run (`run` + 1); utime going back alone never does. The monotonic
+//!   clock is never used for control, in either mode.
+//! - Every state passes the accepted window of kinematics' EE_STATEs
+//!   (`module_kit::seq_window`): lockstep the seq last answered again with the same utime (a
+//!   retry, answered again from the same (t, p), so with the same content) or the next; real
+//!   time a newer seq within a bounded jump; utime consistent with the seq; another kinematics
+//!   instance only when live. Outside it, or a lineage from a driver instance that is not
+//!   live: bad input.
+//! - Bad input (wrong arm count or names, a non-finite position, a state outside the window) is
 //!   counted (`ctx.bad_input`, PLANNER_STATUS `bad_inputs`, FLAG_BAD_INPUT on the next status)
 //!   and skipped: nothing is published for it. Undecodable bytes are counted by the runtime
 //!   (MODULE_STATUS `decode_errors`).
@@ -40,6 +44,7 @@ use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use dualarm_math::nfppc::{self, flags};
 use lcmtypes::dualarm::{EeState, EeVelocityCommand, PlannerStatus};
 use module_kit::monotonic_utime;
+use module_kit::seq_window::{self, Limits, SeqWindow, Stamp};
 use module_kit::{Context, Meta, Module, NoArgs};
 
 use crate::config::{Channels, PlannerConfig, Setup};
@@ -47,7 +52,7 @@ use crate::names::BROKEN_GUARANTEE;
 
 /// Custom MODULE_STATUS counters.
 pub mod counters {
-    /// Runs started (the first state, and every reset or utime jump back after it).
+    /// Runs started (the first state, and every reset or driver restart after it).
     pub const RUNS: &str = "runs";
     /// States answered again (same seq and utime: a lockstep retry).
     pub const RETRIES: &str = "retries";
@@ -68,7 +73,9 @@ pub enum Msg {
 struct Run {
     number: i32,
     start_utime: i64,
-    last_seq: i64,
+    /// Per arm: the driver instance whose statuses the run began with (EE_STATE
+    /// `arm_instance`); another live one is a driver's restart, a new run.
+    arm_instances: Vec<i64>,
     last_utime: i64,
     /// µs of utime answered held: not planner time.
     held_us: i64,
@@ -81,8 +88,8 @@ struct Run {
 enum Admit {
     /// The first state of a run.
     Start,
-    /// Its utime is older than the last answered: a new run.
-    Restart,
+    /// An arm's driver restarted (its `arm_instance` changed to a live instance): a new run.
+    Restart { arm: usize, instance: i64 },
     /// The next state, or the last one again (a lockstep retry).
     Continue { retry: bool },
 }
@@ -101,6 +108,8 @@ pub struct Planner {
     dim: usize,
     goal_tolerance: f64,
     channels: Channels,
+    /// kinematics' instance and the last answered EE_STATE's seq and utime.
+    window: SeqWindow,
     /// `None` until the first state of a run.
     run: Option<Run>,
     next_run: i32,
@@ -177,6 +186,10 @@ impl Module for Planner {
             arm_names,
             dim,
             channels: setup.channels,
+            window: SeqWindow::new(Limits::new(
+                ctx.mode(),
+                std::time::Duration::from_secs_f64(scenario.period),
+            )),
             run: None,
             next_run: 0,
             fault: None,
@@ -194,15 +207,16 @@ impl Module for Planner {
         self.publish_waiting(ctx)
     }
 
-    fn on_message(&mut self, ctx: &mut Context<Msg>, msg: Msg, _: &Meta) -> anyhow::Result<()> {
+    fn on_message(&mut self, ctx: &mut Context<Msg>, msg: Msg, meta: &Meta) -> anyhow::Result<()> {
         match msg {
-            Msg::State(state) => self.on_state(ctx, &state),
+            Msg::State(state) => self.on_state(ctx, &state, meta),
         }
     }
 
     fn on_reset(&mut self, ctx: &mut Context<Msg>, reason: &str) -> anyhow::Result<()> {
         tracing::info!(reason, "reset: the next state starts a new run");
         self.run = None;
+        self.window.reset();
         self.fault = None;
         self.bad_inputs = 0;
         self.skipped_since_status = false;
@@ -288,30 +302,42 @@ impl Planner {
         Ok(())
     }
 
-    /// How a well-formed state relates to the run: its first state, a new run (utime went
-    /// back), the next state or a retry; or why it is bad input (seq order).
-    fn admit(&self, state: &EeState) -> Result<Admit, String> {
+    /// How a well-formed state relates to the run: its first state, a new run (an arm's
+    /// driver restarted), the next state or a retry; or why it is bad input (outside the
+    /// accepted window of kinematics' EE_STATEs, or an arm's lineage from an instance that
+    /// is not live). Changes nothing.
+    fn admit(
+        &self,
+        ctx: &Context<Msg>,
+        state: &EeState,
+        meta: &Meta,
+    ) -> Result<(Admit, seq_window::Admit), String> {
+        let window = self
+            .window
+            .check(stamp(state), meta.received, |i| ctx.is_live_instance(i));
         let Some(run) = &self.run else {
-            return Ok(Admit::Start);
+            let window = window.map_err(|e| format!("EE_STATE: {e}"))?;
+            return Ok((Admit::Start, window));
         };
-        if state.seq < run.last_seq {
+        let Some((arm, instance)) = seq_window::lineage_change(&run.arm_instances, state) else {
+            let window = window.map_err(|e| format!("EE_STATE: {e}"))?;
+            let retry = window == seq_window::Admit::Repeat;
+            return Ok((Admit::Continue { retry }, window));
+        };
+        if !ctx.is_live_instance(instance) {
             return Err(format!(
-                "EE_STATE seq {} is older than seq {} already answered",
-                state.seq, run.last_seq
+                "EE_STATE seq {} arms[{arm}] ({}) comes from driver instance {instance}, not \
+                 live in the stack (the run's is {})",
+                state.seq, state.arms[arm].arm_name, run.arm_instances[arm]
             ));
         }
-        if state.seq == run.last_seq && state.utime != run.last_utime {
-            return Err(format!(
-                "EE_STATE seq {} repeated with utime {} us, answered with {} us",
-                state.seq, state.utime, run.last_utime
-            ));
-        }
-        if state.utime < run.last_utime {
-            return Ok(Admit::Restart);
-        }
-        Ok(Admit::Continue {
-            retry: state.seq == run.last_seq,
-        })
+        // The driver restarted: its utime starts again, kinematics' seq goes on.
+        let window = match window {
+            Ok(w) => w,
+            Err(e) if e.is_utime_only() => seq_window::Admit::Rebase(seq_window::Rebase::Restart),
+            Err(e) => return Err(format!("EE_STATE: {e}")),
+        };
+        Ok((Admit::Restart { arm, instance }, window))
     }
 
     fn start_run(&mut self, ctx: &mut Context<Msg>, state: &EeState) -> anyhow::Result<()> {
@@ -319,7 +345,7 @@ impl Planner {
         self.run = Some(Run {
             number: self.next_run,
             start_utime: state.utime,
-            last_seq: state.seq,
+            arm_instances: seq_window::lineage(state),
             last_utime: state.utime,
             held_us: 0,
             last_held: false,
@@ -335,20 +361,33 @@ impl Planner {
         Ok(())
     }
 
-    fn on_state(&mut self, ctx: &mut Context<Msg>, state: &EeState) -> anyhow::Result<()> {
+    fn on_state(
+        &mut self,
+        ctx: &mut Context<Msg>,
+        state: &EeState,
+        meta: &Meta,
+    ) -> anyhow::Result<()> {
         if let Err(why) = self.read_positions(state) {
             return self.skip(ctx, why);
         }
         let held = ctx.is_held();
-        match self.admit(state) {
+        let (admit, window) = match self.admit(ctx, state, meta) {
             Err(why) => return self.skip(ctx, why),
-            Ok(Admit::Start) => self.start_run(ctx, state)?,
-            Ok(Admit::Restart) => {
-                tracing::info!(utime = state.utime, "utime went back: new run");
+            Ok(a) => a,
+        };
+        self.window.commit(stamp(state), window, meta.received);
+        match admit {
+            Admit::Start => self.start_run(ctx, state)?,
+            Admit::Restart { arm, instance } => {
+                tracing::info!(
+                    arm = %self.arm_names[arm],
+                    instance,
+                    "the arm's driver restarted (a new live instance): new run"
+                );
                 self.bad_inputs = 0;
                 self.start_run(ctx, state)?;
             }
-            Ok(Admit::Continue { retry }) => {
+            Admit::Continue { retry } => {
                 if retry {
                     ctx.add_counter(counters::RETRIES, 1);
                 }
@@ -356,7 +395,6 @@ impl Planner {
                     if run.last_held {
                         run.held_us += state.utime - run.last_utime;
                     }
-                    run.last_seq = state.seq;
                     run.last_utime = state.utime;
                 }
             }
@@ -517,6 +555,15 @@ impl Planner {
         };
         ctx.publish(&self.channels.status, &status)?;
         Ok(())
+    }
+}
+
+/// The state's place in kinematics' stream.
+fn stamp(state: &EeState) -> Stamp {
+    Stamp {
+        instance: state.instance,
+        seq: state.seq,
+        utime: state.utime,
     }
 }
 

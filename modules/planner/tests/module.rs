@@ -272,27 +272,51 @@ fn reset_starts_a_new_run_at_the_next_state() {
     assert_eq!(r.h.context().counter(counters::RUNS), 2);
 }
 
+/// A new run without an operator reset: an arm's driver restarted (EE_STATE `arm_instance`
+/// changed to a live instance; its utime starts again at 0). utime going back alone is bad
+/// input (never a new run), and so is a lineage from an instance that is not live.
 #[test]
-fn utime_going_back_starts_a_new_run() {
+fn a_restarted_driver_starts_a_new_run_utime_going_back_does_not() {
+    const DRIVER: i64 = 501;
+    const RESTARTED: i64 = 502;
     let mut r = Rig::new("thesis-sim");
     let p0 = r.start();
-    r.send_at(1, T0_US, &p0);
-    let (_, s) = r.send_at(2, T0_US + PERIOD_US, &p0);
+    let from = |r: &Rig, seq, utime, p: &[[f64; 3]], driver| {
+        let mut st = r.state(seq, utime, p);
+        st.arms.iter_mut().for_each(|a| a.arm_instance = driver);
+        st
+    };
+    let st = from(&r, 1, T0_US, &p0, DRIVER);
+    r.send(&st).unwrap();
+    let st = from(&r, 2, T0_US + PERIOD_US, &p0, DRIVER);
+    let (_, s) = r.send(&st).unwrap();
     assert_eq!(s.run, 0);
-    // The simulation restarted (utime from 0) while kinematics kept counting.
+    // The simulation's utime from 0 while kinematics kept counting, same driver: bad input.
     let mut p = p0.clone();
     p[0][0] -= 0.01;
-    let state = r.state(3, 0, &p);
-    let answer = r.send(&state).unwrap();
+    let back = from(&r, 3, 0, &p, DRIVER);
+    assert!(r.send(&back).is_none(), "utime going back is not answered");
+    assert_eq!(r.h.context().counters().bad_inputs, 1);
+    // A driver instance nobody heard: bad input too.
+    let unknown = from(&r, 3, 0, &p, RESTARTED);
+    assert!(r.send(&unknown).is_none());
+    assert_eq!(r.h.context().counters().bad_inputs, 2);
+    // The driver restarted: its new instance is live, and its first state starts run 1.
+    r.h.hear_instance(RESTARTED, ModuleStatus::STATE_RUNNING);
+    r.h.step();
+    let restarted = from(&r, 3, 0, &p, RESTARTED);
+    let answer = r.send(&restarted).unwrap();
     let ev = r
         .direct(&p)
         .evaluate(0.0, &task(&r.scenario, &p))
         .unwrap()
         .clone();
-    assert_answer(&answer, &ev, &state, 2);
+    assert_answer(&answer, &ev, &restarted, 2);
     assert_eq!(answer.1.run, 1);
-    let (_, s) = r.send_at(4, PERIOD_US, &p);
+    let st = from(&r, 4, PERIOD_US, &p, RESTARTED);
+    let (_, s) = r.send(&st).unwrap();
     assert_eq!((s.run, s.t), (1, t_of(PERIOD_US, 0)));
+    assert_eq!(r.h.context().counter(counters::RUNS), 2);
 }
 
 #[test]
@@ -421,8 +445,12 @@ fn bad_input_is_skipped_counted_and_the_next_state_served() {
 fn guard_case(r: &Rig, guard: u32) -> (EeState, &'static str) {
     let mut p = r.start();
     match guard {
-        // At t = 5 s, ρ is ~1 cm; the start's formation error (0.93 m) is far outside.
-        flags::BOUND_LEFT => (r.state(2, T0_US + 5_000_000, &p), "bound left: e12_y"),
+        // At t = 5 s (25,000 real-time ticks later: within the accepted window), ρ is ~1 cm;
+        // the start's formation error (0.93 m) is far outside.
+        flags::BOUND_LEFT => (
+            r.state(1 + 25_000, T0_US + 5_000_000, &p),
+            "bound left: e12_y",
+        ),
         // Agent 2 inside the obstacle at (0.2, -0.15).
         flags::COLLISION => {
             p[1][0] = 0.2;
@@ -451,7 +479,8 @@ fn each_broken_guarantee_latches_zero_and_faulted_until_reset() {
         flags::COLLISION,
         flags::OUTSIDE_WORKSPACE,
     ] {
-        let mut r = Rig::new("thesis-sim");
+        // Real time: the bound-left state is seconds of ticks after the first.
+        let mut r = Rig::with_mode("thesis-sim", RunMode::Realtime);
         let p0 = r.start();
         r.send_at(1, T0_US, &p0);
         let (bad, cause) = guard_case(&r, guard);
@@ -483,7 +512,7 @@ fn each_broken_guarantee_latches_zero_and_faulted_until_reset() {
         assert!(ms.last_error.contains(cause), "{}", ms.last_error);
 
         // A perfectly good state afterwards: still zero, still faulted, same cause.
-        let (c, s) = r.send_at(3, bad.utime + PERIOD_US, &p0);
+        let (c, s) = r.send_at(bad.seq + 1, bad.utime + PERIOD_US, &p0);
         assert_eq!(c.flags, EeVelocityCommand::FLAG_FAULT_ZERO);
         assert!(c.velocity.iter().flatten().all(|&v| v == 0.0));
         assert_eq!(s.state, PlannerStatus::STATE_FAULTED);
@@ -499,7 +528,7 @@ fn each_broken_guarantee_latches_zero_and_faulted_until_reset() {
         r.control(StackControl::COMMAND_RESET);
         assert_eq!(r.h.state(), State::Running);
         let utime = bad.utime + 2 * PERIOD_US;
-        let state = r.state(4, utime, &p0);
+        let state = r.state(bad.seq + 2, utime, &p0);
         let answer = r.send(&state).unwrap();
         let ev = r
             .direct(&p0)
@@ -789,4 +818,86 @@ fn copies_of_one_reset_start_one_run() {
     );
     let (_, s) = r.send_at(3, T0_US + 2 * PERIOD_US, &p0);
     assert_eq!(s.run, 2);
+}
+
+/// The accepted window of kinematics' EE_STATEs (docs/architecture.md#accepted-windows), in
+/// both modes: forgeries with seq +1e9, utime +1e12, seq −5, the current seq again with
+/// another utime, and a plausible next state from an instance nobody heard are each one bad
+/// input, answered with nothing, and the genuine states go on being answered in the same run;
+/// kinematics restarting (a live new instance, its seq from 0) continues the run (the arms'
+/// drivers did not restart); after a reset any first state starts the next run.
+#[test]
+fn forged_states_are_bad_input_and_genuine_states_go_on() {
+    const KINEMATICS: i64 = 801;
+    const RESTARTED: i64 = 802;
+    for mode in [RunMode::Lockstep, RunMode::Realtime] {
+        let mut r = Rig::with_mode("thesis-sim", mode);
+        r.h.hear_instance(KINEMATICS, ModuleStatus::STATE_RUNNING);
+        r.h.step();
+        let p0 = r.start();
+        let from = |r: &Rig, instance, seq, utime| {
+            let mut st = r.state(seq, utime, &p0);
+            st.instance = instance;
+            st
+        };
+        let genuine = |r: &mut Rig, instance, seq: i64, utime| {
+            let st = from(r, instance, seq, utime);
+            let (c, s) = r.send(&st).expect("a genuine state is answered");
+            assert_eq!((c.seq, s.seq), (seq, seq), "{mode:?}");
+            s
+        };
+        genuine(&mut r, KINEMATICS, 10, T0_US);
+        genuine(&mut r, KINEMATICS, 11, T0_US + PERIOD_US);
+        let mut seq = 12;
+        let current = |seq: i64| T0_US + (seq - 10) * PERIOD_US;
+        let forgeries = [
+            ("seq +1e9", 1_000_000_011, current(12)),
+            ("utime +1e12", 12, current(11) + 1_000_000_000_000),
+            ("seq -5", 6, current(6)),
+            ("the current seq with another utime", 11, current(11) + 7),
+        ];
+        for (what, forged_seq, utime) in forgeries {
+            let before = r.h.context().counters().bad_inputs;
+            let forged = from(
+                &r,
+                KINEMATICS,
+                forged_seq + seq - 12,
+                utime + (seq - 12) * PERIOD_US,
+            );
+            assert!(
+                r.send(&forged).is_none(),
+                "{mode:?}: {what} is not answered"
+            );
+            assert_eq!(
+                r.h.context().counters().bad_inputs,
+                before + 1,
+                "{mode:?}: {what}"
+            );
+            let s = genuine(&mut r, KINEMATICS, seq, current(seq));
+            assert_eq!(s.run, 0, "{mode:?}: the same run after {what}");
+            assert_eq!(s.t, t_of(current(seq), T0_US), "{mode:?}");
+            seq += 1;
+        }
+        let unknown = from(&r, 666, seq, current(seq));
+        assert!(r.send(&unknown).is_none(), "{mode:?}: an unknown instance");
+        genuine(&mut r, KINEMATICS, seq, current(seq));
+        assert_eq!(r.h.context().counters().bad_inputs, 5, "{mode:?}");
+
+        // kinematics restarts (its seq from 0): the same run goes on.
+        r.h.hear_instance(KINEMATICS, ModuleStatus::STATE_STOPPED);
+        r.h.hear_instance(RESTARTED, ModuleStatus::STATE_RUNNING);
+        r.h.step();
+        let s = genuine(&mut r, RESTARTED, 0, current(seq + 1));
+        assert_eq!((s.run, s.t), (0, t_of(current(seq + 1), T0_US)), "{mode:?}");
+        genuine(&mut r, RESTARTED, 1, current(seq + 2));
+        let old = from(&r, KINEMATICS, seq + 1, current(seq + 3));
+        assert!(r.send(&old).is_none(), "{mode:?}: the old instance is out");
+        assert_eq!(r.h.context().counters().bad_inputs, 6, "{mode:?}");
+
+        // A reset: the next state is the first of run 1, whoever sent it.
+        r.control(StackControl::COMMAND_RESET);
+        let s = genuine(&mut r, 4242, 500, 0);
+        assert_eq!((s.run, s.t, s.bad_inputs), (1, 0.0, 0), "{mode:?}");
+        genuine(&mut r, 4242, 501, PERIOD_US);
+    }
 }
