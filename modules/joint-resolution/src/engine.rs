@@ -331,6 +331,20 @@ impl Engine {
         state: EeState,
         received: Instant,
     ) -> Result<Stored, StateRefusal> {
+        self.check_state(&state)?;
+        self.history.insert(state, received)
+    }
+
+    /// A state of `seq` with `utime` is kept.
+    pub fn has_state(&self, seq: i64, utime: i64) -> bool {
+        self.history
+            .get(seq)
+            .is_some_and(|e| e.state.utime == utime)
+    }
+
+    /// The checks of [`Engine::store_state`] without keeping it: the shape against the robot
+    /// (arm count, names in robot order, joint counts, Jacobian size).
+    pub fn check_state(&self, state: &EeState) -> Result<(), StateRefusal> {
         let expected = self.arms.len();
         if state.arms.len() != expected || state.num_arms != expected as i32 {
             return Err(StateRefusal::ArmCount {
@@ -361,7 +375,7 @@ impl Engine {
                 });
             }
         }
-        self.history.insert(state, received)
+        Ok(())
     }
 
     /// Answers `command` (received at `now`, monotonic) into [`Engine::commands`] and

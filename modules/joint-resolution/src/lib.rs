@@ -18,6 +18,15 @@
 //! (monotonic clock) is answered with zero; lockstep never reads a clock, so a run is
 //! deterministic, and a repeated seq (a sim-arm retry) is answered again with the same result.
 //!
+//! Both inputs pass their producer's accepted window (`module_kit::seq_window`): a retry
+//! (lockstep) or a newer seq within the real-time jump bound (in lockstep too: the two come
+//! from different processes and a lost one is answered with a safety zero), utime consistent
+//! with the seq, another instance only when live. An EE_STATE's utime may go back only with an
+//! arm driver's restart (a live new instance in its lineage); after kinematics restarts (or
+//! such a driver restart) the kept states are forgotten and the first command answering a
+//! kept state of the new baseline starts the commands' new baseline too. Outside: bad input,
+//! nothing published, nothing moved.
+//!
 //! Outputs of one command: each `<ARM>_COMMAND` has `seq` = the EE seq and `arm_seq`/`utime` =
 //! that arm's status lineage from the EE_STATE (sim-arm matches `arm_seq` in lockstep);
 //! FLAG_SCALED (common scale < 1), FLAG_POSITION_LIMITED (this arm), FLAG_HOLD, FLAG_SAFE_ZERO.
@@ -37,6 +46,7 @@ pub mod group;
 
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
 use lcmtypes::dualarm::{EeState, EeVelocityCommand, ResolutionStatus};
+use module_kit::seq_window::{self, Admit, Limits, Rebase, SeqWindow, Stamp};
 use module_kit::{Context, Meta, Module, NoArgs, RunMode};
 
 pub use config::{Channels, JointResolutionConfig, Setup};
@@ -101,9 +111,19 @@ pub struct JointResolution {
     /// udpm keeps order per sender only): answered when that state or a newer one arrives,
     /// or when the next command comes first (a safety zero if its state is still missing).
     pending: Option<EeVelocityCommand>,
-    /// The newest EE_STATE seq received (kept or refused; not forgotten by a reset): a
-    /// command up to it will find its state or never will.
+    /// The newest EE_STATE seq received in the window (kept, or refused for its content;
+    /// not forgotten by a reset): a command up to it will find its state or never will.
     newest_state_seen: Option<i64>,
+    /// kinematics' instance and the newest accepted EE_STATE's seq and utime: a command up to
+    /// it will find its state or never will.
+    state_window: SeqWindow,
+    /// The driver instance of each arm in the newest accepted EE_STATE.
+    lineage: Option<Vec<i64>>,
+    /// The planner's instance and the last accepted command's seq and utime.
+    command_window: SeqWindow,
+    /// The states started a new baseline (kinematics or a driver restarted) since the last
+    /// accepted command: a command answering a kept state of it may start one too.
+    states_rebased: bool,
     stopped: bool,
 }
 
@@ -126,6 +146,125 @@ impl JointResolution {
             ctx.publish(&self.channels.resolution_status, self.engine.status())?;
         }
         Ok(())
+    }
+
+    /// The state's place in kinematics' stream, or `None` (counted) outside it. Its utime may
+    /// go back only with an arm's driver restart (a live new instance in its lineage).
+    fn admit_state(&self, ctx: &mut Context<Msg>, state: &EeState, meta: &Meta) -> Option<Admit> {
+        let stamp = Stamp {
+            instance: state.instance,
+            seq: state.seq,
+            utime: state.utime,
+        };
+        let live = |i| ctx.is_live_instance(i);
+        match self.state_window.check(stamp, meta.received, live) {
+            Ok(admit) => Some(admit),
+            Err(e)
+                if e.is_utime_only()
+                    && self
+                        .lineage
+                        .as_ref()
+                        .and_then(|l| seq_window::lineage_change(l, state))
+                        .is_some_and(|(_, instance)| live(instance)) =>
+            {
+                Some(Admit::Rebase(Rebase::Restart))
+            }
+            Err(e) => {
+                ctx.bad_input(format_args!("EE_STATE: {e}"));
+                None
+            }
+        }
+    }
+
+    fn on_state(
+        &mut self,
+        ctx: &mut Context<Msg>,
+        state: EeState,
+        meta: &Meta,
+    ) -> anyhow::Result<()> {
+        let seq = state.seq;
+        let Some(admit) = self.admit_state(ctx, &state, meta) else {
+            return Ok(());
+        };
+        self.newest_state_seen = Some(match self.newest_state_seen {
+            Some(n) if !admit.is_new_baseline() => n.max(seq),
+            _ => seq,
+        });
+        if let Err(e) = self.engine.check_state(&state) {
+            ctx.bad_input(format_args!("EE_STATE seq {seq}: {e}"));
+            return Ok(());
+        }
+        if let Admit::Rebase(why) = admit {
+            // A new lineage: the kept states and the answered seq belong to the old one.
+            tracing::info!(
+                ?why,
+                instance = state.instance,
+                seq,
+                "a new baseline of EE_STATEs"
+            );
+            self.engine.reset();
+            self.states_rebased = true;
+        }
+        let stamp = Stamp {
+            instance: state.instance,
+            seq,
+            utime: state.utime,
+        };
+        let lineage = seq_window::lineage(&state);
+        match self.engine.store_state(state, meta.received) {
+            Ok(stored) => {
+                self.state_window.commit(stamp, admit, meta.received);
+                self.lineage = Some(lineage);
+                if stored == engine::Stored::Repeat {
+                    ctx.add_counter(counters::STATE_REPEATS, 1);
+                }
+            }
+            Err(e) => {
+                ctx.bad_input(format_args!("EE_STATE seq {seq}: {e}"));
+                return Ok(());
+            }
+        }
+        match self.pending.take() {
+            // A newer state means the waited-for one is lost (one sender, in order):
+            // answer now (with its state if kept, else the no-state zero).
+            Some(command) if command.seq <= seq => self.on_command(ctx, &command),
+            other => {
+                self.pending = other;
+                Ok(())
+            }
+        }
+    }
+
+    /// The command's place in the planner's stream, or `None` (counted) outside it. After
+    /// the states started a new baseline, a command answering one of its kept states starts
+    /// one too (the planner's seqs follow kinematics').
+    fn admit_command(
+        &mut self,
+        ctx: &mut Context<Msg>,
+        command: &EeVelocityCommand,
+        meta: &Meta,
+    ) -> bool {
+        let stamp = Stamp {
+            instance: command.instance,
+            seq: command.seq,
+            utime: command.utime,
+        };
+        let admit = match self
+            .command_window
+            .check(stamp, meta.received, |i| ctx.is_live_instance(i))
+        {
+            Ok(admit) => admit,
+            Err(_) if self.states_rebased && self.engine.has_state(command.seq, command.utime) => {
+                Admit::Rebase(Rebase::Restart)
+            }
+            Err(e) => {
+                ctx.bad_input(format_args!("EE_VELOCITY_COMMAND: {e}"));
+                return false;
+            }
+        };
+        self.command_window.commit(stamp, admit, meta.received);
+        self.states_rebased = false;
+        true
     }
 
     fn on_command(
@@ -214,6 +353,7 @@ impl Module for JointResolution {
         for counter in counters::ALL {
             ctx.set_counter(counter, 0);
         }
+        let setup_period = setup.scenario.period;
         let mut engine = Engine::new(setup, ctx.mode() == RunMode::Realtime);
         // The identity of every publication, set once in the reused messages.
         for c in engine.commands_mut() {
@@ -223,12 +363,24 @@ impl Module for JointResolution {
         let status = engine.status_mut();
         status.stack_id = ctx.stack_id();
         status.instance = ctx.instance();
+        // Both inputs come from other processes and may cross or be lost (answered with a
+        // safety zero, then retried): in lockstep too, a retry or a newer seq within the
+        // real-time jump bound.
+        let period = std::time::Duration::from_secs_f64(setup_period);
+        let limits = Limits {
+            max_jump: Limits::new(RunMode::Realtime, period).max_jump,
+            ..Limits::new(ctx.mode(), period)
+        };
         Ok(JointResolution {
             engine,
             channels,
             command_channels,
             pending: None,
             newest_state_seen: None,
+            state_window: SeqWindow::new(limits),
+            lineage: None,
+            command_window: SeqWindow::new(limits),
+            states_rebased: false,
             stopped: false,
         })
     }
@@ -246,28 +398,11 @@ impl Module for JointResolution {
 
     fn on_message(&mut self, ctx: &mut Context<Msg>, msg: Msg, meta: &Meta) -> anyhow::Result<()> {
         match msg {
-            Msg::State(state) => {
-                let seq = state.seq;
-                if seq >= 0 {
-                    self.newest_state_seen =
-                        Some(self.newest_state_seen.map_or(seq, |n| n.max(seq)));
-                }
-                match self.engine.store_state(state, meta.received) {
-                    Ok(engine::Stored::New) => {}
-                    Ok(engine::Stored::Repeat) => ctx.add_counter(counters::STATE_REPEATS, 1),
-                    Err(e) => ctx.bad_input(format_args!("EE_STATE seq {seq}: {e}")),
-                }
-                match self.pending.take() {
-                    // A newer state means the waited-for one is lost (one sender, in order):
-                    // answer now (with its state if kept, else the no-state zero).
-                    Some(command) if command.seq <= seq => self.on_command(ctx, &command),
-                    other => {
-                        self.pending = other;
-                        Ok(())
-                    }
-                }
-            }
+            Msg::State(state) => self.on_state(ctx, state, meta),
             Msg::Command(command) => {
+                if !self.admit_command(ctx, &command, meta) {
+                    return Ok(());
+                }
                 if let Some(earlier) = self.pending.take() {
                     self.on_command(ctx, &earlier)?;
                 }
@@ -287,6 +422,10 @@ impl Module for JointResolution {
     fn on_reset(&mut self, ctx: &mut Context<Msg>, _reason: &str) -> anyhow::Result<()> {
         self.engine.reset();
         self.pending = None;
+        self.state_window.reset();
+        self.lineage = None;
+        self.command_window.reset();
+        self.states_rebased = false;
         ctx.clear_fault();
         Ok(())
     }

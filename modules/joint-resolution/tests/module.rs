@@ -9,9 +9,14 @@ use std::time::Duration;
 use common::*;
 use dualarm_config::Scenario;
 use dualarm_joint_resolution::counters;
-use lcmtypes::dualarm::{ArmCommand, EeState, EeVelocityCommand, ResolutionStatus, StackControl};
+use lcmtypes::dualarm::{
+    ArmCommand, EeState, EeVelocityCommand, ModuleStatus, ResolutionStatus, StackControl,
+};
 use module_kit::{Harness, RunMode};
 use nalgebra::{Matrix2, Vector2};
+
+/// The instance of kinematics where a test needs it live.
+const KINEMATICS: i64 = 901;
 
 type Module = dualarm_joint_resolution::JointResolution;
 
@@ -354,8 +359,12 @@ fn a_command_without_its_state_gets_zero_with_arm_seq_minus_one() {
     );
     assert!(commands.iter().all(|c| c.arm_seq == -1));
 
-    // Once the state is there (the retry), the same seq is resolved.
-    let state = initial_state(&s, 6);
+    // Once the state is there (the retry, from kinematics, live: the first state was a
+    // provisional baseline of an instance nobody heard), the same seq is resolved.
+    h.hear_instance(KINEMATICS, ModuleStatus::STATE_RUNNING);
+    h.step();
+    let mut state = initial_state(&s, 6);
+    state.instance = KINEMATICS;
     send(&mut h, &state, &[[0.01, 0.0, 0.0]; 2]);
     let (commands, status) = out.one();
     assert_matches_reference(&s, &state, &[[0.01, 0.0, 0.0]; 2], &commands, &status);
@@ -977,5 +986,105 @@ fn huge_requests_and_jacobians_publish_only_finite_values() {
             ArmCommand::FLAG_SAFE_ZERO,
         );
         assert_eq!(status.arms[0].flags, ResolutionStatus::FLAG_NON_FINITE);
+    }
+}
+
+/// The accepted windows of EE_STATE (kinematics) and EE_VELOCITY_COMMAND (the planner)
+/// (docs/architecture.md#accepted-windows), in both modes: forged states and commands with
+/// seq +1e9, utime +1e12, seq −5, a repeated seq with another utime, and a plausible next one
+/// from an instance nobody heard are each one bad input with nothing published, and the
+/// genuine pairs go on being resolved; kinematics restarting (a live new instance, seqs from 0)
+/// is a new baseline of both streams; after a reset any first pair is.
+#[test]
+fn forged_states_and_commands_are_bad_input_and_genuine_ones_go_on() {
+    const PLANNER: i64 = 902;
+    const RESTARTED: i64 = 903;
+    let s = scenario("dumbo-exp1");
+    let v = [[0.01, 0.0, 0.0]; 2];
+    for mode in [RunMode::Lockstep, RunMode::Realtime] {
+        let mut h = harness("dumbo-exp1", mode);
+        let out = Outputs::new(&h, &s);
+        h.hear_instance(KINEMATICS, ModuleStatus::STATE_RUNNING);
+        h.hear_instance(PLANNER, ModuleStatus::STATE_RUNNING);
+        h.step();
+        let state = |kinematics, seq| {
+            let mut st = initial_state(&s, seq);
+            st.instance = kinematics;
+            st
+        };
+        let cmd = |st: &EeState| {
+            let mut c = command(st, &v);
+            c.instance = PLANNER;
+            c
+        };
+        let genuine = |h: &mut Harness<Module>, kinematics, seq| {
+            let st = state(kinematics, seq);
+            h.publish("EE_STATE", &st);
+            h.publish("EE_VELOCITY_COMMAND", &cmd(&st));
+            h.step();
+            let (commands, status) = out.one();
+            assert_matches_reference(&s, &st, &v, &commands, &status);
+        };
+        genuine(&mut h, KINEMATICS, 10);
+        genuine(&mut h, KINEMATICS, 11);
+        let mut seq = 12;
+        let bad = |h: &Harness<Module>| h.context().counters().bad_inputs;
+        for what in ["seq +1e9", "utime +1e12", "seq -5", "repeat", "unknown"] {
+            let mut st = state(KINEMATICS, seq);
+            match what {
+                "seq +1e9" => st.seq += 1_000_000_000,
+                "utime +1e12" => st.utime += 1_000_000_000_000,
+                "seq -5" => st.seq -= 6,
+                "repeat" => {
+                    st.seq -= 1;
+                    st.utime += 7;
+                }
+                _ => st.instance = 666,
+            }
+            let before = bad(&h);
+            h.publish("EE_STATE", &st);
+            h.step();
+            let mut c = cmd(&st);
+            if what == "unknown" {
+                c.instance = 667;
+            }
+            h.publish("EE_VELOCITY_COMMAND", &c);
+            h.step();
+            assert!(out.is_empty(), "{mode:?}: nothing published for {what}");
+            assert_eq!(
+                bad(&h),
+                before + 2,
+                "{mode:?}: the state and command of {what}"
+            );
+            genuine(&mut h, KINEMATICS, seq);
+            seq += 1;
+        }
+
+        // kinematics restarts: its seqs from 0, the planner's follow.
+        h.hear_instance(KINEMATICS, ModuleStatus::STATE_STOPPED);
+        h.hear_instance(RESTARTED, ModuleStatus::STATE_RUNNING);
+        h.step();
+        let mut st = state(RESTARTED, 0);
+        // Its arms' lineage goes on.
+        st.utime = initial_state(&s, seq).utime;
+        h.publish("EE_STATE", &st);
+        h.publish("EE_VELOCITY_COMMAND", &cmd(&st));
+        h.step();
+        let (commands, _) = out.one();
+        assert!(
+            commands.iter().all(|c| c.seq == 0 && c.arm_seq >= 0),
+            "{mode:?}"
+        );
+        let old = state(KINEMATICS, seq + 1);
+        h.publish("EE_STATE", &old);
+        h.step();
+        assert_eq!(bad(&h), 11, "{mode:?}: the old kinematics is out");
+
+        // A reset: the next pair is the first, whatever its seq.
+        h.control(StackControl::COMMAND_RESET, "", "new run");
+        h.step();
+        genuine(&mut h, 4242, 3);
+        genuine(&mut h, 4242, 4);
+        assert_eq!(bad(&h), 11, "{mode:?}");
     }
 }
