@@ -78,6 +78,8 @@ macro_rules! arm_contract_tests {
             realtime_reset_starts_a_new_run_at_the_next_tick,
             realtime_stop_publishes_a_last_standing_status,
             realtime_a_safety_zero_stops_the_arm_at_once_whatever_seq_it_carries,
+            lockstep_forged_commands_are_refused_and_genuine_ones_go_on,
+            realtime_forged_commands_are_refused_and_genuine_ones_go_on,
         );
     };
     (@each $driver:ty; $($name:ident),* $(,)?) => {
@@ -920,4 +922,173 @@ pub fn realtime_a_safety_zero_stops_the_arm_at_once_whatever_seq_it_carries<D: C
     );
     assert_eq!(r.counter(counters::SAFE_ZEROS), 1);
     assert_eq!(r.bad_inputs(), 0, "a safety zero is not bad input");
+}
+
+// --- the accepted window (docs/architecture.md#accepted-windows) ---
+
+/// joint-resolution's instance in the window tests, and its restart.
+const RESOLUTION: i64 = 3001;
+const RESOLUTION_RESTARTED: i64 = 3002;
+
+/// Arm `arm`'s command from `instance` answering the status `arm_seq` of `utime`.
+fn command_from(
+    r: &ArmRig<impl Module>,
+    arm: usize,
+    instance: i64,
+    arm_seq: i64,
+    utime: i64,
+    velocity: &[f64],
+) -> ArmCommand {
+    let mut c = command(&r.arms[arm], arm_seq, velocity);
+    c.instance = instance;
+    c.utime = utime;
+    c
+}
+
+fn hear<M: Module>(r: &mut ArmRig<M>, instance: i64, state: i8) {
+    r.h.hear_instance(instance, state);
+    assert!(r.h.step().is_none());
+}
+
+/// Forged commands on arm 0 of the run's own stack while genuine ones (a live
+/// joint-resolution) answer every status: another seq (+1e9, −5) is stale as ever; utime
+/// +1e12, the status in progress answered again with another utime, and a plausible answer
+/// from an instance nobody heard are bad input; none is stepped with, and every genuine
+/// answer steps with its own velocities. A live new instance (joint-resolution restarted) is
+/// taken, the old one is out; after a reset any first answer is taken.
+pub fn lockstep_forged_commands_are_refused_and_genuine_ones_go_on<D: ContractDriver>() {
+    let mut r = D::start(RunMode::Lockstep, 1000);
+    hear(&mut r, RESOLUTION, ModuleStatus::STATE_RUNNING);
+    let t = period_us::<D>();
+    let v = velocities::<D>(r.arms.len(), 0.5);
+    let forged_v = D::velocity(0, -0.7);
+    let genuine = |r: &mut ArmRig<D::Module>, instance: i64, k: i64, utime: i64| {
+        for (arm, v) in v.iter().enumerate() {
+            let c = command_from(r, arm, instance, k, utime, v);
+            r.send_command(arm, &c);
+        }
+        assert!(r.h.step().is_none());
+        for (arm, s) in one_each::<D>(r, "a genuine step").iter().enumerate() {
+            assert_eq!((s.seq, s.command_seq), (k + 1, k));
+            assert_eq!(s.commanded_velocity, v[arm], "the genuine velocities");
+        }
+    };
+    for k in 0..8 {
+        genuine(&mut r, RESOLUTION, k, k * t);
+    }
+    let mut k = 8;
+    let mut stale = r.counter(counters::STALE_COMMANDS);
+    let mut bad = r.bad_inputs();
+    for what in ["+1e9", "utime", "-5", "repeat", "unknown"] {
+        let c = match what {
+            "+1e9" => command_from(&r, 0, RESOLUTION, k + 1_000_000_000, k * t, &forged_v),
+            "utime" => command_from(&r, 0, RESOLUTION, k, k * t + 1_000_000_000_000, &forged_v),
+            "-5" => command_from(&r, 0, RESOLUTION, k - 5, (k - 5) * t, &forged_v),
+            "repeat" => {
+                // The genuine answer of arm 0 first, then the same seq again, another utime.
+                let c = command_from(&r, 0, RESOLUTION, k, k * t, &v[0]);
+                r.send_command(0, &c);
+                command_from(&r, 0, RESOLUTION, k, k * t + 7, &forged_v)
+            }
+            _ => command_from(&r, 0, 666, k, k * t, &forged_v),
+        };
+        r.send_command(0, &c);
+        assert!(r.h.step().is_none());
+        nothing::<D>(&r, what);
+        if matches!(what, "+1e9" | "-5") {
+            stale += 1;
+        } else {
+            bad += 1;
+        }
+        assert_eq!(r.counter(counters::STALE_COMMANDS), stale, "{what}");
+        assert_eq!(r.bad_inputs(), bad, "{what}");
+        genuine(&mut r, RESOLUTION, k, k * t);
+        k += 1;
+    }
+    // joint-resolution restarts: its new instance is live, the old one stopped.
+    hear(&mut r, RESOLUTION, ModuleStatus::STATE_STOPPED);
+    hear(&mut r, RESOLUTION_RESTARTED, ModuleStatus::STATE_RUNNING);
+    genuine(&mut r, RESOLUTION_RESTARTED, k, k * t);
+    k += 1;
+    let old = command_from(&r, 0, RESOLUTION, k, k * t, &forged_v);
+    r.send_command(0, &old);
+    assert!(r.h.step().is_none());
+    assert_eq!(r.bad_inputs(), bad + 1, "the old instance is out");
+    genuine(&mut r, RESOLUTION_RESTARTED, k, k * t);
+    // A reset: a new run (a new seq, utime from 0); any first answer is taken.
+    r.h.control(StackControl::COMMAND_RESET, "", "new run");
+    assert!(r.h.step().is_none());
+    let first = one_each::<D>(&r, "the new run's first status");
+    let k = first[0].seq;
+    genuine(&mut r, 4242, k, 0);
+    genuine(&mut r, 4242, k + 1, t);
+    assert_eq!(r.bad_inputs(), bad + 1);
+}
+
+/// The same in real time: forged answers of arm 0 (a seq not yet published, utime +1e12, the
+/// latest accepted seq again, an older one, an instance nobody heard) are never applied and
+/// each is counted (stale for the older seq, bad input for the rest); the genuine answers
+/// go on being applied at every tick.
+pub fn realtime_forged_commands_are_refused_and_genuine_ones_go_on<D: ContractDriver>() {
+    let mut r = running::<D>();
+    hear(&mut r, RESOLUTION, ModuleStatus::STATE_RUNNING);
+    for arm in 0..r.arms.len() {
+        r.take(arm);
+    }
+    let v = velocities::<D>(r.arms.len(), 0.5);
+    let forged_v = D::velocity(0, -0.7);
+    let mut latest = tick::<D>(&mut r);
+    let genuine = |r: &mut ArmRig<D::Module>, latest: &[ArmStatus], instance: i64| {
+        for (arm, v) in v.iter().enumerate() {
+            let c = command_from(r, arm, instance, latest[arm].seq, latest[arm].utime, v);
+            r.send_command(arm, &c);
+        }
+        assert!(r.h.step().is_none());
+    };
+    for _ in 0..3 {
+        genuine(&mut r, &latest, RESOLUTION);
+        latest = tick::<D>(&mut r);
+        assert_eq!(latest[0].commanded_velocity, v[0]);
+    }
+    let mut stale = r.counter(counters::STALE_COMMANDS);
+    let mut bad = r.bad_inputs();
+    for what in ["+1e9", "utime", "repeat", "-5", "unknown"] {
+        // The repeat follows the genuine answer; the others come first.
+        if what == "repeat" {
+            genuine(&mut r, &latest, RESOLUTION);
+        }
+        let (k, utime) = (latest[0].seq, latest[0].utime);
+        let c = match what {
+            "+1e9" => command_from(&r, 0, RESOLUTION, k + 1_000_000_000, utime, &forged_v),
+            "utime" => command_from(&r, 0, RESOLUTION, k, utime + 1_000_000_000_000, &forged_v),
+            "repeat" => command_from(&r, 0, RESOLUTION, k, utime, &forged_v),
+            "-5" => command_from(&r, 0, RESOLUTION, k - 5, utime, &forged_v),
+            _ => command_from(&r, 0, 666, k, utime, &forged_v),
+        };
+        r.send_command(0, &c);
+        assert!(r.h.step().is_none());
+        if what != "repeat" {
+            genuine(&mut r, &latest, RESOLUTION);
+        }
+        if what == "-5" {
+            stale += 1;
+        } else {
+            bad += 1;
+        }
+        assert_eq!(r.counter(counters::STALE_COMMANDS), stale, "{what}");
+        assert_eq!(r.bad_inputs(), bad, "{what}");
+        latest = tick::<D>(&mut r);
+        assert_eq!(latest[0].commanded_velocity, v[0], "{what} is not applied");
+        assert_eq!(latest[0].flags & ArmStatus::FLAG_WATCHDOG, 0);
+    }
+    hear(&mut r, RESOLUTION, ModuleStatus::STATE_STOPPED);
+    hear(&mut r, RESOLUTION_RESTARTED, ModuleStatus::STATE_RUNNING);
+    genuine(&mut r, &latest, RESOLUTION_RESTARTED);
+    latest = tick::<D>(&mut r);
+    assert_eq!(
+        latest[0].command_seq,
+        latest[0].seq - 1,
+        "the restarted instance's"
+    );
+    assert_eq!(r.bad_inputs(), bad);
 }

@@ -25,6 +25,11 @@
 //!   answering a status not yet published is bad input, one older than the latest accepted
 //!   or of an earlier run is stale; commands in the run's first `start_guard` are ignored
 //!   (counted) when the driver has a guard.
+//! - Both: each arm's commands pass their producer's accepted window
+//!   ([`crate::seq_window`], by `arm_seq`): from joint-resolution's instance (another only
+//!   when live), utime consistent with the seq; outside it, bad input, never applied (a
+//!   real-time safety zero has already stopped the arm, nothing more is said). The driver's
+//!   own seq rules above come first, so another seq stays stale as before.
 //! - Both: an arm stands until its first valid command of the run
 //!   (FLAG_WAITING_FIRST_COMMAND). A reset starts a new run: the seq goes on (a status after
 //!   a reset always has a new seq), lockstep utime starts again at 0. The stop publishes a
@@ -39,6 +44,7 @@ use lcmtypes::dualarm::{ArmCommand, ArmStatus};
 
 use crate::arm_command::{self, CommandError};
 use crate::latency::RoundTrips;
+use crate::seq_window::{Limits, SeqWindow, Stamp};
 use crate::{Context, Meta, MonotonicMicros, RunMode, Tick, TickerId, Watchdog, WatchdogState};
 
 /// While held or faulted (lockstep), the current status is re-published this often.
@@ -206,11 +212,14 @@ struct ArmState {
     watchdog_expired: bool,
     /// No command applied yet in this run.
     waiting: bool,
+    /// The command producer's instance (joint-resolution's) and the last taken command's
+    /// `arm_seq` and utime: the accepted window (docs/architecture.md#accepted-windows).
+    window: SeqWindow,
 }
 
 impl ArmState {
     /// `stack_id` and `instance`: the driver's, carried by every status it publishes.
-    fn new(config: EndpointArm, mode: i8, stack_id: i64, instance: i64) -> Self {
+    fn new(config: EndpointArm, mode: i8, stack_id: i64, instance: i64, limits: Limits) -> Self {
         let n = config.actuated.len();
         let status = ArmStatus {
             stack_id,
@@ -236,6 +245,7 @@ impl ArmState {
             pending: None,
             watchdog_expired: false,
             waiting: true,
+            window: SeqWindow::new(limits),
         }
     }
 
@@ -249,6 +259,7 @@ impl ArmState {
         self.watchdog.reset();
         self.watchdog_expired = false;
         self.waiting = true;
+        self.window.reset();
     }
 
     /// Joints in errors count from 1.
@@ -334,11 +345,20 @@ impl ArmEndpoint {
         }
         let now = ctx.now();
         let arm_count = config.arms.len();
+        let limits = Limits::new(mode, config.period);
         Ok(ArmEndpoint {
             arms: config
                 .arms
                 .into_iter()
-                .map(|a| ArmState::new(a, config.status_mode, ctx.stack_id(), ctx.instance()))
+                .map(|a| {
+                    ArmState::new(
+                        a,
+                        config.status_mode,
+                        ctx.stack_id(),
+                        ctx.instance(),
+                        limits,
+                    )
+                })
                 .collect(),
             mode,
             period_us: config.period_us,
@@ -455,9 +475,35 @@ impl ArmEndpoint {
         if !triage.account(ctx, &meta.channel, command.arm_seq) {
             return Ok(());
         }
+        let zero_now = triage.zero_now;
         match self.mode {
-            RunMode::Lockstep => self.lockstep_command(ctx, device, arm, command, meta.received),
-            RunMode::Realtime => self.realtime_command(ctx, device, arm, command, meta.received),
+            RunMode::Lockstep => self.lockstep_command(ctx, device, arm, command, meta),
+            RunMode::Realtime => self.realtime_command(ctx, device, arm, command, meta, zero_now),
+        }
+    }
+
+    /// Whether arm `i`'s command (past the seq rules of its mode) is in its producer's
+    /// window: from its instance (another only when live), `arm_seq` the status in progress
+    /// or the next (lockstep) or newer within the jump bound (real time), utime consistent.
+    /// Outside: bad input (`quiet`: a safety zero already applied, nothing to report).
+    fn in_window<M: 'static>(
+        &self,
+        ctx: &mut Context<M>,
+        i: usize,
+        command: &ArmCommand,
+        meta: &Meta,
+        quiet: bool,
+    ) -> Option<crate::seq_window::Admit> {
+        let stamp = command_stamp(command);
+        let window = &self.arms[i].window;
+        match window.check(stamp, meta.received, |id| ctx.is_live_instance(id)) {
+            Ok(admit) => Some(admit),
+            Err(e) => {
+                if !quiet {
+                    ctx.bad_input(format_args!("{}: arm_seq {e}", meta.channel));
+                }
+                None
+            }
         }
     }
 
@@ -597,12 +643,16 @@ impl ArmEndpoint {
         device: &mut D,
         i: usize,
         command: ArmCommand,
-        received: Instant,
+        meta: &Meta,
     ) -> anyhow::Result<()> {
+        let received = meta.received;
         if command.arm_seq != self.seq {
             ctx.add_counter(counters::STALE_COMMANDS, 1);
             return Ok(());
         }
+        let Some(admit) = self.in_window(ctx, i, &command, meta, false) else {
+            return Ok(());
+        };
         let arm = &mut self.arms[i];
         arm.last_command_at = Some(received);
         if ctx.fault().is_some() || ctx.is_held() {
@@ -610,6 +660,7 @@ impl ArmEndpoint {
             // answered afresh.
             return Ok(());
         }
+        arm.window.commit(command_stamp(&command), admit, received);
         arm.pending = Some(command.velocity);
         if self.arms.iter().all(|a| a.pending.is_some()) {
             self.lockstep_step(ctx, device)?;
@@ -684,8 +735,10 @@ impl ArmEndpoint {
         device: &mut D,
         i: usize,
         command: ArmCommand,
-        received: Instant,
+        meta: &Meta,
+        zero_now: bool,
     ) -> anyhow::Result<()> {
+        let received = meta.received;
         if ctx.fault().is_some() {
             return Ok(());
         }
@@ -706,6 +759,11 @@ impl ArmEndpoint {
             ctx.add_counter(counters::GUARD_IGNORED, 1);
             return Ok(());
         }
+        let Some(admit) = self.in_window(ctx, i, &command, meta, zero_now) else {
+            return Ok(());
+        };
+        let arm = &mut self.arms[i];
+        arm.window.commit(command_stamp(&command), admit, received);
         device.command(i, &command.velocity, received)?;
         arm.commanded = command.velocity;
         arm.command_seq = command.arm_seq;
@@ -864,5 +922,14 @@ impl ArmEndpoint {
         }
         device.published(ctx);
         Ok(())
+    }
+}
+
+/// A command's place in its producer's stream, by the status it answers.
+fn command_stamp(command: &ArmCommand) -> Stamp {
+    Stamp {
+        instance: command.instance,
+        seq: command.arm_seq,
+        utime: command.utime,
     }
 }
