@@ -14,7 +14,9 @@
 //! - t = (utime − utime of the run's first state − time spent held) / 1e6 s. The first state of
 //!   a run anchors it (`start_run(p)`: e0, ρ0, branches). STACK_CONTROL reset, or an arm's
 //!   driver restarting (EE_STATE `arm_instance` changed to a live instance; its utime may start
-//!   again), starts a new run (`run` + 1); utime going back alone never does. The monotonic
+//!   again), starts a new run (`run` + 1), and so does the first state after a gap longer than
+//!   the window's (no state accepted for `seq_window::MAX_GAP`, from a live kinematics); utime
+//!   going back alone never does. The monotonic
 //!   clock is never used for control, in either mode.
 //! - Every state passes the accepted window of kinematics' EE_STATEs
 //!   (`module_kit::seq_window`): lockstep the seq last answered again with the same utime (a
@@ -90,6 +92,8 @@ enum Admit {
     Start,
     /// An arm's driver restarted (its `arm_instance` changed to a live instance): a new run.
     Restart { arm: usize, instance: i64 },
+    /// The first state after a gap longer than the window's (`seq_window::MAX_GAP`): a new run.
+    AfterGap,
     /// The next state, or the last one again (a lockstep retry).
     Continue { retry: bool },
 }
@@ -321,6 +325,11 @@ impl Planner {
         };
         let Some((arm, instance)) = seq_window::lineage_change(&run.arm_instances, state) else {
             let window = window.map_err(|e| format!("EE_STATE: {e}"))?;
+            if window == seq_window::Admit::Rebase(seq_window::Rebase::AfterGap) {
+                // No state for longer than the gap limit: the run's anchor and bounds are of
+                // another time; a new run from where the arms are now.
+                return Ok((Admit::AfterGap, window));
+            }
             let retry = window == seq_window::Admit::Repeat;
             return Ok((Admit::Continue { retry }, window));
         };
@@ -384,6 +393,11 @@ impl Planner {
                     instance,
                     "the arm's driver restarted (a new live instance): new run"
                 );
+                self.bad_inputs = 0;
+                self.start_run(ctx, state)?;
+            }
+            Admit::AfterGap => {
+                tracing::info!(seq = state.seq, "the first state after a long gap: new run");
                 self.bad_inputs = 0;
                 self.start_run(ctx, state)?;
             }

@@ -894,10 +894,26 @@ fn forged_states_are_bad_input_and_genuine_states_go_on() {
         assert!(r.send(&old).is_none(), "{mode:?}: the old instance is out");
         assert_eq!(r.h.context().counters().bad_inputs, 6, "{mode:?}");
 
-        // A reset: the next state is the first of run 1, whoever sent it.
+        // Silence beyond the gap limit: the live kinematics' next state starts run 1, however
+        // far its seq and utime moved (a state within the window would just continue).
+        r.h.hear_instance(RESTARTED, ModuleStatus::STATE_RUNNING);
+        r.h.advance(module_kit::seq_window::MAX_GAP + Duration::from_millis(10));
+        r.h.hear_instance(RESTARTED, ModuleStatus::STATE_RUNNING);
+        r.statuses.take();
+        r.commands.take();
+        let s = genuine(&mut r, RESTARTED, 1_000_000, current(seq) + 100_000_000);
+        assert_eq!((s.run, s.t), (1, 0.0), "{mode:?}: a new run after the gap");
+        genuine(
+            &mut r,
+            RESTARTED,
+            1_000_001,
+            current(seq) + 100_000_000 + PERIOD_US,
+        );
+
+        // A reset: the next state is the first of run 2, whoever sent it.
         r.control(StackControl::COMMAND_RESET);
         let s = genuine(&mut r, 4242, 500, 0);
-        assert_eq!((s.run, s.t, s.bad_inputs), (1, 0.0, 0), "{mode:?}");
+        assert_eq!((s.run, s.t, s.bad_inputs), (2, 0.0, 0), "{mode:?}");
         genuine(&mut r, 4242, 501, PERIOD_US);
     }
 }
