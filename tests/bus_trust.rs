@@ -1,7 +1,7 @@
 //! Bus trust, sequence and time (issue 15, docs/architecture.md#accepted-windows): forged
 //! `<ARM>_STATUS` and `EE_STATE` messages of the run's own stack and producer instances, with
 //! seq +1e9, utime +1e12, seq −5 and repeated seqs, published by this test process during a
-//! lockstep exp1 run and a real-time thesis-sim run: both runs reach their goals, and every
+//! lockstep and a real-time exp1 run: both runs reach their goals, and every
 //! forgery is counted as bad input by each module that reads it (the MODULE_STATUS counters in
 //! the recorded log).
 
