@@ -64,6 +64,14 @@ fn anchors(markdown: &str) -> BTreeSet<String> {
         if fenced {
             continue;
         }
+        // An explicit anchor (`<a id="name"></a>`, for a bullet that is cited).
+        let mut rest = line;
+        while let Some(at) = rest.find("<a id=\"") {
+            rest = &rest[at + 7..];
+            if let Some(end) = rest.find('"') {
+                out.insert(rest[..end].to_string());
+            }
+        }
         let hashes = line.chars().take_while(|&c| c == '#').count();
         if !(1..=6).contains(&hashes) || !line[hashes..].starts_with(' ') {
             continue;
@@ -326,6 +334,7 @@ fn fixture_pages(extra: &[(&str, &str)]) -> Vec<(String, String)> {
 
 #[test]
 fn anchors_follow_github() {
+    assert!(anchors("- <a id=\"one-bus\"></a>**One bus.** text").contains("one-bus"));
     assert_eq!(slug(" Time and clocks"), "time-and-clocks");
     assert_eq!(slug("dumbo-exp2"), "dumbo-exp2");
     assert_eq!(slug("`<ARM>_STATUS` (e.g. x)"), "arm_status-eg-x");

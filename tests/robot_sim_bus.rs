@@ -65,7 +65,7 @@ fn classify(l: &CanLine) -> Result<(Dir, Kind), String> {
     let value_len = |par: u8| match par {
         0x1A | 0x27 => Some(4),
         0x1D => Some(2),
-        0x3C | 0x45 | 0x46 | 0x48 => Some(4),
+        0x39 | 0x3C | 0x45 | 0x46 | 0x48 => Some(4),
         _ => None,
     };
     let module = |base: u16| (l.id - base) as u8;
@@ -75,15 +75,21 @@ fn classify(l: &CanLine) -> Result<(Dir, Kind), String> {
             let kind = match d.as_slice() {
                 [0x00] => Kind::Reset,
                 [0x02] => Kind::Halt,
-                [0x08, par @ (0x45 | 0x46 | 0x48), _, _, _, _] => Kind::Set(*par),
-                // FSTEP_ACK: target position, then the dead-man's T = 110 ms at 100 Hz.
-                [0x0B, 0x10, _, _, _, _, 0x6E, 0x00] => Kind::Step,
+                [0x08, par @ (0x39 | 0x45 | 0x46 | 0x48), _, _, _, _] => Kind::Set(*par),
+                // FSTEP_ACK: target position, then the step's duration in ms: the measured
+                // cycle time bounded to 1..1.5 periods (10..15 ms at 100 Hz, the stop bound's
+                // D_max; docs/arm-io-can.md#stop-bound).
+                [0x0B, 0x10, _, _, _, _, lo, hi]
+                    if (10..=15).contains(&u16::from_le_bytes([*lo, *hi])) =>
+                {
+                    Kind::Step
+                }
                 _ => return bad(),
             };
             Ok((Dir::Request(module(0x0E0)), kind))
         }
         0x0C1..=0x0DF => match d.as_slice() {
-            [0x0A, par @ (0x1A | 0x1D | 0x27 | 0x3C)] => {
+            [0x0A, par @ (0x1A | 0x1D | 0x27 | 0x39 | 0x3C)] => {
                 Ok((Dir::Request(module(0x0C0)), Kind::Get(*par)))
             }
             _ => bad(),

@@ -400,6 +400,30 @@ impl<Msg: 'static> Context<Msg> {
         self.status_dirty = true;
     }
 
+    /// An operator's attempt to recover failed: a new fault episode, whose cause is `reason`
+    /// (the first fault of this episode; the one before it was the previous episode's).
+    /// Latches it as [`Context::latch_fault`] does when nothing is latched.
+    pub fn fault_again(&mut self, reason: impl Display) {
+        self.latched_fault = None;
+        self.latch_fault(reason);
+    }
+
+    /// What the operator should know while a fault is latched (a reset refused, say), shown
+    /// after the latched cause in MODULE_STATUS `last_error`, which keeps the cause first;
+    /// without a latched fault, the same as [`Context::set_last_error`].
+    pub fn note_while_faulted(&mut self, note: impl Display) {
+        let Some(cause) = &self.latched_fault else {
+            self.set_last_error(note);
+            return;
+        };
+        let e = format!("{cause}; then: {note}");
+        tracing::warn!("while faulted ({cause}): {note}");
+        if e != self.last_error {
+            self.last_error = e;
+            self.status_dirty = true;
+        }
+    }
+
     /// Leaves a latched fault (back to Running).
     pub fn clear_fault(&mut self) {
         if self.latched_fault.take().is_some() {

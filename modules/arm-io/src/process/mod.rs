@@ -261,7 +261,8 @@ impl ArmIo {
             // Still faulted (a PowerCube module that stays in error, say): stay halted, say why.
             let t = self.bus_now(ctx);
             self.arms.halt_all(t)?;
-            ctx.latch_fault(format!("reset failed: {reason}"));
+            // The operator's reset was the episode's start: its failure is the cause now.
+            ctx.fault_again(format!("reset failed: {reason}"));
             self.phase = Phase::Run;
             ctx.pause_ticker(self.progress);
             return Ok(());
@@ -663,7 +664,7 @@ impl Module for ArmIo {
         let t = self.bus_now(ctx);
         match self.arms.reset_faulted(t) {
             Err(e) => {
-                ctx.set_last_error(format!("reset refused: {e}"));
+                ctx.note_while_faulted(format!("reset refused: {e}"));
                 Ok(())
             }
             // The faulted drivers' start-up first; the run (and the fault) until it is done.
