@@ -1374,7 +1374,7 @@ mod tests {
     ///   the "special no param id commands" (reset, home, halt: `pcio_group_reset`,
     ///   `pcio_group_halt` pass parameter -1); a value needs `msg.len - 2 >= bits/8`; the short
     ///   state is read `if msg.len >= 7`; a SET's status byte is read into `ret` and not checked
-    ///   (`pcio_group_setd`: "FIXME: should check status in ret").
+    ///   (`pcio_group_setd`, whose own comment says the status ought to be checked).
     /// - fevb/dumbo_hardware_interface `powercube_commands.c`, `pc_listen_for_response`: takes the
     ///   next frame and returns the module id from the CAN id; no DLC or content check (reset,
     ///   SET and home acknowledges are read with it and dropped, `pc_home_and_reset_modules`).

@@ -54,21 +54,11 @@ pub struct LaunchOptions {
 /// `--lcm-url`, else the file's, else `$LCM_DEFAULT_URL`, else liblcm's default; checked
 /// (provider, form, options) without opening it. The error names where the URL came from.
 fn lcm_url(opts: &LaunchOptions, launch: &Launch) -> Result<String, String> {
-    let (url, from) = if let Some(u) = &opts.lcm_url {
-        (u.clone(), "--lcm-url")
-    } else if let Some(u) = &launch.lcm_url {
-        // Checked with the file (located at its key).
-        return Ok(u.clone());
-    } else if let Some(u) = std::env::var("LCM_DEFAULT_URL")
-        .ok()
-        .filter(|u| !u.is_empty())
-    {
-        (u, "$LCM_DEFAULT_URL")
-    } else {
-        return Ok(lcm::DEFAULT_URL.to_string());
-    };
-    lcm::check_url(&url).map_err(|e| format!("{from}: {e}"))?;
-    Ok(url)
+    match (&opts.lcm_url, &launch.lcm_url) {
+        // The file's own is checked with the file (located at its key).
+        (None, Some(u)) => Ok(u.clone()),
+        (flag, _) => crate::control::resolve_url(flag.as_deref()),
+    }
 }
 
 /// The file's routes, else `$DUALARM_LCM_ROUTES` with every URL checked.
