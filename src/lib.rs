@@ -3,10 +3,12 @@
 //! Layout: [`run`] starts `dualarm launch` as a child with a hard deadline (its whole process
 //! tree is killed if the test fails or times out) on a per-test udpm port; [`log`] reads a
 //! recorded LCM log into decoded messages by channel and recovers the run's configuration
-//! from LAUNCH_CONFIG; [`checks`] verifies the thesis's properties from the recorded
+//! from LAUNCH_CONFIG; [`compare`] compares two runs' messages seq by seq (the fields that
+//! differ between launches cleared); [`checks`] verifies the thesis's properties from the recorded
 //! messages themselves (formation error inside the prescribed bounds at every step, goals
 //! reached, clearances, joint limits), independently of what the planner reported.
 
 pub mod checks;
+pub mod compare;
 pub mod log;
 pub mod run;

@@ -1,13 +1,12 @@
 //! Lockstep determinism: two runs of the same launch file give the same messages (apart from
 //! wall-clock fields), also when a command was lost and re-requested.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use dualarm_stack::compare;
 use dualarm_stack::log::RunLog;
 use dualarm_stack::run::{dualarm, repo_root, unique_lcm_url};
-use lcmtypes::Message;
 
 /// A copy of launch/exp1.ron whose sim-arm drops the first command for each of `drops`.
 fn launch_with_drops(dir: &Path, drops: &[i64]) -> PathBuf {
@@ -70,92 +69,8 @@ fn record(launch: &Path, dir: &Path, name: &str) -> RunLog {
     RunLog::read(&log).unwrap()
 }
 
-/// Per channel, the first message of each seq with its wall-clock and retry bookkeeping and
-/// the run's identity (stack id, the publishers' instances: random per launch) cleared,
-/// encoded: what the control loop computed, seq by seq.
-fn content(run: &RunLog) -> BTreeMap<String, BTreeMap<i64, Vec<u8>>> {
-    let mut out: BTreeMap<String, BTreeMap<i64, Vec<u8>>> = BTreeMap::new();
-    let mut put = |ch: &str, seq: i64, bytes: Vec<u8>| {
-        out.entry(ch.to_string())
-            .or_default()
-            .entry(seq)
-            .or_insert(bytes);
-    };
-    for (arm, list) in &run.arm_status {
-        for s in list {
-            let mut s = s.clone();
-            s.host_utime = 0;
-            (s.stack_id, s.instance) = (0, 0);
-            (s.stack_id, s.instance) = (0, 0);
-            s.command_age = 0.0;
-            s.retries = 0;
-            s.flags &= !lcmtypes::dualarm::ArmStatus::FLAG_RETRY;
-            put(&format!("{arm} status"), s.seq, s.encode().unwrap());
-        }
-    }
-    for (arm, list) in &run.arm_command {
-        for c in list {
-            let mut c = c.clone();
-            c.host_utime = 0;
-            (c.stack_id, c.instance) = (0, 0);
-            (c.stack_id, c.instance) = (0, 0);
-            put(&format!("{arm} command"), c.arm_seq, c.encode().unwrap());
-        }
-    }
-    for s in &run.ee_state {
-        let mut s = s.clone();
-        s.host_utime = 0;
-        (s.stack_id, s.instance) = (0, 0);
-        for a in &mut s.arms {
-            a.arm_flags &= !lcmtypes::dualarm::ArmStatus::FLAG_RETRY;
-            a.arm_instance = 0;
-        }
-        put("EE_STATE", s.seq, s.encode().unwrap());
-    }
-    for c in &run.ee_command {
-        let mut c = c.clone();
-        c.host_utime = 0;
-        (c.stack_id, c.instance) = (0, 0);
-        put("EE_VELOCITY_COMMAND", c.seq, c.encode().unwrap());
-    }
-    for p in &run.planner {
-        let mut p = p.clone();
-        p.host_utime = 0;
-        (p.stack_id, p.instance) = (0, 0);
-        put("PLANNER_STATUS", p.seq, p.encode().unwrap());
-    }
-    for r in &run.resolution {
-        let mut r = r.clone();
-        r.host_utime = 0;
-        (r.stack_id, r.instance) = (0, 0);
-        put("RESOLUTION_STATUS", r.seq, r.encode().unwrap());
-    }
-    out
-}
-
 fn assert_same(a: &RunLog, b: &RunLog, what: &str) {
-    let (ca, cb) = (content(a), content(b));
-    assert_eq!(
-        ca.keys().collect::<Vec<_>>(),
-        cb.keys().collect::<Vec<_>>(),
-        "{what}: channels"
-    );
-    for (channel, seqs) in &ca {
-        let other = &cb[channel];
-        // Both runs stop at the goal, a few messages apart at most: compare the common seqs.
-        let common: Vec<&i64> = seqs.keys().filter(|s| other.contains_key(s)).collect();
-        assert!(
-            common.len() > 5000,
-            "{what}: {channel}: {} common seqs",
-            common.len()
-        );
-        for seq in common {
-            assert!(
-                seqs[seq] == other[seq],
-                "{what}: {channel} differs at seq {seq}"
-            );
-        }
-    }
+    compare::assert_same(&compare::content(a, None), &compare::content(b, None), what);
 }
 
 #[test]

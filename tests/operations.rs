@@ -1,5 +1,6 @@
 //! Operating the real stack: a planner that stops answering and then dies in real time, an
-//! operator stop during a run, and hold/resume during a lockstep run. Every property is
+//! operator stop during a run, hold/resume and a reset during a lockstep run (each operator
+//! command, sent in several copies, acted on once by every module). Every property is
 //! checked from the recorded messages (sim-arm's statuses carry their own tick time, command
 //! age and flags); the test only waits on events it hears on the bus, never on sleeps.
 
@@ -15,7 +16,15 @@ use dualarm_stack::checks;
 use dualarm_stack::log::RunLog;
 use dualarm_stack::run::{Finished, Running, dualarm, repo_root, unique_lcm_url};
 use lcm::{Lcm, Subscription};
-use lcmtypes::dualarm::{ArmStatus, LaunchStatus, PlannerStatus, ProcessStatus};
+use lcmtypes::Message;
+use lcmtypes::dualarm::{
+    ArmStatus, LaunchStatus, ModuleStatus, PlannerStatus, ProcessStatus, StackControl,
+};
+
+/// MODULE_STATUS counters of the operator commands each process acted on.
+const OPERATOR_HOLDS: &str = "operator_holds";
+const OPERATOR_RESUMES: &str = "operator_resumes";
+const OPERATOR_RESETS: &str = "operator_resets";
 
 /// sim-arm's `command_timeout` in config/sim-arm/dumbo-exp1.ron (checked against the
 /// recorded config text).
@@ -494,6 +503,30 @@ fn hold_and_resume_keep_the_run_and_its_bounds() {
         after.t
     );
 
+    // One hold and one resume, sent in copies, acted on once by every module.
+    let copies = operator_copies(&log);
+    assert!(
+        copies.len() == 2 && copies.values().all(|n| *n >= 2),
+        "the operator's hold and resume went out in copies: {copies:?}"
+    );
+    for name in MODULES {
+        assert_eq!(
+            held_changes(&run, name),
+            vec![true, false],
+            "{name}: held once, resumed once"
+        );
+        let last = last_module_status(&run, name);
+        assert_eq!(
+            (
+                counter(last, OPERATOR_HOLDS),
+                counter(last, OPERATOR_RESUMES),
+                counter(last, OPERATOR_RESETS)
+            ),
+            (1, 1, 0),
+            "{name}: operator commands acted on"
+        );
+    }
+
     let formation = checks::formation(&run, &scenario);
     assert!(
         formation.violation.is_none(),
@@ -511,6 +544,133 @@ fn hold_and_resume_keep_the_run_and_its_bounds() {
         "hold at t = {t_before:.2} s; goal at t = {goal:.3} s; formation min margin {:.4}; wall {:.1} s",
         formation.min_margin,
         finished.elapsed.as_secs_f64()
+    );
+}
+
+/// The processes of launch/exp1.ron.
+const MODULES: [&str; 4] = ["kinematics", "planner", "joint-resolution", "sim-arm"];
+
+/// The last MODULE_STATUS of process `name` in the log.
+fn last_module_status<'a>(run: &'a RunLog, name: &str) -> &'a ModuleStatus {
+    run.module_status
+        .iter()
+        .rfind(|m| m.name == name)
+        .unwrap_or_else(|| panic!("a MODULE_STATUS of {name}"))
+}
+
+/// A MODULE_STATUS counter, 0 when absent (the runtime adds a counter at its first count).
+fn counter(s: &ModuleStatus, name: &str) -> i64 {
+    s.counter_name
+        .iter()
+        .position(|n| n == name)
+        .map_or(0, |i| s.counter_value[i])
+}
+
+/// Process `name`'s `held` flag each time it changed in its MODULE_STATUS (first status:
+/// not held).
+fn held_changes(run: &RunLog, name: &str) -> Vec<bool> {
+    let mut changes = Vec::new();
+    let mut held = false;
+    for m in run.module_status.iter().filter(|m| m.name == name) {
+        if m.held != held {
+            held = m.held;
+            changes.push(held);
+        }
+    }
+    changes
+}
+
+/// The operator commands recorded (STACK_CONTROL other than the launcher's final stop):
+/// copies per command id.
+fn operator_copies(log: &Path) -> BTreeMap<i64, usize> {
+    let mut copies = BTreeMap::new();
+    for ev in lcm::LogReader::open(log).unwrap() {
+        if ev.channel == "STACK_CONTROL" {
+            let c = StackControl::decode(&ev.data).expect("a STACK_CONTROL");
+            if c.command != StackControl::COMMAND_STOP {
+                *copies.entry(c.command_id).or_default() += 1;
+            }
+        }
+    }
+    copies
+}
+
+#[test]
+fn one_reset_is_one_new_run_of_every_module() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("reset.lcmlog");
+    let url = unique_lcm_url();
+    let bus = Bus::new(&url, true, false);
+    let mut launch = launch_exp1(&url, &log, dir.path(), &[]);
+    bus.wait_for(
+        &mut launch,
+        "planner time 20 s",
+        Duration::from_secs(60),
+        |h| h.planner_t >= 20.0,
+    );
+    operator("reset", &url, "operations test reset");
+    let finished = launch.wait(Duration::from_secs(120));
+    assert_eq!(
+        finished.code,
+        Some(0),
+        "the new run reaches its goal\n{}",
+        finished.output()
+    );
+    let run = RunLog::read(&log).unwrap();
+    let copies = operator_copies(&log);
+    assert!(
+        copies.len() == 1 && copies.values().all(|n| *n >= 2),
+        "one reset, sent in copies: {copies:?}"
+    );
+    for name in MODULES {
+        let last = last_module_status(&run, name);
+        assert_eq!(counter(last, OPERATOR_RESETS), 1, "{name}: resets acted on");
+    }
+    // What the runs themselves show: the planner's run number goes 0 → 1 once and its time
+    // starts again; sim-arm starts a new run once per arm: its simulated time (utime) starts
+    // again from 0 (its seq goes on: an old seq stays bound to the old positions).
+    let mut runs: Vec<i32> = run.planner.iter().map(|p| p.run).collect();
+    runs.dedup();
+    assert_eq!(runs, vec![0, 1], "planner run numbers in order");
+    let restarted_at = run.planner.iter().position(|p| p.run == 1).unwrap();
+    assert!(
+        run.planner[restarted_at].t < 1.0,
+        "the new run's time starts again: t = {}",
+        run.planner[restarted_at].t
+    );
+    for (arm, statuses) in &run.arm_status {
+        let restarts = statuses
+            .windows(2)
+            .filter(|w| w[1].utime < w[0].utime)
+            .collect::<Vec<_>>();
+        assert_eq!(restarts.len(), 1, "{arm}: its time starts again once");
+        let (before, new_run) = (&restarts[0][0], &restarts[0][1]);
+        assert!(
+            new_run.utime == 0 && new_run.seq > before.seq,
+            "{arm}: the new run starts at utime 0 with a newer seq ({} after {})",
+            new_run.seq,
+            before.seq
+        );
+    }
+    assert!(
+        !run.planner[..restarted_at].iter().any(|p| p.goal_reached),
+        "the first run was reset before its goal"
+    );
+    let goal = run.planner[restarted_at..]
+        .iter()
+        .find(|p| p.goal_reached)
+        .expect("the new run reaches its goal");
+    assert!(
+        (90.0..130.0).contains(&goal.t),
+        "the new run's goal at t = {} s",
+        goal.t
+    );
+    eprintln!(
+        "reset at t = {:.2} s ({} copies); the new run's goal at t = {:.3} s; wall {:.1} s",
+        run.planner[restarted_at - 1].t,
+        copies.values().sum::<usize>(),
+        goal.t,
+        finished.elapsed.as_secs_f64(),
     );
 }
 

@@ -18,6 +18,14 @@ pub const STACK_ID_ENV: &str = "DUALARM_STACK_ID";
 /// The runtime's MODULE_STATUS counter of messages of another stack, dropped unread.
 pub const FOREIGN_STACK: &str = "foreign_stack";
 
+/// The runtime's MODULE_STATUS counters of operator commands acted on (each command once,
+/// however many copies arrive): a hold that held, a resume that resumed, a reset (every reset
+/// starts a new run of the module). A log's last status of each process says how many runs
+/// and holds it had.
+pub const OPERATOR_HOLDS: &str = "operator_holds";
+pub const OPERATOR_RESUMES: &str = "operator_resumes";
+pub const OPERATOR_RESETS: &str = "operator_resets";
+
 /// STACK_CONTROL command ids remembered per process (copies of one command arrive within
 /// ~200 ms; an operator sends a few commands a minute).
 pub const REMEMBERED_COMMANDS: usize = 64;

@@ -9,7 +9,10 @@ use lcmtypes::dualarm::{ModuleStatus, StackControl};
 use crate::bus::Bus;
 use crate::clock::{Clock, wall_utime};
 use crate::context::{Context, Incoming};
-use crate::identity::{Admission, FOREIGN_STACK, Identity, SeenCommands, admit, control_admitted};
+use crate::identity::{
+    Admission, FOREIGN_STACK, Identity, OPERATOR_HOLDS, OPERATOR_RESETS, OPERATOR_RESUMES,
+    SeenCommands, admit, control_admitted,
+};
 use crate::latency::Histogram;
 use crate::timing::{Tick, TickerId};
 use crate::{Error, Module, RunMode, channels};
@@ -296,6 +299,7 @@ impl<M: Module> Runtime<M> {
                     tracing::info!("hold{why}");
                     self.ctx.held = true;
                     self.ctx.status_dirty = true;
+                    self.ctx.add_counter(OPERATOR_HOLDS, 1);
                     self.module.on_hold(&mut self.ctx)?;
                 }
             }
@@ -304,12 +308,14 @@ impl<M: Module> Runtime<M> {
                     tracing::info!("resume{why}");
                     self.ctx.held = false;
                     self.ctx.status_dirty = true;
+                    self.ctx.add_counter(OPERATOR_RESUMES, 1);
                     self.module.on_resume(&mut self.ctx)?;
                 }
             }
             StackControl::COMMAND_RESET => {
                 tracing::info!("reset{why}");
                 self.ctx.status_dirty = true;
+                self.ctx.add_counter(OPERATOR_RESETS, 1);
                 self.module.on_reset(&mut self.ctx, &c.reason)?;
             }
             other => self

@@ -444,6 +444,13 @@ fn copies_of_one_operator_command_act_once() {
     let l = log.borrow();
     assert_eq!((l.holds, l.resumes), (2, 1));
     drop(l);
+    // MODULE_STATUS counts them the same: what a recorded log shows of each process.
+    h.advance(Duration::from_millis(1001));
+    let s = last_status(&h);
+    use module_kit::identity::{OPERATOR_HOLDS, OPERATOR_RESETS, OPERATOR_RESUMES};
+    assert_eq!(counter(&s, OPERATOR_RESETS), Some(2));
+    assert_eq!(counter(&s, OPERATOR_HOLDS), Some(2));
+    assert_eq!(counter(&s, OPERATOR_RESUMES), Some(1));
     // A sender that sets no command id: every copy acts.
     let unnumbered = StackControl {
         command: StackControl::COMMAND_RESET,
