@@ -6,9 +6,11 @@
 //! from LAUNCH_CONFIG; [`compare`] compares two runs' messages seq by seq (the fields that
 //! differ between launches cleared); [`checks`] verifies the thesis's properties from the recorded
 //! messages themselves (formation error inside the prescribed bounds at every step, goals
-//! reached, clearances, joint limits), independently of what the planner reported.
+//! reached, clearances, joint limits), independently of what the planner reported;
+//! [`listen`] is the test's own listener on a run's URL, waiting on events it hears.
 
 pub mod checks;
 pub mod compare;
+pub mod listen;
 pub mod log;
 pub mod run;

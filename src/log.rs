@@ -116,8 +116,11 @@ pub struct CanLine {
     /// µs since the log's epoch.
     pub time_us: u64,
     pub iface: String,
-    /// 11-bit identifier.
-    pub id: u16,
+    /// The 11-bit identifier, or the 29-bit one of an extended frame (where SocketCAN's error
+    /// frames carry their flag, 0x20000000).
+    pub id: u32,
+    /// Written with 8 digits: an extended or error frame.
+    pub extended: bool,
     pub data: Vec<u8>,
 }
 
@@ -140,8 +143,10 @@ impl CanLine {
         let secs: u64 = secs.parse().map_err(|_| "bad seconds")?;
         let micros: u64 = micros.parse().map_err(|_| "bad microseconds")?;
         let (id, hex) = frame.split_once('#').ok_or("no '#'")?;
-        if id.len() != 3 {
-            return Err(format!("id {id:?}: not a standard (3-digit) id"));
+        if id.len() != 3 && id.len() != 8 {
+            return Err(format!(
+                "id {id:?}: neither a standard (3-digit) nor an extended (8-digit) id"
+            ));
         }
         let upper = |s: &str| {
             s.bytes()
@@ -160,9 +165,93 @@ impl CanLine {
         Ok(CanLine {
             time_us: secs * 1_000_000 + micros,
             iface: iface.to_string(),
-            id: u16::from_str_radix(id, 16).map_err(|e| e.to_string())?,
+            id: u32::from_str_radix(id, 16).map_err(|e| e.to_string())?,
+            extended: id.len() == 8,
             data,
         })
+    }
+}
+
+/// What a candump line is, by the identifiers and payload of docs/arm-io-can.md, for the checks
+/// of motion and halts (the full classification is the robot-sim-bus test's).
+impl CanLine {
+    /// `ID#HEX`, as candump writes it.
+    pub fn text(&self) -> String {
+        let data: String = self.data.iter().map(|b| format!("{b:02X}")).collect();
+        let width = if self.extended { 8 } else { 3 };
+        format!("{:0width$X}#{data}", self.id)
+    }
+
+    /// A SocketCAN error report (bus-off, restarted, ...).
+    pub fn is_error_frame(&self) -> bool {
+        self.extended && self.id & 0x2000_0000 != 0
+    }
+
+    /// The module a command or SET (`0x0E0 + id`) goes to.
+    pub fn command_module(&self) -> Option<u8> {
+        (!self.extended && (0x0E1..=0x0FF).contains(&self.id)).then(|| (self.id - 0x0E0) as u8)
+    }
+
+    /// The module a reply (`0x0A0 + id`) comes from.
+    pub fn reply_module(&self) -> Option<u8> {
+        (!self.extended && (0x0A1..=0x0BF).contains(&self.id)).then(|| (self.id - 0x0A0) as u8)
+    }
+
+    /// A halt: `100#02` (every module, `Some(0)`) or `0E<m>#02` (module m).
+    pub fn halt(&self) -> Option<u8> {
+        if self.data[..] != [0x02] {
+            return None;
+        }
+        if self.id == 0x100 && !self.extended {
+            return Some(0);
+        }
+        self.command_module()
+    }
+
+    /// Any motion command (`0x0E0 + id`, `0B <mode> ...`): a frame that moves a module.
+    pub fn is_motion(&self) -> bool {
+        self.command_module().is_some() && self.data.first() == Some(&0x0B)
+    }
+
+    /// An FSTEP_ACK command: (module, target position in module coordinates, time in s).
+    pub fn step(&self) -> Option<(u8, f64, f64)> {
+        let m = self.command_module()?;
+        match self.data[..] {
+            [0x0B, 0x10, a, b, c, d, lo, hi] => Some((
+                m,
+                f64::from(f32::from_le_bytes([a, b, c, d])),
+                f64::from(u16::from_le_bytes([lo, hi])) * 1e-3,
+            )),
+            _ => None,
+        }
+    }
+
+    /// A motion reply: (module, its position when the command arrived, short state).
+    pub fn motion_reply(&self) -> Option<(u8, f64, u8)> {
+        let m = self.reply_module()?;
+        match self.data[..] {
+            [0x0B, _, a, b, c, d, state, ..] => {
+                Some((m, f64::from(f32::from_le_bytes([a, b, c, d])), state))
+            }
+            _ => None,
+        }
+    }
+
+    /// A position, from a motion reply or a GET 0x3C reply: (module, position).
+    pub fn position_reply(&self) -> Option<(u8, f64)> {
+        if let Some((m, p, _)) = self.motion_reply() {
+            return Some((m, p));
+        }
+        let m = self.reply_module()?;
+        match self.data[..] {
+            [0x0A, 0x3C, a, b, c, d] => Some((m, f64::from(f32::from_le_bytes([a, b, c, d])))),
+            _ => None,
+        }
+    }
+
+    /// The first request of a start-up: GET 0x1A (serial) of module 1.
+    pub fn is_identification(&self) -> bool {
+        !self.extended && self.id == 0x0C1 && self.data[..] == [0x0A, 0x1A]
     }
 }
 

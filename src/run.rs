@@ -171,3 +171,129 @@ pub fn dualarm(args: &[&str], deadline: Duration) -> Finished {
 pub fn dualarm_in(dir: &Path, args: &[&str], deadline: Duration) -> Finished {
     Running::spawn_in(dir, args).wait(deadline)
 }
+
+/// A launch file of the repository rewritten for one test run: config paths made absolute (the
+/// copy lives in a temporary folder), extra `args` for a process, another `exit_when`, a process
+/// made non-required. Each edit asserts that the text it edits is there.
+#[derive(Debug, Clone)]
+pub struct DerivedLaunch {
+    text: String,
+}
+
+impl DerivedLaunch {
+    /// `file` relative to the repository root, e.g. `launch/robot-sim-bus.ron`.
+    pub fn from_repo(file: &str) -> DerivedLaunch {
+        let root = repo_root();
+        let path = root.join(file);
+        let text = std::fs::read_to_string(&path)
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+            .replace("\"../config/", &format!("\"{}/config/", root.display()));
+        DerivedLaunch { text }
+    }
+
+    /// The byte range of `process`'s entry in `processes` (from its `name:` to the entry's end).
+    fn entry(&self, process: &str) -> std::ops::Range<usize> {
+        let key = format!("name: \"{process}\"");
+        let start = self
+            .text
+            .find(&key)
+            .unwrap_or_else(|| panic!("no process `{process}` in the launch file"));
+        let end = self.text[start..]
+            .find("\n        (")
+            .map_or(self.text.len(), |i| start + i);
+        start..end
+    }
+
+    /// Appends `extra` to `process`'s `args` (which must exist).
+    pub fn args(mut self, process: &str, extra: &[&str]) -> DerivedLaunch {
+        let entry = self.entry(process);
+        let args = self.text[entry.clone()]
+            .find("args: [")
+            .map(|i| entry.start + i)
+            .unwrap_or_else(|| panic!("`{process}` has no args"));
+        let close = args + self.text[args..].find(']').expect("args list closed");
+        let quoted: Vec<String> = extra.iter().map(|a| format!("{a:?}")).collect();
+        self.text
+            .insert_str(close, &format!(", {}", quoted.join(", ")));
+        self
+    }
+
+    /// Replaces the `exit_when` list with `conditions` (e.g. `GoalReached, SimTime(300.0)`).
+    pub fn exit_when(mut self, conditions: &str) -> DerivedLaunch {
+        let start = self.text.find("exit_when: [").expect("exit_when") + "exit_when: [".len();
+        let end = start + self.text[start..].find(']').expect("exit_when closed");
+        self.text.replace_range(start..end, conditions);
+        self
+    }
+
+    /// `process` no longer required: its death does not end the run.
+    pub fn optional(mut self, process: &str) -> DerivedLaunch {
+        let key = format!("name: \"{process}\",");
+        let at = self.entry(process).start + key.len();
+        assert!(self.text[..at].ends_with(&key), "`{process}` entry");
+        self.text.insert_str(at, " required: false,");
+        self
+    }
+
+    /// The launch text as it will be written.
+    pub fn text(&self) -> &str {
+        &self.text
+    }
+
+    /// Writes it as `dir/NAME.ron` and returns the path.
+    pub fn write(&self, dir: &Path, name: &str) -> PathBuf {
+        let path = dir.join(format!("{name}.ron"));
+        std::fs::write(&path, &self.text).expect("write the launch file");
+        path
+    }
+}
+
+/// `dualarm launch FILE --lcm-url URL --record DIR/run.lcmlog --quiet --log-dir DIR EXTRA...`
+/// started in `dir` (what the run writes to relative paths, its candump log say, stays there).
+pub fn launch_recorded(dir: &Path, launch: &Path, url: &str, extra: &[&str]) -> Running {
+    let log = dir.join("run.lcmlog");
+    let mut args = vec![
+        "launch",
+        launch.to_str().expect("utf-8 path"),
+        "--lcm-url",
+        url,
+        "--record",
+        log.to_str().expect("utf-8 path"),
+        "--quiet",
+        "--log-dir",
+        dir.to_str().expect("utf-8 path"),
+    ];
+    args.extend_from_slice(extra);
+    Running::spawn_in(dir, &args)
+}
+
+/// The summary (`summary.txt`) of the one run folder under `dir`.
+pub fn summary_in(dir: &Path) -> String {
+    let path = std::fs::read_dir(dir)
+        .expect("the log folder")
+        .filter_map(|e| e.ok())
+        .map(|e| e.path().join("summary.txt"))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| panic!("no run folder with summary.txt in {}", dir.display()));
+    std::fs::read_to_string(path).expect("summary.txt")
+}
+
+/// An operator command (`stop`, `hold`, `resume`, `reset`) to the stack `stack_id` on `url`; it
+/// must succeed (exit 0).
+pub fn operator(command: &str, url: &str, stack_id: i64, reason: &str) -> Finished {
+    let id = stack_id.to_string();
+    let f = dualarm(
+        &[
+            command,
+            "--lcm-url",
+            url,
+            "--stack-id",
+            &id,
+            "--reason",
+            reason,
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(f.code, Some(0), "dualarm {command}\n{}", f.output());
+    f
+}

@@ -68,7 +68,10 @@ fn classify(l: &CanLine) -> Result<(Dir, Kind), String> {
         0x39 | 0x3C | 0x45 | 0x46 | 0x48 => Some(4),
         _ => None,
     };
-    let module = |base: u16| (l.id - base) as u8;
+    if l.extended {
+        return bad();
+    }
+    let module = |base: u32| (l.id - base) as u8;
     match l.id {
         0x100 if d[..] == [0x02] => Ok((Dir::Broadcast, Kind::HaltAll)),
         0x0E1..=0x0FF => {

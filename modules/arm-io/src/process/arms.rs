@@ -25,6 +25,9 @@ use crate::{CanBus, ModuleId};
 
 /// The candump log reaches the disk at least this often (and at stop).
 const LOG_FLUSH_PERIOD: Duration = Duration::from_secs(1);
+/// A simulated bus-off recovers after this long, as the arms' interfaces are set up
+/// (`restart-ms 100`, docs/arm-io-can.md#bus): then the halts it held back go out.
+const SIM_BUS_RESTART: Duration = Duration::from_millis(100);
 
 /// Per arm: limits hit by the command of the last cycle.
 #[derive(Debug, Clone, Copy, Default)]
@@ -43,6 +46,8 @@ pub(crate) struct ArmUnit {
     faults: Vec<(Duration, SimFault, Option<ModuleId>)>,
     /// A `--sim-fault` was injected and not yet cleared by a reset.
     injected: bool,
+    /// When an injected bus-off recovers (bus time).
+    bus_restart_at: Option<Duration>,
     clock_origin: Option<Duration>,
     pub(crate) fd: Option<RawFd>,
     /// Joint indices of the actuated joints.
@@ -71,6 +76,7 @@ impl ArmUnit {
             chain,
             faults: Vec::new(),
             injected: false,
+            bus_restart_at: None,
             clock_origin: None,
             fd,
             limited: Limited::default(),
@@ -98,12 +104,19 @@ impl ArmUnit {
             return Ok(());
         };
         chain.advance_to(now);
+        if self.bus_restart_at.is_some_and(|at| at <= now) {
+            chain.restart_bus();
+            self.bus_restart_at = None;
+        }
         let since = now.saturating_sub(*self.clock_origin.get_or_insert(now));
         while let Some(&(at, fault, module)) = self.faults.first()
             && at <= since
         {
             tracing::warn!(arm = %self.setup.name, ?fault, ?module, "injecting a simulated fault");
             chain.inject(fault, module);
+            if fault == SimFault::BusOff {
+                self.bus_restart_at = Some(now + SIM_BUS_RESTART);
+            }
             self.injected = true;
             self.faults.remove(0);
         }
@@ -184,10 +197,10 @@ impl ArmUnit {
     /// When the driver or the chain next needs a look (bus time).
     fn next_event(&self) -> Option<Duration> {
         let chain = self.chain.as_ref().and_then(SimChain::next_reply_due);
-        match (self.driver.next_deadline(), chain) {
-            (Some(a), Some(b)) => Some(a.min(b)),
-            (a, b) => a.or(b),
-        }
+        [self.driver.next_deadline(), chain, self.bus_restart_at]
+            .into_iter()
+            .flatten()
+            .min()
     }
 }
 
@@ -431,7 +444,26 @@ impl CanArms {
                 result = Err(e);
             }
         }
-        result
+        result.and_then(|()| self.settle_held_halts())
+    }
+
+    /// Lockstep: halts a simulated bus-off holds back go out when that bus restarts, so
+    /// simulated time moves on to the restart (nothing else runs while the arms halt).
+    fn settle_held_halts(&mut self) -> anyhow::Result<()> {
+        if !matches!(self.clock, BusClock::Simulated(_)) {
+            return Ok(());
+        }
+        let restarts = self
+            .units
+            .iter()
+            .filter(|u| u.driver.pending_halts() > 0)
+            .filter_map(|u| u.bus_restart_at)
+            .max();
+        if let Some(at) = restarts {
+            self.advance_sim_time_to(at);
+            self.settle_all(at)?;
+        }
+        Ok(())
     }
 
     /// Halts every arm and gives each driver a new configuration, idle (`configs[i]` for arm i).
@@ -498,6 +530,7 @@ impl CanArms {
                 if let Some(chain) = unit.chain.as_mut().filter(|_| unit.injected) {
                     chain.clear_injected();
                     unit.injected = false;
+                    unit.bus_restart_at = None;
                 }
                 unit.driver
                     .reset(t)
@@ -671,6 +704,7 @@ impl ArmDevice for CanArms {
             }
             unit.settle(t)?;
         }
+        self.settle_held_halts()?;
         ctx.add_counter(counters::FAULTS, 1);
         Ok(Some(format!(
             "{reason}; every arm halted, STACK_CONTROL reset to go on"
