@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use dualarm_stack::checks;
 use dualarm_stack::log::{CanLine, RunLog, read_candump};
-use dualarm_stack::run::{dualarm, dualarm_in, repo_root, unique_lcm_url};
+use dualarm_stack::run::{DerivedLaunch, dualarm, dualarm_in, repo_root, unique_lcm_url};
 use lcmtypes::dualarm::ArmStatus;
 
 const ACTUATED: [u8; 2] = [2, 4];
@@ -18,7 +18,21 @@ const BRAKED: [u8; 5] = [1, 3, 5, 6, 7];
 
 /// Launches `launch/robot-sim-bus.ron` in `dir` (its candump log lands in `dir/runs/`).
 fn launch(dir: &Path, extra: &[&str], deadline: Duration) -> dualarm_stack::run::Finished {
-    let launch = repo_root().join("launch/robot-sim-bus.ron");
+    launch_file(
+        &repo_root().join("launch/robot-sim-bus.ron"),
+        dir,
+        extra,
+        deadline,
+    )
+}
+
+/// Launches `launch` in `dir`, recording the run as `dir/run.lcmlog`.
+fn launch_file(
+    launch: &Path,
+    dir: &Path,
+    extra: &[&str],
+    deadline: Duration,
+) -> dualarm_stack::run::Finished {
     let url = unique_lcm_url();
     let log = dir.join("run.lcmlog");
     let mut args = vec![
@@ -59,7 +73,14 @@ fn f32_at(d: &[u8], i: usize) -> f64 {
     f64::from(f32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]]))
 }
 
-fn classify(l: &CanLine) -> Result<(Dir, Kind), String> {
+/// How reset, home and halt are acknowledged (`--sim-ack`): `[cmd]` or `[cmd][0x64]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ack {
+    Short,
+    Long,
+}
+
+fn classify(l: &CanLine, ack: Ack) -> Result<(Dir, Kind), String> {
     let d = &l.data;
     let bad = || Err(format!("not a frame of the spec: {:03X}#{:02X?}", l.id, d));
     let value_len = |par: u8| match par {
@@ -99,8 +120,10 @@ fn classify(l: &CanLine) -> Result<(Dir, Kind), String> {
         },
         0x0A1..=0x0BF => {
             let kind = match d.as_slice() {
-                [0x00, 0x64] => Kind::Reset,
-                [0x02, 0x64] => Kind::Halt,
+                [0x00, 0x64] if ack == Ack::Long => Kind::Reset,
+                [0x02, 0x64] if ack == Ack::Long => Kind::Halt,
+                [0x00] if ack == Ack::Short => Kind::Reset,
+                [0x02] if ack == Ack::Short => Kind::Halt,
                 [0x08, par, 0x64] if value_len(*par).is_some() => Kind::Set(*par),
                 [0x0A, par, rest @ ..] if value_len(*par) == Some(rest.len()) => Kind::Get(*par),
                 [0x0B, 0x10, _, _, _, _, _, _] => Kind::Step,
@@ -113,11 +136,17 @@ fn classify(l: &CanLine) -> Result<(Dir, Kind), String> {
 }
 
 /// The candump checks of one bus; returns the number of control cycles on it.
-fn check_bus(lines: &[&CanLine], iface: &str, serial: u32, last_status: &ArmStatus) -> usize {
+fn check_bus(
+    lines: &[&CanLine],
+    iface: &str,
+    serial: u32,
+    last_status: &ArmStatus,
+    ack: Ack,
+) -> usize {
     let frames: Vec<(Dir, Kind, &CanLine)> = lines
         .iter()
         .map(|l| {
-            let (dir, kind) = classify(l).unwrap_or_else(|e| panic!("{iface}: {e}"));
+            let (dir, kind) = classify(l, ack).unwrap_or_else(|e| panic!("{iface}: {e}"));
             (dir, kind, *l)
         })
         .collect();
@@ -257,10 +286,41 @@ fn check_bus(lines: &[&CanLine], iface: &str, serial: u32, last_status: &ArmStat
     n
 }
 
+/// What a goal run's simulated chain did, besides the properties every such run has.
+struct GoalRun {
+    /// MODULE_STATUS counters of arm-io at the end: steps_in_progress, steps_buffer_full.
+    steps_in_progress: i64,
+    steps_buffer_full: i64,
+}
+
 #[test]
 fn robot_stack_on_the_simulated_bus_reaches_the_goals_of_experiment_1() {
+    // The launch file as it is: the chain acknowledges in two bytes and replaces steps.
     let dir = tempfile::tempdir().unwrap();
     let finished = launch(dir.path(), &[], Duration::from_secs(240));
+    goal_run(dir.path(), &finished, Ack::Long);
+}
+
+#[test]
+fn robot_stack_reaches_the_goals_with_one_byte_acknowledges_and_buffered_steps() {
+    // `--sim-ack short`: resets and halts acknowledged as `[cmd]` (golems/pcio-sns's form);
+    // `--sim-steps buffer`: a step arriving during another waits behind it (RobWork's).
+    let dir = tempfile::tempdir().unwrap();
+    let launch = DerivedLaunch::from_repo("launch/robot-sim-bus.ron")
+        .args("arm-io", &["--sim-ack", "short", "--sim-steps", "buffer"])
+        .write(dir.path(), "short-ack-buffered");
+    let finished = launch_file(&launch, dir.path(), &[], Duration::from_secs(240));
+    let run = goal_run(dir.path(), &finished, Ack::Short);
+    // The modules said they had a step in progress when the next came (the reply's 0x40).
+    assert!(run.steps_in_progress > 1000, "{}", run.steps_in_progress);
+    eprintln!(
+        "buffered: steps_in_progress {}, steps_buffer_full {}",
+        run.steps_in_progress, run.steps_buffer_full
+    );
+}
+
+/// The checks of a robot-sim-bus run to the goals in `dir`, its candump acknowledges as `ack`.
+fn goal_run(dir: &Path, finished: &dualarm_stack::run::Finished, ack: Ack) -> GoalRun {
     assert_eq!(
         finished.code,
         Some(0),
@@ -268,7 +328,7 @@ fn robot_stack_on_the_simulated_bus_reaches_the_goals_of_experiment_1() {
         finished.output()
     );
 
-    let run = RunLog::read(dir.path().join("run.lcmlog")).unwrap();
+    let run = RunLog::read(dir.join("run.lcmlog")).unwrap();
     assert_eq!(run.decode_errors, 0);
     let scenario = run.scenario().expect("scenario from LAUNCH_CONFIG");
     assert_eq!(scenario.name(), "dumbo-exp1");
@@ -332,15 +392,15 @@ fn robot_stack_on_the_simulated_bus_reaches_the_goals_of_experiment_1() {
     );
 
     // The bus: only the spec's frames, one command per module per cycle, a cycle per status.
-    let log = read_candump(dir.path().join("runs/robot-sim-bus.candump")).unwrap();
+    let log = read_candump(dir.join("runs/robot-sim-bus.candump")).unwrap();
     let on = |iface: &str| -> Vec<&CanLine> { log.iter().filter(|l| l.iface == iface).collect() };
     assert_eq!(
         on("can0").len() + on("can1").len(),
         log.len(),
         "only the two arms' buses"
     );
-    let cycles_left = check_bus(&on("can0"), "can0", 41261, &left);
-    let cycles_right = check_bus(&on("can1"), "can1", 41253, &right);
+    let cycles_left = check_bus(&on("can0"), "can0", 41261, &left, ack);
+    let cycles_right = check_bus(&on("can1"), "can1", 41253, &right, ack);
     assert_eq!(
         (cycles_left, cycles_right),
         (seqs[0], seqs[1]),
@@ -357,6 +417,19 @@ fn robot_stack_on_the_simulated_bus_reaches_the_goals_of_experiment_1() {
         100.0 * left.bus_load,
         finished.elapsed.as_secs_f64()
     );
+    let counter = |name: &str| -> i64 {
+        let m = run
+            .module_status
+            .iter()
+            .rfind(|m| m.name == "arm-io")
+            .expect("arm-io's MODULE_STATUS");
+        let i = m.counter_name.iter().position(|n| n == name).expect(name);
+        m.counter_value[i]
+    };
+    GoalRun {
+        steps_in_progress: counter("steps_in_progress"),
+        steps_buffer_full: counter("steps_buffer_full"),
+    }
 }
 
 #[test]
@@ -417,14 +490,14 @@ fn robot_stack_on_the_simulated_bus_runs_in_real_time() {
     for iface in ["can0", "can1"] {
         let lines: Vec<&CanLine> = log.iter().filter(|l| l.iface == iface).collect();
         assert!(
-            lines.iter().all(|l| classify(l).is_ok()),
+            lines.iter().all(|l| classify(l, Ack::Long).is_ok()),
             "{iface}: only the spec's frames"
         );
         assert!(
             lines[0].time_us > 1_600_000_000_000_000,
             "{iface}: Unix time"
         );
-        let tail: Vec<(u16, Vec<u8>)> = lines
+        let tail: Vec<(u32, Vec<u8>)> = lines
             .iter()
             .filter(|l| l.id == 0x100 || (0x0E1..=0x0E7).contains(&l.id))
             .map(|l| (l.id, l.data.clone()))
