@@ -75,6 +75,7 @@ impl Drop for Guard {
                 while Instant::now() < end && child.try_wait().ok().flatten().is_none() {
                     std::thread::sleep(Duration::from_millis(20));
                 }
+                // SAFETY: as above, the process group we created.
                 unsafe { libc::kill(-pgid, libc::SIGKILL) };
             }
             let _ = child.wait();

@@ -298,7 +298,9 @@ fn robot_stack_on_the_simulated_bus_reaches_the_goals_of_experiment_1() {
     // The launch file as it is: the chain acknowledges in two bytes and replaces steps.
     let dir = tempfile::tempdir().unwrap();
     let finished = launch(dir.path(), &[], Duration::from_secs(240));
-    goal_run(dir.path(), &finished, Ack::Long);
+    let run = goal_run(dir.path(), &finished, Ack::Long);
+    // A module that replaces steps never has one waiting (short state 0x80).
+    assert_eq!(run.steps_buffer_full, 0);
 }
 
 #[test]
@@ -311,8 +313,10 @@ fn robot_stack_reaches_the_goals_with_one_byte_acknowledges_and_buffered_steps()
         .write(dir.path(), "short-ack-buffered");
     let finished = launch_file(&launch, dir.path(), &[], Duration::from_secs(240));
     let run = goal_run(dir.path(), &finished, Ack::Short);
-    // The modules said they had a step in progress when the next came (the reply's 0x40).
+    // The modules said they had a step in progress when the next came (the reply's 0x40), and
+    // buffered: some step found another waiting (0x80), which a replacing module never reports.
     assert!(run.steps_in_progress > 1000, "{}", run.steps_in_progress);
+    assert!(run.steps_buffer_full > 0, "{}", run.steps_buffer_full);
     eprintln!(
         "buffered: steps_in_progress {}, steps_buffer_full {}",
         run.steps_in_progress, run.steps_buffer_full
