@@ -1,7 +1,8 @@
 //! Support for the launch-level integration tests in `tests/`: separate processes over LCM.
 //!
 //! Layout: [`run`] starts `dualarm launch` as a child with a hard deadline (its whole process
-//! tree is killed if the test fails or times out) on a per-test udpm port; [`log`] reads a
+//! tree is killed if the test fails or times out) on a per-test udpm port, from a repository
+//! launch file rewritten for the test ([`run::DerivedLaunch`]), and sends operator commands; [`log`] reads a
 //! recorded LCM log into decoded messages by channel and recovers the run's configuration
 //! from LAUNCH_CONFIG; [`compare`] compares two runs' messages seq by seq (the fields that
 //! differ between launches cleared); [`checks`] verifies the thesis's properties from the recorded

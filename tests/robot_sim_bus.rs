@@ -1,7 +1,8 @@
 //! The robot's stack with the arm-io driver instead of sim-arm: `launch/robot-sim-bus.ron`
 //! (arm-io with `--bus sim`: each arm's CAN bus ends at a simulated PowerCube chain inside the
 //! process) for dumbo-exp1 until the goals are reached, checked like the sim-arm runs from the
-//! recorded messages, and its candump log checked against docs/arm-io-can.md; the same stack in
+//! recorded messages, and its candump log checked against docs/arm-io-can.md, as the launch file
+//! is and with `--sim-ack short --sim-steps buffer` (one-byte acknowledges, buffered steps); the same stack in
 //! real time for a few seconds; and `launch/robot.ron` (SocketCAN) validated without hardware.
 
 use std::collections::{BTreeMap, VecDeque};
