@@ -182,32 +182,56 @@ pub struct Args {
     /// Exit after the approach move (arms halted, brakes on) instead of running.
     #[arg(long)]
     pub approach_only: bool,
+    #[command(flatten)]
+    pub sim: SimArgs,
+}
+
+/// The simulated chain's flags (`--bus sim`), shared by the process and `probe`.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct SimArgs {
     /// With --bus sim: where the simulated modules start.
-    #[arg(long, value_enum, default_value = "initial")]
-    pub sim_start: SimStart,
+    #[arg(long = "sim-start", value_enum, default_value = "initial")]
+    pub start: SimStart,
     /// With --bus sim: every simulated module answers this many seconds after a request (a
     /// slow chain; the driver's reply timeouts still apply).
-    #[arg(long, value_name = "SECONDS", default_value = "0", value_parser = sim_reply_delay,
-          allow_negative_numbers = true)]
-    pub sim_reply_delay: Duration,
+    #[arg(long = "sim-reply-delay", value_name = "SECONDS", default_value = "0",
+          value_parser = sim_reply_delay, allow_negative_numbers = true)]
+    pub reply_delay: Duration,
     /// With --bus sim: the simulated modules are in their reference (homing) run for this many
     /// seconds after power-up; start-up waits for it.
-    #[arg(long, value_name = "SECONDS", default_value = "0", value_parser = sim_homing_time,
-          allow_negative_numbers = true)]
-    pub sim_homing_time: Duration,
+    #[arg(long = "sim-homing-time", value_name = "SECONDS", default_value = "0",
+          value_parser = sim_homing_time, allow_negative_numbers = true)]
+    pub homing_time: Duration,
     /// With --bus sim: a step command arriving during another replaces it or waits behind it
     /// (docs/arm-io-can.md#stop-bound).
-    #[arg(long, value_enum, default_value = "replace")]
-    pub sim_steps: SimSteps,
+    #[arg(long = "sim-steps", value_enum, default_value = "replace")]
+    pub steps: SimSteps,
     /// With --bus sim: reset, home and halt are acknowledged in one byte (`[cmd]`) or two
     /// (`[cmd][0x64]`).
-    #[arg(long, value_enum, default_value = "long")]
-    pub sim_ack: SimAck,
+    #[arg(long = "sim-ack", value_enum, default_value = "long")]
+    pub ack: SimAck,
     /// With --bus sim: a fault of the simulated chain at SECONDS of arm-io's own clock (0: during
     /// start-up), in every module of every arm or in one module of one arm; KIND is error,
     /// no-reply, garbled, bus-off or slow-reply=DELAY (seconds). Repeatable.
-    #[arg(long, value_name = "KIND@SECONDS[:ARM:MODULE]", value_parser = sim_fault)]
-    pub sim_fault: Vec<SimFaultArg>,
+    #[arg(long = "sim-fault", value_name = "KIND@SECONDS[:ARM:MODULE]", value_parser = sim_fault)]
+    pub fault: Vec<SimFaultArg>,
+    /// With --bus sim: the firmware version (parameter 0x1D) simulated module MODULE of arm ARM
+    /// reports, e.g. left_arm:3=0x2517 (hex with 0x, or decimal). Repeatable.
+    #[arg(long = "sim-firmware", value_name = "ARM:MODULE=VERSION", value_parser = sim_firmware)]
+    pub firmware: Vec<SimModuleValue>,
+    /// With --bus sim: the config word (parameter 0x39, and 0x1B as powered up) simulated
+    /// module MODULE of arm ARM starts with, e.g. left_arm:3=0x08000000 (sync motion).
+    /// Repeatable.
+    #[arg(long = "sim-config-word", value_name = "ARM:MODULE=WORD", value_parser = sim_config_word)]
+    pub config_word: Vec<SimModuleValue>,
+}
+
+/// One `--sim-firmware` or `--sim-config-word`: a value for module `module` of arm `arm`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimModuleValue {
+    pub arm: String,
+    pub module: u8,
+    pub value: u32,
 }
 
 /// One `--sim-fault`: what, when (since arm-io started), and where (every module of every arm
@@ -218,7 +242,6 @@ pub struct SimFaultArg {
     pub at: Duration,
     pub target: Option<(String, u8)>,
 }
-
 /// Longest `--sim-fault` time.
 pub const MAX_SIM_FAULT_TIME: f64 = 86_400.0;
 
@@ -293,14 +316,43 @@ fn sim_homing_time(text: &str) -> Result<Duration, String> {
     seconds(text, MAX_SIM_HOMING_TIME)
 }
 
-/// How the simulated chain behaves (`--bus sim`).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct SimChainArgs {
-    pub start: SimStart,
-    pub reply_delay: Duration,
-    pub homing_time: Duration,
-    pub steps: SimSteps,
-    pub ack: SimAck,
+/// `ARM:MODULE=VALUE` with VALUE at most `max` (hex with `0x`, or decimal).
+fn sim_module_value(text: &str, what: &str, max: u32) -> Result<SimModuleValue, String> {
+    let form = || format!("`{text}`: expected ARM:MODULE={what}");
+    let (target, value) = text.split_once('=').ok_or_else(form)?;
+    let (arm, module) = target.split_once(':').ok_or_else(form)?;
+    if arm.is_empty() {
+        return Err(form());
+    }
+    let module: u8 = module
+        .parse()
+        .ok()
+        .filter(|m| (1..=31).contains(m))
+        .ok_or_else(|| format!("`{module}`: a module id is 1..31"))?;
+    let value = value.trim();
+    let parsed = match value
+        .strip_prefix("0x")
+        .or_else(|| value.strip_prefix("0X"))
+    {
+        Some(hex) => u32::from_str_radix(hex, 16).ok(),
+        None => value.parse::<u32>().ok(),
+    };
+    let value = parsed
+        .filter(|v| *v <= max)
+        .ok_or_else(|| format!("`{value}`: {what} is 0..={max:#x} (hex with 0x, or decimal)"))?;
+    Ok(SimModuleValue {
+        arm: arm.to_string(),
+        module,
+        value,
+    })
+}
+
+fn sim_firmware(text: &str) -> Result<SimModuleValue, String> {
+    sim_module_value(text, "VERSION", u32::from(u16::MAX))
+}
+
+fn sim_config_word(text: &str) -> Result<SimModuleValue, String> {
+    sim_module_value(text, "WORD", u32::MAX)
 }
 
 impl Args {
@@ -308,31 +360,79 @@ impl Args {
     pub fn approach_requested(&self) -> bool {
         self.approach || self.approach_confirmed
     }
+}
 
-    pub fn sim_chain(&self) -> SimChainArgs {
-        SimChainArgs {
-            start: self.sim_start,
-            reply_delay: self.sim_reply_delay,
-            homing_time: self.sim_homing_time,
-            steps: self.sim_steps,
-            ack: self.sim_ack,
-        }
-    }
-
-    /// A flag of the simulated chain's timing given with another bus.
-    pub fn sim_flags_without_sim(&self) -> Option<&'static str> {
-        if self.bus == BusKind::Sim {
+impl SimArgs {
+    /// A flag of the simulated chain given with another bus than `bus`.
+    pub fn given_without_sim(&self, bus: BusKind) -> Option<&'static str> {
+        if bus == BusKind::Sim {
             return None;
         }
         [
-            (!self.sim_reply_delay.is_zero(), "--sim-reply-delay"),
-            (!self.sim_homing_time.is_zero(), "--sim-homing-time"),
-            (self.sim_steps != SimSteps::default(), "--sim-steps"),
-            (self.sim_ack != SimAck::default(), "--sim-ack"),
-            (!self.sim_fault.is_empty(), "--sim-fault"),
+            (!self.reply_delay.is_zero(), "--sim-reply-delay"),
+            (!self.homing_time.is_zero(), "--sim-homing-time"),
+            (self.steps != SimSteps::default(), "--sim-steps"),
+            (self.ack != SimAck::default(), "--sim-ack"),
+            (!self.fault.is_empty(), "--sim-fault"),
+            (!self.firmware.is_empty(), "--sim-firmware"),
+            (!self.config_word.is_empty(), "--sim-config-word"),
         ]
         .into_iter()
         .find_map(|(given, flag)| given.then_some(flag))
+    }
+
+    /// Every ARM:MODULE named by `--sim-fault`, `--sim-firmware` and `--sim-config-word` is a
+    /// module of an arm in `setups`; else the flag and what it named.
+    pub fn check_targets(&self, setups: &[ArmSetup]) -> Result<(), String> {
+        let named = self
+            .fault
+            .iter()
+            .filter_map(|f| {
+                f.target
+                    .as_ref()
+                    .map(|(a, m)| ("--sim-fault", a.as_str(), *m))
+            })
+            .chain(
+                self.firmware
+                    .iter()
+                    .map(|v| ("--sim-firmware", v.arm.as_str(), v.module)),
+            )
+            .chain(
+                self.config_word
+                    .iter()
+                    .map(|v| ("--sim-config-word", v.arm.as_str(), v.module)),
+            );
+        for (flag, arm, module) in named {
+            let Some(setup) = setups.iter().find(|s| s.name == arm) else {
+                let arms: Vec<&str> = setups.iter().map(|s| s.name.as_str()).collect();
+                return Err(format!(
+                    "{flag}: no arm `{arm}` in this arm-io's config (its arms: {})",
+                    arms.join(", ")
+                ));
+            };
+            if !setup.driver.joints.iter().any(|j| j.module == module) {
+                return Err(format!("{flag}: arm `{arm}` has no module {module}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The `--sim-firmware` of module `module` of arm `arm`, the last one given.
+    pub fn firmware_of(&self, arm: &str, module: u8) -> Option<u16> {
+        Self::value_of(&self.firmware, arm, module).and_then(|v| u16::try_from(v).ok())
+    }
+
+    /// The `--sim-config-word` of module `module` of arm `arm`, the last one given.
+    pub fn config_word_of(&self, arm: &str, module: u8) -> Option<u32> {
+        Self::value_of(&self.config_word, arm, module)
+    }
+
+    fn value_of(values: &[SimModuleValue], arm: &str, module: u8) -> Option<u32> {
+        values
+            .iter()
+            .rev()
+            .find(|v| v.arm == arm && v.module == module)
+            .map(|v| v.value)
     }
 }
 

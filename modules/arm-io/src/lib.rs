@@ -33,6 +33,9 @@
 //!   module-kit over the CAN side ([`process`]'s `arms`), its start-up, approach and run as phases of
 //!   the one poll loop; lockstep on the simulated chain or real time on SocketCAN or the simulated
 //!   chain, faults, reset, `--candump`.
+//! - [`probe`]: `dualarm-arm-io probe`, the bring-up probe: GETs only (nothing is written,
+//!   nothing moves) of every module of every arm, a table and warnings, on the same config
+//!   loader, codec, buses and simulated chain as the process.
 //!
 //! Errors: one type per area, typed variants, converted at the boundaries: [`FrameError`]
 //! (building frames), [`CodecError`] (the protocol), [`candump::CandumpError`], [`BusError`],
@@ -48,6 +51,7 @@ pub mod candump;
 pub mod config;
 pub mod driver;
 pub mod frame;
+pub mod probe;
 pub mod process;
 pub mod protocol;
 pub mod sim;

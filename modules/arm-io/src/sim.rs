@@ -25,7 +25,8 @@
 //!
 //! Where docs/arm-io-can.md is silent the sim follows the Amtec protocol: short-state bit 0x01 is
 //! "not OK" (error, halted or not homed); reset clears errors except power faults and the hard
-//! limit; a SET of a read-only parameter and a GET of an unknown one get no reply.
+//! limit; a SET of a read-only parameter and a GET of an unknown one get no reply (so does a GET of 0x62
+//! from a module whose firmware is too old for it, [`firmware_has_position_state_dio`]).
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -41,7 +42,7 @@ use crate::frame::FrameError;
 use crate::protocol::CodecError;
 use crate::protocol::{
     AckForm, AckedCommand, ConfigWord, ModuleId, Motion, ParamId, ParamValue, Reply, Request,
-    ShortState, StateWord,
+    ShortState, StateWord, firmware_has_position_state_dio,
 };
 
 /// Why the simulated chain (or a [`SimRig`]) could not go on (the simulation's errors).
@@ -455,6 +456,12 @@ impl SimModule {
                 module,
                 param: value.id(),
             }),
+            // Firmware without 0x62 does not know the parameter: no reply, as for any unknown one.
+            Request::GetParam(_, ParamId::PositionStateDio)
+                if !firmware_has_position_state_dio(self.spec.firmware) =>
+            {
+                None
+            }
             Request::GetParam(_, param) => Some(Reply::Param {
                 module,
                 value: self.get(param),

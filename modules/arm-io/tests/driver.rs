@@ -1143,3 +1143,126 @@ fn works_in_real_time_against_a_chain_on_another_thread() {
     assert!(p > 0.06 && p < 0.12, "{p}");
     assert!(driver.joints()[1].position > 0.05);
 }
+
+// --- firmware and angles ---
+
+/// libm5api refuses 0x62 below firmware 0x2518 and from 0x3500 to 0x3517 (docs/arm-io-can.md#firmware):
+/// a module polled with it (a braked joint with `braked_poll: PositionStateDio`) whose firmware
+/// is one of those faults the start-up naming the module and the version; the same firmware is
+/// fine when nothing polls the module with 0x62, and the simulated module leaves a GET of 0x62
+/// unanswered as the real one would.
+#[test]
+fn a_module_polled_with_0x62_whose_firmware_lacks_it_fails_the_startup() {
+    for (version, supported) in [
+        (0x2517, false),
+        (0x3500, false),
+        (0x3517, false),
+        (0x2518, true),
+        (0x3518, true),
+    ] {
+        let mut config = thesis_arm(&[2, 4]);
+        config.braked_poll = ParamId::PositionStateDio;
+        let mut r = rig(config);
+        r.chain.module_mut(3).unwrap().set_firmware(version);
+        let started = r.start();
+        if supported {
+            started.unwrap_or_else(|e| panic!("{version:#x}: {e}"));
+            r.cycle(Some(&[0.0, 0.0])).unwrap();
+            assert_eq!(r.driver.state(), DriverState::Running, "{version:#x}");
+            continue;
+        }
+        assert!(started.is_err(), "{version:#x} started");
+        let fault = r.driver.fault().expect("faulted").kind.clone();
+        assert_eq!(
+            fault,
+            FaultKind::FirmwareWithoutPositionStateDio {
+                module: m(3),
+                version
+            }
+        );
+        let text = fault.to_string();
+        assert!(
+            text.contains("module 3") && text.contains(&format!("{version:#06x}")),
+            "{text}"
+        );
+        // Faulted during the firmware reads: nothing was reset, written or moved.
+        let sent = requests(&r.hub.take_trace());
+        assert!(
+            !sent.iter().any(|q| matches!(
+                q,
+                Request::Reset(_) | Request::SetParam(..) | Request::Motion(..)
+            )),
+            "{sent:?}"
+        );
+
+        // Polled with 0x3C, the same module starts and runs.
+        let mut r = rig(thesis_arm(&[2, 4]));
+        r.chain.module_mut(3).unwrap().set_firmware(version);
+        r.start().unwrap();
+        for _ in 0..3 {
+            r.cycle(Some(&[0.0, 0.0])).unwrap();
+        }
+        assert_eq!(r.driver.state(), DriverState::Running, "{version:#x}");
+        // And its GET of 0x62 gets no reply.
+        r.hub.take_trace();
+        r.driver
+            .bus_mut()
+            .try_send(&Request::GetParam(m(3), ParamId::PositionStateDio).to_frame())
+            .unwrap();
+        r.chain.step(r.now).unwrap();
+        let trace = r.hub.take_trace();
+        assert!(
+            !trace
+                .iter()
+                .any(|rec| rec.frame.to_string().starts_with("0A3#0A62")),
+            "{trace:?}"
+        );
+    }
+}
+
+/// The wrap convention (docs/arm-io-can.md#angles): arm-io never wraps a reading. A joint whose
+/// limits reach beyond ±180° moves on across +180° continuously: its published angle grows past
+/// π, and its steps go on from where the module is, never a turn back.
+#[test]
+fn a_reading_beyond_180_degrees_is_not_wrapped() {
+    for sign in [1.0, -1.0] {
+        let joint = JointConfig {
+            module: 1,
+            sign,
+            offset: 0.0,
+            actuated: true,
+            min_position: -4.0,
+            max_position: 4.0,
+            max_velocity: 0.5,
+            max_acceleration: None,
+        };
+        let mut spec = ModuleSpec::chain(1, 1).unwrap();
+        spec[0].hard_min_position = -4.0;
+        spec[0].hard_max_position = 4.0;
+        spec[0].position = sign * 3.0;
+        let mut r = SimRig::new(ArmConfig::new("test", vec![joint]), spec).unwrap();
+        r.start().unwrap();
+        let mut previous = r.driver.joints()[0].position;
+        assert!((previous - 3.0).abs() < 1e-6, "{previous}");
+        for _ in 0..200 {
+            r.cycle(Some(&[0.4])).unwrap();
+            let q = r.driver.joints()[0].position;
+            assert!(
+                q >= previous - 1e-9 && q - previous < 0.01,
+                "{previous} → {q}"
+            );
+            previous = q;
+        }
+        // 2 s at 0.4 rad/s from 3.0 rad: past π, one period of transport delay.
+        assert!(previous > 3.7 && previous < 3.81, "{previous}");
+        let p = r.chain.module(1).unwrap().position();
+        assert!(
+            (sign * p - previous).abs() < 0.01,
+            "module {p}, joint {previous}"
+        );
+        for (_, motion) in motions(&r.hub.take_trace()) {
+            let target = sign * step_target(motion);
+            assert!(target >= 3.0 - 1e-6, "a step back: {target}");
+        }
+    }
+}

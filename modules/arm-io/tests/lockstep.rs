@@ -94,8 +94,8 @@ fn the_simulated_chains_ack_and_step_flags_start_and_follow() {
         let mut r = Rig::try_new(
             module_kit::RunMode::Lockstep,
             |a| {
-                a.sim_ack = ack;
-                a.sim_steps = steps;
+                a.sim.ack = ack;
+                a.sim.steps = steps;
             },
             &[],
         )
@@ -316,7 +316,7 @@ fn each_sim_fault_from_the_command_line_halts_both_arms_until_reset() {
         };
         let mut r = Rig::try_new(
             module_kit::RunMode::Lockstep,
-            |a| a.sim_fault = vec![arg],
+            |a| a.sim.fault = vec![arg],
             &[],
         )
         .unwrap_or_else(|e| panic!("{fault:?}: {e:#}"));
@@ -373,7 +373,7 @@ fn each_sim_fault_from_the_command_line_halts_both_arms_until_reset() {
     };
     let started = Rig::try_new(
         module_kit::RunMode::Lockstep,
-        |a| a.sim_fault = vec![arg],
+        |a| a.sim.fault = vec![arg],
         &[],
     );
     let err = format!("{:#}", started.err().expect("the start-up faults"));
@@ -546,4 +546,70 @@ fn bus_off_halts_both_arms_and_a_reset_waits_for_the_halts_to_go_out() {
         "after the 8 halts, the reset's start-up: {:?}",
         &reqs[halt_all..halt_all + 9]
     );
+}
+
+/// The firmware check at start-up, from the command line: a braked joint polled with 0x62
+/// (`braked_poll: PositionStateDio`) on a module whose `--sim-firmware` is too old for it faults
+/// the start-up, the cause naming arm, module and version (docs/arm-io-can.md#firmware).
+#[test]
+fn a_firmware_too_old_for_the_configured_0x62_poll_faults_the_startup() {
+    use dualarm_arm_io::config::SimModuleValue;
+    let old = SimModuleValue {
+        arm: "left_arm".to_string(),
+        module: 3,
+        value: 0x2517,
+    };
+    let err = Rig::try_new(
+        module_kit::RunMode::Lockstep,
+        |a| a.sim.firmware = vec![old.clone()],
+        &[(
+            "braked_poll: ActualPosition",
+            "braked_poll: PositionStateDio",
+        )],
+    )
+    .err()
+    .expect("the start-up faults");
+    let text = format!("{err:#}");
+    assert!(
+        text.contains("arm `left_arm`")
+            && text.contains("module 3")
+            && text.contains("0x2517")
+            && text.contains("0x62"),
+        "{text}"
+    );
+    // Polled with 0x3C, the same firmware starts.
+    Rig::try_new(
+        module_kit::RunMode::Lockstep,
+        |a| a.sim.firmware = vec![old.clone()],
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("{e:#}"));
+}
+
+/// `--sim-config-word` gives a simulated module its power-up config word in the process too:
+/// with sync motion set, the start-up writes it back without (and the arm runs).
+#[test]
+fn a_sim_config_word_with_sync_motion_is_cleared_by_the_startup() {
+    use dualarm_arm_io::config::SimModuleValue;
+    use dualarm_arm_io::protocol::ConfigWord;
+    let sync = SimModuleValue {
+        arm: "right_arm".to_string(),
+        module: 4,
+        value: 0x0800_0008,
+    };
+    let mut r = Rig::try_new(
+        module_kit::RunMode::Lockstep,
+        |a| a.sim.config_word = vec![sync.clone()],
+        &[],
+    )
+    .unwrap_or_else(|e| panic!("{e:#}"));
+    let chain = r.h.module().sim_chain(1).unwrap();
+    let module = chain.module(4).unwrap();
+    assert_eq!(module.spec().config.bits(), 0x0800_0008, "as powered up");
+    assert_eq!(module.config(), ConfigWord::BRAKE_PRESENT, "written back");
+    let before = r.module_position(1, 4);
+    for k in 0..20 {
+        r.answer(k, &v24(0.0, 0.0), &v24(0.0, 0.2));
+    }
+    assert!(r.module_position(1, 4) != before, "the joint moves");
 }

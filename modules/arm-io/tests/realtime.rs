@@ -235,7 +235,7 @@ fn reset_after_a_fault_waits_for_new_commands_after_the_guard() {
 
 #[test]
 fn arms_away_from_the_initial_joints_refuse_to_run_without_the_approach() {
-    let err = Rig::try_new(RunMode::Lockstep, |a| a.sim_start = SimStart::Home, &[])
+    let err = Rig::try_new(RunMode::Lockstep, |a| a.sim.start = SimStart::Home, &[])
         .err()
         .expect("refused");
     let text = format!("{err:#}");
@@ -268,7 +268,7 @@ fn the_approach_moves_every_joint_slowly_to_the_initial_joints_then_runs() {
     let mut r = Rig::try_new(
         RunMode::Lockstep,
         |a| {
-            a.sim_start = SimStart::Home;
+            a.sim.start = SimStart::Home;
             a.approach_confirmed = true;
         },
         &[],
@@ -364,7 +364,7 @@ fn approach_only_exits_after_the_move_with_the_arms_halted() {
     let mut r = Rig::try_new(
         RunMode::Lockstep,
         |a| {
-            a.sim_start = SimStart::Home;
+            a.sim.start = SimStart::Home;
             a.approach_confirmed = true;
             a.approach_only = true;
         },
@@ -397,7 +397,7 @@ fn the_approach_in_real_time_publishes_nothing_until_it_arrived() {
     let mut r = Rig::try_starting(
         RunMode::Realtime,
         |a| {
-            a.sim_start = SimStart::Home;
+            a.sim.start = SimStart::Home;
             a.approach_confirmed = true;
         },
         &[],

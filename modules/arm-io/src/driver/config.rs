@@ -99,7 +99,10 @@ impl JointConfig {
         self.sign * (q - self.offset)
     }
 
-    /// Joint angle of module position `p`.
+    /// Joint angle of module position `p`, never wrapped (docs/arm-io-can.md#angles): a
+    /// module's position counts on past ±π, its limits (written from the joint's) are in the
+    /// same unwrapped coordinate, and steps start from it, so a wrapped reading would hide a
+    /// joint beyond its limit and turn a step across ±π into nearly a full turn back.
     pub fn to_joint(&self, p: f64) -> f64 {
         self.sign * p + self.offset
     }
@@ -348,6 +351,23 @@ mod tests {
             (lo + 1.7).abs() < 1e-12 && (hi - 2.3).abs() < 1e-12,
             "{lo} {hi}"
         );
+    }
+
+    /// No wrap: readings beyond ±π stay where they are, through sign and offset, both ways.
+    #[test]
+    fn readings_beyond_pi_are_not_wrapped() {
+        use std::f64::consts::PI;
+        for (sign, offset) in [(1.0, 0.0), (-1.0, 0.0), (-1.0, 0.5), (1.0, -2.0)] {
+            let j = joint(1, sign, offset);
+            for p in [PI + 0.1, -PI - 0.1, 2.0 * PI + 0.3, -3.0 * PI] {
+                let q = j.to_joint(p);
+                assert!((q - (sign * p + offset)).abs() < 1e-12, "{p} → {q}");
+                assert!((j.to_module(q) - p).abs() < 1e-12, "{q} → {p}");
+            }
+            // Continuous across +π: a small move of the module is a small move of the joint.
+            let (a, b) = (j.to_joint(PI - 1e-6), j.to_joint(PI + 1e-6));
+            assert!((a - b).abs() < 1e-5, "{a} {b}");
+        }
     }
 
     #[test]

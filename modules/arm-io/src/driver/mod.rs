@@ -155,6 +155,12 @@ pub enum FaultKind {
     NotHomed {
         module: ModuleId,
     },
+    /// The module's firmware does not answer parameter 0x62, which the configuration polls it
+    /// with (`braked_poll`).
+    FirmwareWithoutPositionStateDio {
+        module: ModuleId,
+        version: u16,
+    },
     /// The short state of a reply says "not OK".
     ModuleError {
         module: ModuleId,
@@ -195,6 +201,13 @@ impl fmt::Display for FaultKind {
                 )
             }
             Self::NotHomed { module } => write!(f, "module {module} is not homed"),
+            Self::FirmwareWithoutPositionStateDio { module, version } => write!(
+                f,
+                "module {module} has firmware {version:#06x}, too old for parameter 0x62 \
+                 (position, state and dio: libm5api needs 0x2518 or later, and not \
+                 0x3500..=0x3517), which braked_poll: PositionStateDio polls it with; poll \
+                 with braked_poll: ActualPosition (0x3C) instead"
+            ),
             Self::ModuleError { module, state } => write!(f, "module {module} reports {state:?}"),
             Self::ModuleStateError { module, state } => {
                 write!(f, "module {module} state word {state:?}")

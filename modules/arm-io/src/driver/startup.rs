@@ -14,6 +14,7 @@ use crate::bus::CanBus;
 use crate::driver::{ArmConfig, CommandScheme};
 use crate::protocol::{
     AckedCommand, ConfigWord, ModuleId, Motion, ParamId, ParamValue, Reply, Request, StateWord,
+    firmware_has_position_state_dio,
 };
 
 /// One request of the sequence; `usize` is a joint index.
@@ -291,7 +292,25 @@ impl<B: CanBus> ArmDriver<B> {
                 },
             ) => {
                 self.info.firmware[j] = Some(v);
-                Some(Ok(()))
+                // Only a module polled with 0x62 needs it (docs/arm-io-can.md#firmware).
+                let polled_with_0x62 = self.config.braked_poll == ParamId::PositionStateDio
+                    && !self.config.joints[j].actuated;
+                if firmware_has_position_state_dio(v) {
+                    Some(Ok(()))
+                } else if polled_with_0x62 {
+                    Some(Err(FaultKind::FirmwareWithoutPositionStateDio {
+                        module,
+                        version: v,
+                    }))
+                } else {
+                    tracing::warn!(
+                        arm = %self.config.name,
+                        module = module.get(),
+                        firmware = format!("{v:#06x}"),
+                        "firmware too old for parameter 0x62, which this configuration does not use"
+                    );
+                    Some(Ok(()))
+                }
             }
             (
                 Step::Reset(_),

@@ -17,9 +17,9 @@ use module_kit::{Context, RunMode};
 use super::counters;
 use crate::bus::logging::{FrameLog, LogClock, LoggingBus};
 use crate::bus::memory::{MemoryBus, MemoryHub};
-use crate::config::{ArmSetup, BusKind, SimAck, SimChainArgs, SimFaultArg, SimStart, SimSteps};
+use crate::config::{ArmSetup, BusKind, SimAck, SimArgs, SimFaultArg, SimStart, SimSteps};
 use crate::driver::{ArmConfig, ArmDriver, CycleReport, DriverState, Fault};
-use crate::protocol::AckForm;
+use crate::protocol::{AckForm, ConfigWord};
 use crate::sim::{ModuleSpec, SimChain, SimFault, StepSemantics};
 use crate::{CanBus, ModuleId};
 
@@ -205,8 +205,8 @@ impl ArmUnit {
 }
 
 /// The simulated chain of one arm: its modules at the start positions, module 1 with the
-/// configured serial, answering as slowly as asked.
-fn sim_specs(setup: &ArmSetup, sim: &SimChainArgs) -> anyhow::Result<Vec<ModuleSpec>> {
+/// configured serial, answering as slowly as asked, with the firmware and config words given.
+fn sim_specs(setup: &ArmSetup, sim: &SimArgs) -> anyhow::Result<Vec<ModuleSpec>> {
     setup
         .driver
         .joints
@@ -225,9 +225,99 @@ fn sim_specs(setup: &ArmSetup, sim: &SimChainArgs) -> anyhow::Result<Vec<ModuleS
                 SimStart::Home => 0.0,
             };
             spec.reference_run = sim.homing_time;
+            if let Some(version) = sim.firmware_of(&setup.name, j.module) {
+                spec.firmware = version;
+            }
+            if let Some(word) = sim.config_word_of(&setup.name, j.module) {
+                spec.config = ConfigWord::from_bits_retain(word);
+            }
             Ok(spec)
         })
         .collect()
+}
+
+/// An arm's bus, and the simulated chain at its other end (`--bus sim`).
+pub(crate) type ArmBus = (Box<dyn CanBus>, Option<SimChain<MemoryBus>>);
+
+/// One arm's bus as `--bus` asks: its SocketCAN interface, or an in-memory bus whose other end
+/// is the arm's simulated chain (returned with it); logged to `log` when there is one. The
+/// process and `probe` open their buses with it.
+pub(crate) fn open_arm_bus(
+    setup: &ArmSetup,
+    bus: BusKind,
+    sim: &SimArgs,
+    log: Option<&Rc<RefCell<FrameLog>>>,
+) -> anyhow::Result<ArmBus> {
+    let (bus, chain): (Box<dyn CanBus>, _) = match bus {
+        BusKind::Sim => {
+            let hub = MemoryHub::new(&setup.interface);
+            let mut chain = SimChain::new(hub.endpoint("modules"), sim_specs(setup, sim)?)?;
+            chain.set_reply_delay(sim.reply_delay);
+            chain.set_step_semantics(match sim.steps {
+                SimSteps::Replace => StepSemantics::Replace,
+                SimSteps::Buffer => StepSemantics::Buffer,
+            });
+            chain.set_ack_form(match sim.ack {
+                SimAck::Short => AckForm::Short,
+                SimAck::Long => AckForm::Long,
+            });
+            (Box::new(hub.endpoint("arm-io")), Some(chain))
+        }
+        BusKind::Socketcan => (
+            open_socketcan(&setup.interface).with_context(|| format!("arm `{}`", setup.name))?,
+            None,
+        ),
+    };
+    let bus: Box<dyn CanBus> = match log {
+        Some(log) => Box::new(LoggingBus::new(bus, log.clone())),
+        None => bus,
+    };
+    Ok((bus, chain))
+}
+
+/// The `--sim-fault`s that act on arm `setup`, in the order of their time.
+pub(crate) fn faults_of(
+    setup: &ArmSetup,
+    faults: &[SimFaultArg],
+) -> Vec<(Duration, SimFault, Option<ModuleId>)> {
+    let mut of: Vec<_> = faults
+        .iter()
+        .filter_map(|f| match &f.target {
+            None => Some((f.at, f.fault, None)),
+            Some((arm, module)) if *arm == setup.name => {
+                Some((f.at, f.fault, ModuleId::new(*module).ok()))
+            }
+            Some(_) => None,
+        })
+        .collect();
+    of.sort_by_key(|f| f.0);
+    of
+}
+
+/// Creates the candump log at `path` (and its folder), stamped by `clock`.
+pub(crate) fn create_log(
+    path: &std::path::Path,
+    clock: LogClock,
+) -> anyhow::Result<Rc<RefCell<FrameLog>>> {
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating the folder of {}", path.display()))?;
+    }
+    let file = File::create(path)
+        .with_context(|| format!("creating the candump log {}", path.display()))?;
+    Ok(FrameLog::shared(
+        Box::new(BufWriter::with_capacity(1 << 16, file)),
+        clock,
+    ))
+}
+
+/// Now as Unix time (the candump clock on a real bus).
+pub(crate) fn unix_time() -> Duration {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or_default()
 }
 
 #[cfg(feature = "socketcan")]
@@ -279,89 +369,30 @@ impl CanArms {
         setups: &[ArmSetup],
         bus: BusKind,
         candump: Option<&std::path::Path>,
-        sim: &SimChainArgs,
-        faults: &[SimFaultArg],
+        sim: &SimArgs,
     ) -> anyhow::Result<()> {
         if let Some(path) = candump {
             self.open_log(path)?;
         }
-        for f in faults {
-            if let Some((arm, module)) = &f.target {
-                let Some(setup) = setups.iter().find(|s| &s.name == arm) else {
-                    anyhow::bail!("--sim-fault: no arm `{arm}` in this arm-io's config");
-                };
-                if !setup.driver.joints.iter().any(|j| j.module == *module) {
-                    anyhow::bail!("--sim-fault: arm `{arm}` has no module {module}");
-                }
-            }
-        }
+        sim.check_targets(setups).map_err(anyhow::Error::msg)?;
         for setup in setups {
-            let (bus, chain): (Box<dyn CanBus>, _) = match bus {
-                BusKind::Sim => {
-                    let hub = MemoryHub::new(&setup.interface);
-                    let mut chain = SimChain::new(hub.endpoint("modules"), sim_specs(setup, sim)?)?;
-                    chain.set_reply_delay(sim.reply_delay);
-                    chain.set_step_semantics(match sim.steps {
-                        SimSteps::Replace => StepSemantics::Replace,
-                        SimSteps::Buffer => StepSemantics::Buffer,
-                    });
-                    chain.set_ack_form(match sim.ack {
-                        SimAck::Short => AckForm::Short,
-                        SimAck::Long => AckForm::Long,
-                    });
-                    (Box::new(hub.endpoint("arm-io")), Some(chain))
-                }
-                BusKind::Socketcan => (
-                    open_socketcan(&setup.interface)
-                        .with_context(|| format!("arm `{}`", setup.name))?,
-                    None,
-                ),
-            };
-            let bus: Box<dyn CanBus> = match &self.log {
-                Some(log) => Box::new(LoggingBus::new(bus, log.clone())),
-                None => bus,
-            };
+            let (bus, chain) = open_arm_bus(setup, bus, sim, self.log.as_ref())?;
             let mut unit = ArmUnit::new(setup.clone(), bus, chain)?;
-            unit.faults = faults
-                .iter()
-                .filter_map(|f| match &f.target {
-                    None => Some((f.at, f.fault, None)),
-                    Some((arm, module)) if *arm == setup.name => {
-                        Some((f.at, f.fault, ModuleId::new(*module).ok()))
-                    }
-                    Some(_) => None,
-                })
-                .collect();
-            unit.faults.sort_by_key(|f| f.0);
+            unit.faults = faults_of(setup, &sim.fault);
             self.units.push(unit);
         }
         Ok(())
     }
 
     fn open_log(&mut self, path: &std::path::Path) -> anyhow::Result<()> {
-        if let Some(dir) = path.parent()
-            && !dir.as_os_str().is_empty()
-        {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("creating the folder of {}", path.display()))?;
-        }
-        let file = File::create(path)
-            .with_context(|| format!("creating the candump log {}", path.display()))?;
         let clock: LogClock = match &self.clock {
             BusClock::Simulated(t) => {
                 let t = t.clone();
                 Box::new(move || t.get())
             }
-            BusClock::Monotonic { .. } => Box::new(|| {
-                SystemTime::now()
-                    .duration_since(UNIX_EPOCH)
-                    .unwrap_or_default()
-            }),
+            BusClock::Monotonic { .. } => Box::new(unix_time),
         };
-        self.log = Some(FrameLog::shared(
-            Box::new(BufWriter::with_capacity(1 << 16, file)),
-            clock,
-        ));
+        self.log = Some(create_log(path, clock)?);
         Ok(())
     }
 

@@ -45,6 +45,8 @@
 
 mod arms;
 
+pub(crate) use arms::{create_log, faults_of, open_arm_bus, unix_time};
+
 use std::os::fd::RawFd;
 use std::time::Duration;
 
@@ -551,7 +553,7 @@ impl Module for ArmIo {
         if setup.args.approach_only && !setup.args.approach_requested() {
             bail!("--approach-only needs --approach or --approach-confirmed");
         }
-        if let Some(flag) = setup.args.sim_flags_without_sim() {
+        if let Some(flag) = setup.args.sim.given_without_sim(setup.args.bus) {
             bail!("{flag} is a setting of the simulated chain: it needs --bus sim");
         }
         let status_mode = match (setup.args.bus, mode) {
@@ -601,8 +603,7 @@ impl Module for ArmIo {
             &self.setups,
             self.args.bus,
             self.args.candump.as_deref(),
-            &self.args.sim_chain(),
-            &self.args.sim_fault,
+            &self.args.sim,
         )?;
         let fds: Vec<RawFd> = self.arms.fds().collect();
         for fd in fds {

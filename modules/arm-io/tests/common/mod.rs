@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use dualarm_arm_io::ArmIo;
 use dualarm_arm_io::candump::{Record, read_log};
-use dualarm_arm_io::config::{Args, BusKind, Setup, SimStart};
+use dualarm_arm_io::config::{Args, BusKind, Setup, SimArgs, SimStart};
 use module_kit::arm_rig::ArmRig;
 pub use module_kit::arm_rig::{assert_close, command, deterministic, has};
 use module_kit::{Harness, RunMode, load_setup};
@@ -50,12 +50,10 @@ pub fn sim_args(dir: &Path) -> Args {
         approach: false,
         approach_confirmed: false,
         approach_only: false,
-        sim_start: SimStart::Initial,
-        sim_reply_delay: Duration::ZERO,
-        sim_homing_time: Duration::ZERO,
-        sim_steps: Default::default(),
-        sim_ack: Default::default(),
-        sim_fault: Vec::new(),
+        sim: SimArgs {
+            start: SimStart::Initial,
+            ..SimArgs::default()
+        },
     }
 }
 
