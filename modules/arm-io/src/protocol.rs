@@ -1052,6 +1052,9 @@ mod tests {
         assert_eq!(reply.to_frame(), f("0A3#0B10000000001000"));
     }
 
+    /// The bits as the references define them (docs/arm-io-can.md#reference-table): thesis
+    /// driver `powercube_defines.h` lines 116–123 (short state), 227–257 (state word), 323
+    /// (watchdog); pcio `pcio.h` lines 175–182 and 93–120; RobWork `PCubeProtocol.hpp` 69–76.
     #[test]
     fn spec_short_state_and_state_word_bits() {
         assert_eq!(ShortState::ERROR.bits(), 0x01);
@@ -1085,6 +1088,9 @@ mod tests {
         assert_eq!(ConfigWord::WATCHDOG_ENABLE.bits(), 0x1000000);
     }
 
+    /// The parameter ids as the references define them (docs/arm-io-can.md#reference-table):
+    /// libm5api `ProtocolCommands.h` lines 160–207, thesis driver `powercube_defines.h` lines
+    /// 168–212, RobWork `PCubeProtocol.hpp` lines 123–163, pcio `pcio.h` lines 145–161.
     #[test]
     fn spec_parameter_numbers() {
         let numbers = [
@@ -1367,21 +1373,26 @@ mod tests {
         assert!(Reply::from_frame_of(&f("0A3#0064"), m(3)).is_ok());
     }
 
-    /// The acknowledge and reply forms the four public drivers accept (docs/arm-io-can.md#replies):
+    /// The acknowledge and reply forms the four public drivers accept (docs/arm-io-can.md#replies;
+    /// lines at the commits of docs/arm-io-can.md#reference-table):
     ///
-    /// - golems/pcio-sns `pcio.c`, `pcio_group_msg_recv`: a reply matches when `msg.len >= 2`
-    ///   with command and parameter echoed, or when `1 == msg.len` with the command echoed for
-    ///   the "special no param id commands" (reset, home, halt: `pcio_group_reset`,
-    ///   `pcio_group_halt` pass parameter -1); a value needs `msg.len - 2 >= bits/8`; the short
-    ///   state is read `if msg.len >= 7`; a SET's status byte is read into `ret` and not checked
-    ///   (`pcio_group_setd`, whose own comment says the status ought to be checked).
-    /// - fevb/dumbo_hardware_interface `powercube_commands.c`, `pc_listen_for_response`: takes the
-    ///   next frame and returns the module id from the CAN id; no DLC or content check (reset,
-    ///   SET and home acknowledges are read with it and dropped, `pc_home_and_reset_modules`).
+    /// - golems/pcio-sns `pcio.c` (647a9b4), `pcio_group_msg_recv`: a reply matches when
+    ///   `msg.len >= 2` with command and parameter echoed (lines 540–542), or when `1 == msg.len`
+    ///   with the command echoed for the "special no param id commands" (lines 543–545: reset and
+    ///   halt pass parameter -1, lines 821 and 829); a value needs `msg.len - 2 >= bits/8` (line
+    ///   546); the short state is read `if msg.len >= 7` (line 559); a SET's status byte is read
+    ///   into `ret` and not checked (`pcio_group_setd`, line 751: "FIXME: should check status").
+    /// - fevb/dumbo_hardware_interface `powerarm.c` (5127831): a reset acknowledge is taken by
+    ///   the replying module alone (`pa_reset_L`, lines 677–678), a halt's by byte 0 (`pa_halt`,
+    ///   line 1672), a SET of a limit by `[08][par][0x64]` (lines 716–720); its
+    ///   `powercube_commands.c`, `pc_listen_for_response`, takes the next frame and returns the
+    ///   module id from the CAN id, with no DLC or content check.
     /// - ipa320/schunk_modular_robotics `schunk_libm5api/src/Device/ProtocolDevice.cpp`,
     ///   `CProtocolDevice::readChar` … `readUnsignedLong`: a GET reply is taken when its id is
-    ///   `MSGID_ACK + iModuleId`, byte 0 the command and byte 1 the parameter; the value is read
-    ///   from bytes 2.. with no DLC check.
+    ///   `MSGID_ACK + iModuleId` (`ProtocolCommands.h` line 57), byte 0 the command and byte 1
+    ///   the parameter; the value is read from bytes 2.. with no DLC check.
+    /// - RobWork `PCubeProtocol.hpp` (skyellen/robwork-mirror af0cbd5): a SET is "3-6 Byte"
+    ///   (line 33), a motion reply "[0x0b][motionId][position][state][dio]" (line 53).
     #[test]
     fn replies_are_decoded_as_tolerantly_as_the_references_read_them() {
         let ok = |text: &str| Reply::decode(&f(text)).unwrap_or_else(|e| panic!("{text}: {e}"));
@@ -1448,9 +1459,10 @@ mod tests {
     }
 
     /// Tolerance stops at who answers and what: a reply is only ever taken for the module and
-    /// the command it echoes (pcio matches `PCIO_CANID_MODID(msg.id)` against the module and
-    /// `msg.data[0]`/`msg.data[1]` against the request; libm5api skips a frame with another id,
-    /// command or parameter, "wrong command ID", "wrong parameter ID").
+    /// the command it echoes (pcio `pcio.c` matches `PCIO_CANID_MODID(msg.id)` against the
+    /// module, lines 537 and 548–549, and `msg.data[0]`/`msg.data[1]` against the request, lines
+    /// 540–545; `pcio.h` line 86 takes the module from the id; libm5api skips a frame with
+    /// another id, command or parameter, "wrong command ID", "wrong parameter ID").
     #[test]
     fn replies_of_the_wrong_module_or_command_are_refused() {
         // Another module's reply.
