@@ -230,6 +230,7 @@ fn a_frozen_then_killed_planner_is_stopped_by_the_watchdog_then_by_the_launcher(
                 })
         },
     );
+    // SAFETY: kill(2) on a pid this test started; no memory is shared.
     assert_eq!(unsafe { libc::kill(planner, libc::SIGKILL) }, 0);
     let finished = launch.wait(Duration::from_secs(60));
 

@@ -87,7 +87,7 @@ fn classify(l: &CanLine, ack: Ack) -> Result<(Dir, Kind), String> {
     let value_len = |par: u8| match par {
         0x1A | 0x27 => Some(4),
         0x1D => Some(2),
-        0x39 | 0x3C | 0x45 | 0x46 | 0x48 => Some(4),
+        0x39 | 0x3C | 0x45 | 0x46 | 0x48 | 0x4F | 0x50 => Some(4),
         _ => None,
     };
     if l.extended {
@@ -114,9 +114,11 @@ fn classify(l: &CanLine, ack: Ack) -> Result<(Dir, Kind), String> {
             Ok((Dir::Request(module(0x0E0)), kind))
         }
         0x0C1..=0x0DF => match d.as_slice() {
-            [0x0A, par @ (0x1A | 0x1D | 0x27 | 0x39 | 0x3C)] => {
-                Ok((Dir::Request(module(0x0C0)), Kind::Get(*par)))
-            }
+            // The start-up reads the limits back: 0x48 as written, the ramp targets 0x4F/0x50.
+            [
+                0x0A,
+                par @ (0x1A | 0x1D | 0x27 | 0x39 | 0x3C | 0x48 | 0x4F | 0x50),
+            ] => Ok((Dir::Request(module(0x0C0)), Kind::Get(*par))),
             _ => bad(),
         },
         0x0A1..=0x0BF => {

@@ -26,7 +26,8 @@
 //! Where docs/arm-io-can.md is silent the sim follows the Amtec protocol: short-state bit 0x01 is
 //! "not OK" (error, halted or not homed); reset clears errors except power faults and the hard
 //! limit; a SET of a read-only parameter and a GET of an unknown one get no reply (so does a GET of 0x62
-//! from a module whose firmware is too old for it, [`firmware_has_position_state_dio`]).
+//! from a module whose firmware is too old for it, [`firmware_has_position_state_dio`], and of the ramp
+//! targets 0x4F/0x50 from one built without [`ModuleSpec::ramp_targets_readable`]).
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -95,6 +96,9 @@ pub struct ModuleSpec {
     pub reference_run: Duration,
     /// The config word at power-up (0x39, and 0x1B as the module's default).
     pub config: ConfigWord,
+    /// Whether a GET of the ramp targets 0x4F/0x50 is answered (libm5api calls them
+    /// write-only; the thesis robot's old driver read them back): `false` leaves it unanswered.
+    pub ramp_targets_readable: bool,
 }
 
 impl ModuleSpec {
@@ -115,6 +119,7 @@ impl ModuleSpec {
             watchdog_timeout: Duration::from_millis(50),
             reference_run: Duration::ZERO,
             config: ConfigWord::empty(),
+            ramp_targets_readable: true,
         }
     }
 
@@ -459,6 +464,11 @@ impl SimModule {
             // Firmware without 0x62 does not know the parameter: no reply, as for any unknown one.
             Request::GetParam(_, ParamId::PositionStateDio)
                 if !firmware_has_position_state_dio(self.spec.firmware) =>
+            {
+                None
+            }
+            Request::GetParam(_, ParamId::RampVelocity | ParamId::RampAcceleration)
+                if !self.spec.ramp_targets_readable =>
             {
                 None
             }

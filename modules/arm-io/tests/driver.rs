@@ -128,6 +128,14 @@ fn startup_sends_the_sequence_in_order_and_each_request_is_answered() {
         expected.push(format!("0E{i}#0845920A06C0"));
         expected.push(format!("0E{i}#0846920A0640"));
         expected.push(max_vel.replace("0E1#", &format!("0E{i}#")));
+        // Read back: the limit written, then the ramp targets (docs/arm-io-can.md#velocity-limits).
+        for p in [
+            ParamId::MaxVelocity,
+            ParamId::RampVelocity,
+            ParamId::RampAcceleration,
+        ] {
+            expected.push(Request::GetParam(m(i), p).to_frame().to_string());
+        }
     }
     expected.extend(get(ParamId::ActualPosition));
     expected.extend(["0E1#02", "0E3#02", "0E5#02", "0E6#02", "0E7#02"].map(String::from));
@@ -173,6 +181,32 @@ fn startup_sends_the_sequence_in_order_and_each_request_is_answered() {
             "module {i}"
         );
         assert_eq!(module.motions_accepted(), u64::from(!braked));
+    }
+}
+
+#[test]
+fn a_module_limiting_lower_than_written_starts_and_ramp_targets_nobody_answers_are_skipped() {
+    let mut specs = ModuleSpec::chain(7, LEFT_SERIAL).unwrap();
+    // Module 3 caps its speed at 10°/s (the config asks 20°/s); none answers 0x4F/0x50.
+    specs[2].hard_max_velocity = 10.0 * DEG;
+    for s in &mut specs {
+        s.ramp_targets_readable = false;
+    }
+    let mut r = SimRig::new(thesis_arm(&[2, 4]), specs).unwrap();
+    r.start().unwrap();
+    assert_eq!(r.driver.state(), DriverState::Running);
+    let asked = requests(&r.hub.take_trace());
+    for i in 1..=7 {
+        for p in [
+            ParamId::MaxVelocity,
+            ParamId::RampVelocity,
+            ParamId::RampAcceleration,
+        ] {
+            assert!(
+                asked.contains(&Request::GetParam(m(i), p)),
+                "module {i}: {p:?} read back"
+            );
+        }
     }
 }
 

@@ -26,6 +26,10 @@ enum Step {
     Reset(usize),
     CheckState(usize),
     Set(usize, ParamValue),
+    /// A limit read back after the SETs: 0x48/0x4A must be what was written (a module allowing
+    /// more is a fault); 0x4F/0x50 (ramp targets, write-only in libm5api) are logged when the
+    /// module answers and skipped when it does not (docs/arm-io-can.md#velocity-limits).
+    ReadBack(usize, ParamId),
     ReadConfig(usize),
     /// The config word read, masked ([`ConfigWord::masked`]) and, for the Velocity scheme, with
     /// the watchdog on; skipped when that is the word read.
@@ -84,6 +88,12 @@ impl Startup {
             if let Some(a) = cfg.max_acceleration {
                 steps.push(Step::Set(j, ParamValue::MaxAcceleration(a as f32)));
             }
+            steps.push(Step::ReadBack(j, ParamId::MaxVelocity));
+            if cfg.max_acceleration.is_some() {
+                steps.push(Step::ReadBack(j, ParamId::MaxAcceleration));
+            }
+            steps.push(Step::ReadBack(j, ParamId::RampVelocity));
+            steps.push(Step::ReadBack(j, ParamId::RampAcceleration));
         }
         let actuated = || {
             config
@@ -143,6 +153,47 @@ impl<B: CanBus> ArmDriver<B> {
         }
     }
 
+    /// A limit read back (see [`Step::ReadBack`]): the velocity and acceleration limits are
+    /// what was written (f32, to 1e-4 relative: a module may store them its own way) or lower
+    /// (a warning: the joint is then slower than configured); more is an error. The ramp
+    /// targets are logged.
+    fn check_read_back(&self, j: usize, value: ParamValue) -> Result<(), String> {
+        let cfg = &self.config.joints[j];
+        let module = self.modules[j].get();
+        let (name, read, written) = match value {
+            ParamValue::MaxVelocity(v) => ("max velocity 0x48", v, cfg.max_velocity),
+            ParamValue::MaxAcceleration(a) => match cfg.max_acceleration {
+                Some(w) => ("max acceleration 0x4A", a, w),
+                None => return Ok(()),
+            },
+            ParamValue::RampVelocity(v) | ParamValue::RampAcceleration(v) => {
+                tracing::info!(
+                    arm = %self.config.name,
+                    module,
+                    "{:#04x} reads {v} (ramp target; arm-io limits with 0x48/0x4A)",
+                    value.id() as u8
+                );
+                return Ok(());
+            }
+            _ => return Ok(()),
+        };
+        let (read, written_f32) = (f64::from(read), f64::from(written as f32));
+        let tolerance = 1e-4 * written_f32.abs();
+        if !read.is_finite() || read > written_f32 + tolerance {
+            return Err(format!(
+                "{name} reads {read} after writing {written_f32}: the module would allow more than configured"
+            ));
+        }
+        if read < written_f32 - tolerance {
+            tracing::warn!(
+                arm = %self.config.name,
+                module,
+                "{name} reads {read} after writing {written_f32}: the module limits lower than configured"
+            );
+        }
+        Ok(())
+    }
+
     fn startup_request(&self, step: Step, startup: &Startup) -> Request {
         let m = |j: usize| self.modules[j];
         match step {
@@ -153,6 +204,7 @@ impl<B: CanBus> ArmDriver<B> {
             Step::Reset(j) => Request::Reset(m(j)),
             Step::CheckState(j) => Request::GetParam(m(j), ParamId::State),
             Step::Set(j, value) => Request::SetParam(m(j), value),
+            Step::ReadBack(j, param) => Request::GetParam(m(j), param),
             Step::ReadConfig(j) | Step::VerifyConfig(j) => Request::GetParam(m(j), ParamId::Config),
             Step::WriteConfig(j) => {
                 Request::SetParam(m(j), ParamValue::Config(self.config_to_write(startup, j)))
@@ -185,6 +237,21 @@ impl<B: CanBus> ArmDriver<B> {
             };
             match s.in_flight {
                 Some(f) if now < f.sent + timeout => Action::Wait,
+                // A ramp target nobody answers (libm5api calls them write-only): noted, skipped.
+                Some(InFlight {
+                    step:
+                        Step::ReadBack(j, param @ (ParamId::RampVelocity | ParamId::RampAcceleration)),
+                    attempts: n,
+                    ..
+                }) if n >= attempts => {
+                    tracing::info!(
+                        arm = %self.config.name,
+                        module = self.modules[j].get(),
+                        "parameter {:#04x} not answered: not read back",
+                        param as u8
+                    );
+                    Action::Skip(1)
+                }
                 Some(f) if f.attempts >= attempts => {
                     let module = f.request.module().unwrap_or(self.modules[0]);
                     Action::Fault(FaultKind::NoReply {
@@ -210,6 +277,7 @@ impl<B: CanBus> ArmDriver<B> {
             Action::Wait => {}
             Action::Skip(n) => {
                 if let Phase::Starting(s) = &mut self.phase {
+                    s.in_flight = None;
                     s.next += n;
                 }
                 self.advance_startup(now);
@@ -365,6 +433,10 @@ impl<B: CanBus> ArmDriver<B> {
             (Step::Set(_, value), Reply::SetAck { param, .. }) if param == value.id() => {
                 Some(Ok(()))
             }
+            (Step::ReadBack(_, asked), Reply::Param { value, .. }) if value.id() == asked => Some(
+                self.check_read_back(j, value)
+                    .map_err(|detail| FaultKind::BadReply { module, detail }),
+            ),
             (
                 Step::ReadConfig(_),
                 Reply::Param {
@@ -446,5 +518,66 @@ impl<B: CanBus> ArmDriver<B> {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::bus::memory::MemoryHub;
+    use crate::driver::{ArmConfig, ArmDriver, JointConfig};
+    use crate::protocol::ParamValue;
+
+    fn driver() -> ArmDriver<crate::bus::memory::MemoryBus> {
+        let joint = JointConfig {
+            module: 1,
+            sign: 1.0,
+            offset: 0.0,
+            actuated: true,
+            min_position: -1.0,
+            max_position: 1.0,
+            max_velocity: 0.5,
+            max_acceleration: Some(2.0),
+        };
+        let hub = MemoryHub::new("can0");
+        ArmDriver::new(
+            hub.endpoint("arm-io"),
+            ArmConfig::new("left_arm", vec![joint]),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_limit_read_back_above_what_was_written_is_refused_and_below_it_accepted() {
+        let d = driver();
+        let written = 0.5f32;
+        assert!(
+            d.check_read_back(0, ParamValue::MaxVelocity(written))
+                .is_ok()
+        );
+        assert!(
+            d.check_read_back(0, ParamValue::MaxVelocity(0.25)).is_ok(),
+            "slower: a warning"
+        );
+        let e = d
+            .check_read_back(0, ParamValue::MaxVelocity(0.6))
+            .unwrap_err();
+        assert!(
+            e.contains("max velocity 0x48 reads 0.6") && e.contains("more than configured"),
+            "{e}"
+        );
+        assert!(
+            d.check_read_back(0, ParamValue::MaxVelocity(f32::NAN))
+                .is_err()
+        );
+        assert!(
+            d.check_read_back(0, ParamValue::MaxAcceleration(2.5))
+                .is_err()
+        );
+        assert!(
+            d.check_read_back(0, ParamValue::MaxAcceleration(2.0))
+                .is_ok()
+        );
+        // The ramp targets are only logged, whatever they read.
+        assert!(d.check_read_back(0, ParamValue::RampVelocity(9.0)).is_ok());
     }
 }
