@@ -117,7 +117,8 @@ enum Command {
         stack_id: Option<i64>,
     },
     /// Pipeline benchmarks: lockstep throughput and real-time latency of the stack next to a
-    /// bare relay graph (launch/bench/), medians over the runs.
+    /// bare relay graph (launch/bench/), medians over the runs; or a soak (--soak).
+    #[command(long_about = BENCH_HELP)]
     Bench(BenchArgs),
     /// Publish one message of every stack type over LCM and decode it back (installation check).
     Demo {
@@ -227,30 +228,72 @@ struct ControlArgs {
     stack_id: Option<i64>,
 }
 
+const BENCH_HELP: &str = "\
+Pipeline benchmarks: lockstep throughput and real-time latency of the stack next to a bare
+relay graph (launch/bench/), medians over the runs.
+
+Soak (--soak SECONDS, instead of the benchmarks): launch/bench/stack-realtime.ron in real
+time at 1 kHz for SECONDS, in windows of --soak-window (60 s by default; SECONDS must be a
+whole number of at least two windows). One line per window, as it ends:
+  window  round trips   lost   p50 µs   p99 µs   max µs  kinematics        planner ...
+       1       119998      0      312      548     2210  7.902 (+0.000)    9.113 (+0.000) ...
+sim-arm's round trips of the window (status x arm pairs answered; MODULE_STATUS rt_win_*),
+those lost (not answered within 1 s), their p50/p99/max in µs, and each process's RSS in MiB
+(VmRSS, /proc) with its change since window 1; the launcher is a column too. Then the whole
+run's figures, the RSS drift per process (largest growth after window 1 / at the end) and
+the verdict line.
+
+Exit codes: 0 done (a soak: no round trip lost, no RSS growth above 1 MiB after window 1);
+1 a soak that lost a round trip or grew, or a run that failed; 2 invalid options;
+130 (128 + the signal) interrupted by Ctrl-C, SIGTERM or SIGHUP: the run in progress is
+stopped first.";
+
+/// A number of seconds in `range` (the flag's name is in clap's error).
+fn seconds_in(
+    range: dualarm_config::SecondsRange,
+) -> impl Fn(&str) -> Result<std::time::Duration, String> + Clone + Send + Sync + 'static {
+    move |text| range.parse(text)
+}
+
 #[derive(Args)]
 struct BenchArgs {
     /// Runs of each graph (alternating stack and relay); medians over them.
     #[arg(long, default_value_t = 3)]
     runs: usize,
-    /// Throughput window per run, seconds.
-    #[arg(long, default_value_t = 5.0)]
-    seconds: f64,
-    /// Length of each real-time latency run, seconds.
-    #[arg(long, default_value_t = 60.0)]
-    latency_seconds: f64,
-    /// Seconds from every process Running to the throughput window.
-    #[arg(long, default_value_t = 1.0)]
-    warmup: f64,
+    /// Throughput window per run, seconds, in (0, 500].
+    #[arg(long, value_name = "SECONDS", default_value = "5", allow_hyphen_values = true,
+          value_parser = seconds_in(bench::SECONDS_RANGE))]
+    seconds: std::time::Duration,
+    /// Length of each real-time latency run, seconds, in (0, 3500].
+    #[arg(long, value_name = "SECONDS", default_value = "60", allow_hyphen_values = true,
+          value_parser = seconds_in(bench::LATENCY_SECONDS_RANGE))]
+    latency_seconds: std::time::Duration,
+    /// Seconds from every process Running to the throughput window, in [0, 60].
+    #[arg(long, value_name = "SECONDS", default_value = "1", allow_hyphen_values = true,
+          value_parser = seconds_in(bench::WARMUP_RANGE))]
+    warmup: std::time::Duration,
     /// Only one of the two benchmarks.
     #[arg(long, value_enum)]
     only: Option<BenchKind>,
+    /// Soak instead of the benchmarks: the real-time stack at 1 kHz for this long, in (0,
+    /// 3500] s; a line per --soak-window; exit 1 on a lost round trip or more than 1 MiB of
+    /// RSS growth of a process after the first window (see --help).
+    #[arg(long, value_name = "SECONDS", allow_hyphen_values = true,
+          value_parser = seconds_in(dualarm_launcher::soak::SOAK_RANGE),
+          conflicts_with_all = ["only", "runs", "seconds", "latency_seconds", "warmup"])]
+    soak: Option<std::time::Duration>,
+    /// The soak's window, seconds, in [2, 1750]: its lines, and the RSS baseline (the end of
+    /// the first window).
+    #[arg(long, value_name = "SECONDS", default_value = "60", allow_hyphen_values = true,
+          value_parser = seconds_in(dualarm_launcher::soak::WINDOW_RANGE), requires = "soak")]
+    soak_window: std::time::Duration,
     /// Folder of the bench launch files.
     #[arg(long, value_name = "DIR", default_value = "launch/bench")]
     launch_dir: PathBuf,
     /// Transports: everything on --lcm-url, each pipeline link on a port of its own
-    /// (lcm_routes, ports URL+1..URL+4), or both.
-    #[arg(long, value_enum, default_value = "both")]
-    transport: BenchTransport,
+    /// (lcm_routes, ports URL+1..URL+4), or both [default: both; a soak: one-url].
+    #[arg(long, value_enum)]
+    transport: Option<BenchTransport>,
     /// LCM URL of the runs (a port of their own by default).
     #[arg(
         long,
@@ -274,6 +317,34 @@ enum BenchTransport {
 enum BenchKind {
     Throughput,
     Latency,
+}
+
+fn bench_command(a: BenchArgs) -> anyhow::Result<i32> {
+    let transports = match (a.transport, a.soak.is_some()) {
+        (Some(BenchTransport::Both), true) => {
+            eprintln!("error: a soak runs on one transport: --transport one-url or per-link");
+            return Ok(2);
+        }
+        (None | Some(BenchTransport::Both), false) => vec![false, true],
+        (None | Some(BenchTransport::OneUrl), _) => vec![false],
+        (Some(BenchTransport::PerLink), _) => vec![true],
+    };
+    bench::run(&bench::BenchOptions {
+        runs: a.runs,
+        seconds: a.seconds.as_secs_f64(),
+        latency_seconds: a.latency_seconds.as_secs_f64(),
+        warmup: a.warmup.as_secs_f64(),
+        throughput: a.only != Some(BenchKind::Latency),
+        latency: a.only != Some(BenchKind::Throughput),
+        launch_dir: a.launch_dir,
+        lcm_url: a.lcm_url,
+        transports,
+        log_dir: a.log_dir,
+        soak: a.soak.map(|length| bench::SoakOptions {
+            length,
+            window: a.soak_window,
+        }),
+    })
 }
 
 fn control(command: ControlCommand, a: ControlArgs) -> anyhow::Result<i32> {
@@ -376,22 +447,7 @@ fn main() -> std::process::ExitCode {
             lcm_url,
             stack_id,
         } => status::run(lcm_url.as_deref(), watch, stack_id),
-        Command::Bench(a) => bench::run(&bench::BenchOptions {
-            runs: a.runs,
-            seconds: a.seconds,
-            latency_seconds: a.latency_seconds,
-            warmup: a.warmup,
-            throughput: a.only != Some(BenchKind::Latency),
-            latency: a.only != Some(BenchKind::Throughput),
-            launch_dir: a.launch_dir,
-            lcm_url: a.lcm_url,
-            transports: match a.transport {
-                BenchTransport::OneUrl => vec![false],
-                BenchTransport::PerLink => vec![true],
-                BenchTransport::Both => vec![false, true],
-            },
-            log_dir: a.log_dir,
-        }),
+        Command::Bench(a) => bench_command(a),
         Command::Demo { lcm_url } => demo::run(lcm_url.as_deref()).map(|()| 0),
         Command::Spy {
             lcm_url,

@@ -10,9 +10,20 @@
 //!   answering it received, module_kit::latency) from its final MODULE_STATUS, over the
 //!   whole run of `--latency-seconds`.
 //!
+//! - Soak (`--soak`, instead of the two): one launch of the real-time stack for that long, in
+//!   windows of `--soak-window`: sim-arm keeps its round trips per window too
+//!   (`DUALARM_RT_WINDOW`, counters `rt_win_*`), the bench hears each window's figures at
+//!   its end and reads every process's VmRSS then; [`crate::soak`] prints the lines and
+//!   judges (exit 1 on a lost round trip or more than 1 MiB of RSS growth after the first
+//!   window).
+//!
 //! The bench itself listens only to MODULE_STATUS and LAUNCH_STATUS, and not at all during a
-//! measured window (on one URL its socket would be woken by every message of the pipeline);
-//! it ends each run with STACK_CONTROL stop (the launcher then exits 4).
+//! measured window (on one URL its socket would be woken by every message of the pipeline;
+//! a soak listens only from just before each window's end until its figures arrive); it ends
+//! each run with STACK_CONTROL stop (the launcher then exits 4). SIGINT, SIGTERM and SIGHUP
+//! (Ctrl-C reaches only the bench: the launcher has a process group of its own) stop the run
+//! in progress through the launcher's own SIGTERM, then the bench exits 128 + the signal; if
+//! the bench dies, its parent-death signal stops the launcher.
 //!
 //! Transports (`--transport`): everything on `--lcm-url`, or each link of the pipeline on a
 //! port of its own ([`per_link_routes`], passed as `DUALARM_LCM_ROUTES`), or both in turn.
@@ -25,13 +36,26 @@ use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, bail};
+use dualarm_config::SecondsRange;
 use lcm::{Lcm, Subscription};
 use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus, StackControl};
 use module_kit::bus::{ROUTES_ENV, Routes};
-use module_kit::channels;
+use module_kit::latency::{WINDOW_ENV, WindowFigures};
 use module_kit::wall_utime;
+use module_kit::{channels, signals::signal_name};
 
+use crate::launch::signals::SignalFd;
+use crate::soak::{self, Verdict};
 use crate::status::{self, Heard};
+
+/// `--seconds`: a throughput window fits the time limit of launch/bench/*-lockstep.ron
+/// (`Duration(600.0)`) with the warm-up and the start.
+pub const SECONDS_RANGE: SecondsRange = SecondsRange::positive(500.0);
+/// `--warmup`.
+pub const WARMUP_RANGE: SecondsRange = SecondsRange::non_negative(60.0);
+/// `--latency-seconds`: within the time limit of launch/bench/*-realtime.ron
+/// (`Duration(3600.0)`).
+pub const LATENCY_SECONDS_RANGE: SecondsRange = SecondsRange::positive(3500.0);
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -52,6 +76,15 @@ pub struct BenchOptions {
     pub transports: Vec<bool>,
     /// Per-run logs of the launcher and the processes.
     pub log_dir: PathBuf,
+    /// A soak instead of the benchmarks (on the first of `transports`).
+    pub soak: Option<SoakOptions>,
+}
+
+/// `--soak`, `--soak-window`.
+#[derive(Debug, Clone, Copy)]
+pub struct SoakOptions {
+    pub length: Duration,
+    pub window: Duration,
 }
 
 /// The process whose statuses are measured (sim-arm, or its stand-in of the same name).
@@ -165,16 +198,61 @@ fn round_trips(s: &ModuleStatus, m: &mut Measured) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The launcher child; killed with its process group unless it exited.
-struct Launcher(Child);
+/// The bench got SIGINT, SIGTERM or SIGHUP.
+#[derive(Debug)]
+struct Interrupted(i32);
 
-impl Drop for Launcher {
-    fn drop(&mut self) {
-        if self.0.try_wait().ok().flatten().is_none() {
-            // SAFETY: signalling the process group this bench created.
-            unsafe { libc::kill(-(self.0.id() as i32), libc::SIGKILL) };
-            let _ = self.0.wait();
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "interrupted by {}", signal_name(self.0))
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// How long a launcher told to stop (SIGTERM) gets before its process group is killed: the
+/// four processes' `stop_timeout` (5 s) one after the other, and some.
+const LAUNCHER_STOP: Duration = Duration::from_secs(30);
+
+/// The launcher child. Dropped while it runs (an error, an interruption), it is stopped
+/// like an operator's Ctrl-C would stop it (SIGTERM: it stops its processes in order), then
+/// killed with its process group if it has not exited within [`LAUNCHER_STOP`].
+struct Launcher<'a> {
+    child: Child,
+    signals: &'a SignalFd,
+}
+
+impl Launcher<'_> {
+    /// Fails if the bench got a stop signal ([`Interrupted`]) or the launcher exited.
+    fn check(&mut self, what: &str) -> anyhow::Result<()> {
+        if let Some(sig) = self.signals.stop_signal() {
+            return Err(Interrupted(sig).into());
         }
+        if let Some(status) = self.child.try_wait()? {
+            bail!("the launcher exited ({status}) {what}");
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Launcher<'_> {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_some() {
+            return;
+        }
+        let pid = self.child.id() as i32;
+        // SAFETY: signalling the launcher this bench started (not yet reaped: same pid).
+        unsafe { libc::kill(pid, libc::SIGTERM) };
+        let end = Instant::now() + LAUNCHER_STOP;
+        while Instant::now() < end {
+            if self.child.try_wait().ok().flatten().is_some() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        // SAFETY: signalling the process group this bench created.
+        unsafe { libc::kill(-pid, libc::SIGKILL) };
+        let _ = self.child.wait();
     }
 }
 
@@ -210,7 +288,8 @@ impl Bus {
         })
     }
 
-    /// Dispatches until `done` or `deadline`; fails if the launcher exits first.
+    /// Dispatches until `done` or `deadline`; fails if the launcher exits first or the
+    /// bench is interrupted.
     fn until(
         &self,
         launcher: &mut Launcher,
@@ -222,9 +301,7 @@ impl Bus {
             if Instant::now() >= deadline {
                 bail!("timed out waiting for {what}");
             }
-            if let Some(status) = launcher.0.try_wait()? {
-                bail!("the launcher exited ({status}) while waiting for {what}");
-            }
+            launcher.check(&format!("while waiting for {what}"))?;
             self.lcm.handle_timeout(Duration::from_millis(20))?;
         }
         Ok(())
@@ -235,16 +312,21 @@ impl Bus {
     }
 }
 
-/// Waits `d` without listening; fails if the launcher exits meanwhile.
+/// Waits `d` without listening; fails if the launcher exits or the bench is interrupted
+/// meanwhile.
 fn pause(launcher: &mut Launcher, d: Duration) -> anyhow::Result<()> {
-    let end = Instant::now() + d;
-    while Instant::now() < end {
-        if let Some(status) = launcher.0.try_wait()? {
-            bail!("the launcher exited ({status}) during the measurement");
+    pause_until(launcher, Instant::now() + d)
+}
+
+fn pause_until(launcher: &mut Launcher, end: Instant) -> anyhow::Result<()> {
+    loop {
+        launcher.check("during the measurement")?;
+        let now = Instant::now();
+        if now >= end {
+            return Ok(());
         }
-        std::thread::sleep(Duration::from_millis(100).min(end - Instant::now()));
+        std::thread::sleep(Duration::from_millis(100).min(end - now));
     }
-    Ok(())
 }
 
 fn all_running(h: &Heard) -> bool {
@@ -298,13 +380,15 @@ fn transport_name(routed: bool) -> &'static str {
     if routed { "per-link" } else { "one URL" }
 }
 
-/// One launch of `file`: throughput over a window, or the round trips of the whole run.
-fn measure(
+/// Starts `dualarm launch file` (its output into the log folder, `env` added to its
+/// environment) and waits until every process runs. Returns the bus still listening.
+fn start<'a>(
     opts: &BenchOptions,
+    signals: &'a SignalFd,
     file: &Path,
-    latency: bool,
     routed: bool,
-) -> anyhow::Result<Measured> {
+    env: &[(&str, String)],
+) -> anyhow::Result<(Bus, Launcher<'a>, PathBuf)> {
     let bus = Bus::new(&opts.lcm_url)?;
     let exe = std::env::current_exe().context("locating the dualarm binary")?;
     std::fs::create_dir_all(&opts.log_dir)
@@ -329,12 +413,33 @@ fn measure(
     } else {
         command.env_remove(ROUTES_ENV);
     }
+    command.env_remove(WINDOW_ENV);
+    for (k, v) in env {
+        command.env(k, v);
+    }
+    // SAFETY: getpid() has no preconditions; taken before the fork.
+    let bench = unsafe { libc::getpid() };
+    // SAFETY: the closure runs between fork and exec and makes only async-signal-safe calls
+    // (prctl, getppid).
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut command, move || {
+            // The bench dies (even by SIGKILL): the launcher stops the stack.
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            if libc::getppid() != bench {
+                return Err(std::io::Error::other("the bench exited during spawn"));
+            }
+            Ok(())
+        });
+    }
     std::os::unix::process::CommandExt::process_group(&mut command, 0);
-    let mut launcher = Launcher(
-        command
+    let mut launcher = Launcher {
+        child: command
             .spawn()
             .with_context(|| format!("starting dualarm launch {}", file.display()))?,
-    );
+        signals,
+    };
     let start_deadline = Instant::now() + Duration::from_secs(60);
     bus.until(
         &mut launcher,
@@ -342,39 +447,23 @@ fn measure(
         "every process Running",
         |h, _| all_running(h),
     )?;
-    let mut m = Measured::default();
-    let window = |s: f64| Duration::from_secs_f64(s.max(0.0));
-    // The bench does not listen while it measures: on one URL its socket would wake it for
-    // every message of the pipeline, one more process than the run has.
-    let bus = if latency {
-        drop(bus);
-        pause(&mut launcher, window(opts.latency_seconds))?;
-        Bus::new(&opts.lcm_url)?
-    } else {
-        let from = Instant::now() + window(opts.warmup);
-        bus.until(
-            &mut launcher,
-            from + Duration::from_secs(30),
-            "a status after the warm-up",
-            |_, d| d.last().is_some_and(|(at, _)| *at >= from),
-        )?;
-        let first = bus.driver.borrow().last().map(|d| d.1.clone());
-        drop(bus);
-        pause(&mut launcher, window(opts.seconds))?;
-        let bus = Bus::new(&opts.lcm_url)?;
-        bus.until(
-            &mut launcher,
-            Instant::now() + Duration::from_secs(30),
-            "a status after the window",
-            |_, d| !d.is_empty(),
-        )?;
-        let last = bus.driver.borrow().last().map(|d| d.1.clone());
-        m.ticks_per_s = first
-            .zip(last)
-            .and_then(|(a, b)| ticks_per_second(&a, &b))
-            .with_context(|| format!("{DRIVER}'s MODULE_STATUS has no counter seq"))?;
-        bus
-    };
+    Ok((bus, launcher, output))
+}
+
+/// What a run's end heard: sim-arm's final status and every process's busy times.
+struct Finished {
+    driver: ModuleStatus,
+    busy: Vec<Busy>,
+}
+
+/// Ends a run with STACK_CONTROL stop and waits for sim-arm's final status and the
+/// launcher's exit 4 (the operator stop).
+fn finish(
+    bus: Bus,
+    launcher: &mut Launcher,
+    file: &Path,
+    output: &Path,
+) -> anyhow::Result<Finished> {
     let stop = StackControl {
         utime: wall_utime(),
         stack_id: lcmtypes::header::EVERY_STACK,
@@ -393,28 +482,21 @@ fn measure(
         d.last()
             .is_some_and(|(_, s)| s.state == ModuleStatus::STATE_STOPPED)
     };
-    bus.until(
-        &mut launcher,
-        stop_deadline,
-        "sim-arm's final status",
-        stopped,
-    )
-    .or_else(|e| {
-        // It may have been heard just before the launcher exited.
-        if bus.done(stopped) { Ok(()) } else { Err(e) }
-    })?;
-    if latency {
-        let d = bus.driver.borrow();
-        let (_, last) = d.last().context("no status of sim-arm")?;
-        round_trips(last, &mut m)?;
-        // Statuses per second of the whole run (seq over uptime).
-        m.ticks_per_s = counter(last, "seq").map_or(0.0, |seq| seq as f64 / last.uptime.max(1e-9));
-    }
+    bus.until(launcher, stop_deadline, "sim-arm's final status", stopped)
+        .or_else(|e| {
+            // It may have been heard just before the launcher exited.
+            if bus.done(stopped) { Ok(()) } else { Err(e) }
+        })?;
+    let driver = bus
+        .driver
+        .borrow()
+        .last()
+        .map(|(_, s)| s.clone())
+        .context("no status of sim-arm")?;
     while Instant::now() < stop_deadline {
-        if let Some(status) = launcher.0.try_wait()? {
+        if let Some(status) = launcher.child.try_wait()? {
             // The processes' last statuses (Stopped) came before the launcher's exit.
             bus.lcm.handle_timeout(Duration::from_millis(20))?;
-            m.busy = busy_of(&bus.heard.borrow().modules);
             if status.code() != Some(crate::exit_codes::OPERATOR_STOP) {
                 bail!(
                     "dualarm launch {} ended with {status}, not the operator stop (see {})",
@@ -422,11 +504,75 @@ fn measure(
                     output.display()
                 );
             }
-            return Ok(m);
+            return Ok(Finished {
+                driver,
+                busy: busy_of(&bus.heard.borrow().modules),
+            });
         }
         bus.lcm.handle_timeout(Duration::from_millis(20))?;
     }
     bail!("dualarm launch {} did not stop", file.display())
+}
+
+/// `value` s as a duration (the command line checked its range; this keeps a wrong value
+/// of a library caller from panicking).
+fn seconds(flag: &str, value: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(value).with_context(|| format!("{flag} {value}"))
+}
+
+/// One launch of `file`: throughput over a window, or the round trips of the whole run.
+fn measure(
+    opts: &BenchOptions,
+    signals: &SignalFd,
+    file: &Path,
+    latency: bool,
+    routed: bool,
+) -> anyhow::Result<Measured> {
+    let (bus, mut launcher, output) = start(opts, signals, file, routed, &[])?;
+    let mut m = Measured::default();
+    // The bench does not listen while it measures: on one URL its socket would wake it for
+    // every message of the pipeline, one more process than the run has.
+    let bus = if latency {
+        drop(bus);
+        pause(
+            &mut launcher,
+            seconds("--latency-seconds", opts.latency_seconds)?,
+        )?;
+        Bus::new(&opts.lcm_url)?
+    } else {
+        let from = Instant::now() + seconds("--warmup", opts.warmup)?;
+        bus.until(
+            &mut launcher,
+            from + Duration::from_secs(30),
+            "a status after the warm-up",
+            |_, d| d.last().is_some_and(|(at, _)| *at >= from),
+        )?;
+        let first = bus.driver.borrow().last().map(|d| d.1.clone());
+        drop(bus);
+        pause(&mut launcher, seconds("--seconds", opts.seconds)?)?;
+        let bus = Bus::new(&opts.lcm_url)?;
+        bus.until(
+            &mut launcher,
+            Instant::now() + Duration::from_secs(30),
+            "a status after the window",
+            |_, d| !d.is_empty(),
+        )?;
+        let last = bus.driver.borrow().last().map(|d| d.1.clone());
+        m.ticks_per_s = first
+            .zip(last)
+            .and_then(|(a, b)| ticks_per_second(&a, &b))
+            .with_context(|| format!("{DRIVER}'s MODULE_STATUS has no counter seq"))?;
+        bus
+    };
+    let end = finish(bus, &mut launcher, file, &output)?;
+    if latency {
+        round_trips(&end.driver, &mut m)?;
+        // Statuses per second of the whole run (seq over uptime).
+        m.ticks_per_s =
+            counter(&end.driver, "seq").map_or(0.0, |seq| seq as f64 / end.driver.uptime.max(1e-9));
+    }
+    m.busy = end.busy;
+    Ok(m)
 }
 
 pub fn median(values: &mut [f64]) -> f64 {
@@ -458,7 +604,7 @@ fn med(runs: &[Measured], f: impl Fn(&Measured) -> f64) -> f64 {
     median(&mut v)
 }
 
-fn throughput(opts: &BenchOptions) -> anyhow::Result<()> {
+fn throughput(opts: &BenchOptions, signals: &SignalFd) -> anyhow::Result<()> {
     let stack_file = launch_file(opts, "stack-lockstep.ron")?;
     let relay_file = launch_file(opts, "relay-lockstep.ron")?;
     println!(
@@ -471,8 +617,8 @@ fn throughput(opts: &BenchOptions) -> anyhow::Result<()> {
     let (mut stack, mut relay) = (vec![Vec::new(); n], vec![Vec::new(); n]);
     for run in 1..=opts.runs {
         for (k, &routed) in opts.transports.iter().enumerate() {
-            let s = measure(opts, &stack_file, false, routed)?;
-            let r = measure(opts, &relay_file, false, routed)?;
+            let s = measure(opts, signals, &stack_file, false, routed)?;
+            let r = measure(opts, signals, &relay_file, false, routed)?;
             println!(
                 "  {run:>3}  {:<9}   {:>13.0}   {:>13.0}   {:>11.3}",
                 transport_name(routed),
@@ -522,7 +668,7 @@ fn throughput(opts: &BenchOptions) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
+fn latency(opts: &BenchOptions, signals: &SignalFd) -> anyhow::Result<()> {
     let stack_file = launch_file(opts, "stack-realtime.ron")?;
     let relay_file = launch_file(opts, "relay-realtime.ron")?;
     println!(
@@ -559,9 +705,9 @@ fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
     let (mut stack, mut relay) = (vec![Vec::new(); n], vec![Vec::new(); n]);
     for run in 1..=opts.runs {
         for (k, &routed) in opts.transports.iter().enumerate() {
-            let s = measure(opts, &stack_file, true, routed)?;
+            let s = measure(opts, signals, &stack_file, true, routed)?;
             line("stack", routed, &run.to_string(), &s);
-            let r = measure(opts, &relay_file, true, routed)?;
+            let r = measure(opts, signals, &relay_file, true, routed)?;
             line("relay", routed, &run.to_string(), &r);
             stack[k].push(s);
             relay[k].push(r);
@@ -601,18 +747,218 @@ fn latency(opts: &BenchOptions) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Runs the benchmarks; prints the tables on stdout.
+/// sim-arm's figures of its last complete window (`rt_win_*`).
+fn window_figures(s: &ModuleStatus) -> Option<WindowFigures> {
+    let get = |name: &str| counter(s, name).map(|v| v.max(0) as u64);
+    Some(WindowFigures {
+        index: get("rt_win_index")?,
+        samples: get("rt_win_samples")?,
+        p50_us: get("rt_win_p50_us")?,
+        p99_us: get("rt_win_p99_us")?,
+        max_us: get("rt_win_max_us")?,
+        lost: get("rt_win_lost")?,
+    })
+}
+
+/// A process's resident set size in bytes now (`None`: gone, or not readable).
+fn rss_of(pid: i32) -> Option<u64> {
+    (pid > 0)
+        .then(|| std::fs::read_to_string(format!("/proc/{pid}/status")).ok())
+        .flatten()
+        .and_then(|text| soak::vm_rss(&text))
+}
+
+/// The soak: one launch of the real-time stack for `plan.length`, a line per window of
+/// `plan.window`, then the whole run's figures and the verdict (its exit code).
+///
+/// The windows are sim-arm's (from its first status published); the bench listens from
+/// shortly before each window's expected end until a MODULE_STATUS (1 Hz) carries the
+/// window's `rt_win_*`, reads every process's RSS then, and stops listening again.
+fn soak(
+    opts: &BenchOptions,
+    signals: &SignalFd,
+    plan: &SoakOptions,
+    windows: u64,
+) -> anyhow::Result<i32> {
+    let routed = opts.transports.first().copied().unwrap_or(false);
+    let file = launch_file(opts, "stack-realtime.ron")?;
+    let window_env = format!("{}", plan.window.as_secs_f64());
+    let (bus, mut launcher, output) =
+        start(opts, signals, &file, routed, &[(WINDOW_ENV, window_env)])?;
+    let mut processes: Vec<(String, i32)> = bus
+        .heard
+        .borrow()
+        .launch
+        .as_ref()
+        .map(|l| {
+            l.processes
+                .iter()
+                .map(|p| (p.name.clone(), p.pid))
+                .collect()
+        })
+        .unwrap_or_default();
+    processes.push(("launcher".into(), launcher.child.id() as i32));
+    let names: Vec<String> = processes.iter().map(|(n, _)| n.clone()).collect();
+    println!(
+        "soak: {} in real time at 1 kHz ({}), {windows} windows of {} s; per window: sim-arm's \
+         round trips (status x arm), lost, p50/p99/max µs; each process's RSS in MiB (change \
+         since window 1)",
+        file.display(),
+        transport_name(routed),
+        plan.window.as_secs_f64()
+    );
+    let pids: Vec<String> = processes
+        .iter()
+        .map(|(n, pid)| format!("{n} {pid}"))
+        .collect();
+    println!("  pids: {}", pids.join(", "));
+    println!("{}", soak::header(&names));
+    // Its first statuses may come before its first report of the round trips.
+    bus.until(
+        &mut launcher,
+        Instant::now() + Duration::from_secs(10),
+        &format!("{DRIVER}'s counter rt_win_index ({WINDOW_ENV} not passed through?)"),
+        |_, d| d.last().and_then(|(_, s)| window_figures(s)).is_some(),
+    )?;
+    let (heard_at, status) = bus
+        .driver
+        .borrow()
+        .last()
+        .cloned()
+        .context("no status of sim-arm")?;
+    let first = window_figures(&status).with_context(|| {
+        format!("{DRIVER}'s MODULE_STATUS has no counter rt_win_index ({WINDOW_ENV} not passed?)")
+    })?;
+    drop(bus);
+    // Listen this long before a window's expected end: its figures come with the next 1 Hz
+    // status after it.
+    let early = (plan.window / 4).min(Duration::from_millis(250));
+    // sim-arm's windows began about when it started (`uptime` before its status was heard).
+    let started = heard_at
+        .checked_sub(Duration::try_from_secs_f64(status.uptime).unwrap_or_default())
+        .unwrap_or(heard_at);
+    let ends_after = u32::try_from(first.index + 1).unwrap_or(u32::MAX);
+    let mut listen_at = (started + plan.window.saturating_mul(ends_after))
+        .checked_sub(early)
+        .unwrap_or(started);
+    let mut rows: Vec<soak::Window> = Vec::new();
+    let mut next = first.index + 1;
+    let missed = |index: u64| soak::Window {
+        index,
+        round_trips: None,
+        rss: vec![None; processes.len()],
+    };
+    for index in 1..next.min(windows + 1) {
+        rows.push(missed(index));
+        println!("{}", soak::row(&names, &rows[rows.len() - 1], rows.first()));
+    }
+    while next <= windows {
+        pause_until(&mut launcher, listen_at)?;
+        let bus = Bus::new(&opts.lcm_url)?;
+        let want = next;
+        bus.until(
+            &mut launcher,
+            Instant::now() + plan.window + Duration::from_secs(10),
+            &format!("{DRIVER}'s window {want}"),
+            |_, d| {
+                d.last()
+                    .and_then(|(_, s)| window_figures(s))
+                    .is_some_and(|f| f.index >= want)
+            },
+        )?;
+        let (at, figures) = bus
+            .driver
+            .borrow()
+            .last()
+            .and_then(|(at, s)| Some((*at, window_figures(s)?)))
+            .context("no window figures")?;
+        let rss = processes.iter().map(|(_, pid)| rss_of(*pid)).collect();
+        drop(bus);
+        while next < figures.index.min(windows + 1) {
+            rows.push(missed(next));
+            println!("{}", soak::row(&names, &rows[rows.len() - 1], rows.first()));
+            next += 1;
+        }
+        if figures.index <= windows {
+            rows.push(soak::Window {
+                index: figures.index,
+                round_trips: Some(figures),
+                rss,
+            });
+            println!("{}", soak::row(&names, &rows[rows.len() - 1], rows.first()));
+        }
+        next = figures.index + 1;
+        listen_at = (at + plan.window).checked_sub(early).unwrap_or(at);
+    }
+    let end = finish(Bus::new(&opts.lcm_url)?, &mut launcher, &file, &output)?;
+    let mut whole = Measured::default();
+    round_trips(&end.driver, &mut whole)?;
+    println!(
+        "  whole run: {} round trips, {} lost; p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs \
+         (sim-arm's rt_* at the stop)",
+        whole.samples, whole.lost, whole.p50_us, whole.p99_us, whole.p999_us, whole.max_us
+    );
+    if !end.busy.is_empty() {
+        println!(
+            "  busy per wake-up p50/p99 µs (whole run): {}",
+            busy_line(&end.busy)
+        );
+    }
+    let verdict = Verdict::judge(&names, &rows, whole.lost.max(0) as u64);
+    if !verdict.windows_missed.is_empty() {
+        let list: Vec<String> = verdict.windows_missed.iter().map(u64::to_string).collect();
+        println!(
+            "  windows not heard (the bench was late; their losses are in the whole run's): {}",
+            list.join(", ")
+        );
+    }
+    println!("  {}", verdict.drift_line());
+    println!("{}", verdict.line());
+    Ok(verdict.exit_code())
+}
+
+/// Runs the benchmarks (or the soak); prints the tables on stdout. Returns the exit code:
+/// 0; a soak's verdict (1: failed); 2 for options that do not go together; 128 + the
+/// signal after an interruption (the run in progress stopped first).
 pub fn run(opts: &BenchOptions) -> anyhow::Result<i32> {
     if opts.runs == 0 {
         bail!("--runs must be at least 1");
     }
-    if opts.throughput {
-        throughput(opts)?;
+    let windows = match &opts.soak {
+        Some(plan) => match soak::windows_of(plan.length, plan.window) {
+            Ok(n) => Some(n),
+            Err(e) => {
+                eprintln!("error: {e}");
+                return Ok(2);
+            }
+        },
+        None => None,
+    };
+    // Before any thread (liblcm's) exists, so that only the signalfd receives them.
+    let signals = SignalFd::install()?;
+    let result = match (&opts.soak, windows) {
+        (Some(plan), Some(n)) => soak(opts, &signals, plan, n),
+        _ => (|| {
+            if opts.throughput {
+                throughput(opts, &signals)?;
+            }
+            if opts.latency {
+                latency(opts, &signals)?;
+            }
+            Ok(0)
+        })(),
+    };
+    match result {
+        Err(e) if e.downcast_ref::<Interrupted>().is_some() => {
+            let sig = e
+                .downcast_ref::<Interrupted>()
+                .map_or(libc::SIGINT, |i| i.0);
+            // The launcher was stopped (and waited for) when the error left its scope.
+            eprintln!("dualarm bench: {e}; the run in progress was stopped");
+            Ok(128 + sig)
+        }
+        other => other,
     }
-    if opts.latency {
-        latency(opts)?;
-    }
-    Ok(0)
 }
 
 #[cfg(test)]

@@ -12,7 +12,8 @@
 //! end-of-run summary and the exit code (a pure function); [`console`] is the terminal
 //! (prefixed child lines, the progress line, tracing); [`control`] is `dualarm
 //! stop|hold|resume|reset`; [`status`] is `dualarm status`; [`bench`] is `dualarm bench` (the
-//! pipeline benchmarks against bare relay graphs, each run a child `dualarm launch`);
+//! pipeline benchmarks against bare relay graphs, each run a child `dualarm launch`, and the
+//! soak, whose verdict and lines are the pure [`soak`]);
 //! [`stack`] is the launch's stack identity (its stack id, the launch file's digest, other
 //! stacks heard); [`paths`] has the lexical path helpers.
 
@@ -24,6 +25,7 @@ pub mod launch;
 pub mod monitor;
 pub mod paths;
 pub mod record;
+pub mod soak;
 pub mod stack;
 pub mod status;
 pub mod summary;

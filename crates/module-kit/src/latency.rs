@@ -6,11 +6,27 @@
 //! custom counters ([`RoundTrips::report`]): `rt_samples`, `rt_p50_us`, `rt_p99_us`,
 //! `rt_p999_us`, `rt_max_us` (µs, each percentile the upper edge of its histogram bucket:
 //! within 1/64 of the value), and `rt_lost` (status × stream pairs not answered within
-//! [`LOST_AFTER`]).
+//! [`LOST_AFTER`]), all over the whole run.
+//!
+//! Windows (`dualarm bench --soak`): with [`WINDOW_ENV`] set to a length W, the same figures
+//! are also kept per window of W from the first publication, and the last complete window's
+//! go out as `rt_win_index` (windows completed), `rt_win_samples`, `rt_win_p50_us`,
+//! `rt_win_p99_us`, `rt_win_max_us`, `rt_win_lost`. A sample belongs to the window in which
+//! its answer arrived, a loss to the window in which it was judged (1 s after publication).
+//! Percentiles of a window cannot be recovered from whole-run counters, hence the module
+//! keeps them; the whole-run counters do not change.
 
 use std::time::{Duration, Instant};
 
+use dualarm_config::SecondsRange;
+
 use crate::Context;
+
+/// Environment variable: the length of the `rt_win_*` windows, seconds in
+/// [`WINDOW_RANGE`]. Unset (the default), no windows are kept or reported.
+pub const WINDOW_ENV: &str = "DUALARM_RT_WINDOW";
+/// The windows' lengths accepted from [`WINDOW_ENV`]: up to a day.
+pub const WINDOW_RANGE: SecondsRange = SecondsRange::positive(86_400.0);
 
 /// A status not answered this long after its publication counts as lost.
 pub const LOST_AFTER: Duration = Duration::from_secs(1);
@@ -76,6 +92,13 @@ impl Histogram {
         self.max = self.max.max(v);
     }
 
+    /// Forgets every sample.
+    pub fn clear(&mut self) {
+        self.counts.fill(0);
+        self.total = 0;
+        self.max = 0;
+    }
+
     pub fn count(&self) -> u64 {
         self.total
     }
@@ -112,6 +135,54 @@ struct Published {
     judged: bool,
 }
 
+/// The figures of one complete window (`rt_win_*`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WindowFigures {
+    /// 1 for the first window.
+    pub index: u64,
+    pub samples: u64,
+    pub p50_us: u64,
+    pub p99_us: u64,
+    pub max_us: u64,
+    pub lost: u64,
+}
+
+/// The window in progress and the last complete one.
+#[derive(Debug, Clone)]
+struct Windows {
+    length: Duration,
+    /// End of the window in progress; `None` until the first publication starts the first.
+    end: Option<Instant>,
+    histogram: Histogram,
+    lost: u64,
+    last: WindowFigures,
+}
+
+impl Windows {
+    /// Closes the window in progress if `at` is past its end. After a pause longer than a
+    /// window (nothing recorded in it) the next window ends at the next boundary after `at`,
+    /// so the indices stay consecutive and the boundaries on the first window's grid.
+    fn roll(&mut self, at: Instant) {
+        let Some(end) = self.end else { return };
+        if at < end {
+            return;
+        }
+        self.last = WindowFigures {
+            index: self.last.index + 1,
+            samples: self.histogram.count(),
+            p50_us: self.histogram.quantile(0.5),
+            p99_us: self.histogram.quantile(0.99),
+            max_us: self.histogram.max(),
+            lost: self.lost,
+        };
+        self.histogram.clear();
+        self.lost = 0;
+        let behind = at.duration_since(end).as_nanos() / self.length.as_nanos().max(1);
+        let skip = u32::try_from(behind + 1).unwrap_or(u32::MAX);
+        self.end = Some(end + self.length.saturating_mul(skip));
+    }
+}
+
 /// Publication times of recent statuses and the answers per stream (e.g. one command
 /// channel per arm).
 #[derive(Debug, Clone)]
@@ -120,17 +191,53 @@ pub struct RoundTrips {
     ring: Vec<Option<Published>>,
     histogram: Histogram,
     lost: u64,
+    windows: Option<Windows>,
+}
+
+/// The window length of [`WINDOW_ENV`], if set; a value out of [`WINDOW_RANGE`] is
+/// reported (a warning) and means no windows.
+pub fn window_from_env() -> Option<Duration> {
+    let text = std::env::var(WINDOW_ENV).ok()?;
+    WINDOW_RANGE
+        .parse(&text)
+        .map_err(|e| tracing::warn!("{WINDOW_ENV}: {e}; no rt_win_* windows"))
+        .ok()
 }
 
 impl RoundTrips {
-    /// `streams` answers expected per status (1 to 64; streams beyond 64 are not measured).
+    /// `streams` answers expected per status (1 to 64; streams beyond 64 are not measured),
+    /// with the windows of [`WINDOW_ENV`] if it is set.
     pub fn new(streams: usize) -> Self {
+        Self::with_window(streams, window_from_env())
+    }
+
+    /// [`RoundTrips::new`] with windows of `window` (`None`: none).
+    pub fn with_window(streams: usize, window: Option<Duration>) -> Self {
         RoundTrips {
             streams: streams.clamp(1, 64),
             ring: vec![None; RING],
             histogram: Histogram::new(),
             lost: 0,
+            windows: window.filter(|w| !w.is_zero()).map(|length| Windows {
+                length,
+                end: None,
+                histogram: Histogram::new(),
+                lost: 0,
+                last: WindowFigures::default(),
+            }),
         }
+    }
+
+    fn count_lost(&mut self, n: u64) {
+        self.lost += n;
+        if let Some(w) = &mut self.windows {
+            w.lost += n;
+        }
+    }
+
+    /// The last complete window (`index` 0 before the first ends); `None` without windows.
+    pub fn last_window(&self) -> Option<WindowFigures> {
+        self.windows.as_ref().map(|w| w.last)
     }
 
     fn unanswered(&self, p: &Published) -> u64 {
@@ -142,10 +249,15 @@ impl RoundTrips {
     /// round trip includes sending every status of the seq). A re-publication of the same
     /// seq keeps the first time.
     pub fn published(&mut self, seq: i64, at: Instant) {
+        if let Some(w) = &mut self.windows {
+            // The first publication starts the first window.
+            w.end.get_or_insert(at + w.length);
+            w.roll(at);
+        }
         let slot = seq.rem_euclid(RING as i64) as usize;
         match self.ring[slot] {
             Some(p) if p.seq == seq => return,
-            Some(p) if !p.judged => self.lost += self.unanswered(&p),
+            Some(p) if !p.judged => self.count_lost(self.unanswered(&p)),
             _ => {}
         }
         self.ring[slot] = Some(Published {
@@ -171,13 +283,21 @@ impl RoundTrips {
         p.answered |= bit;
         let latency = at.saturating_duration_since(p.at);
         if !p.judged {
-            self.histogram.record(latency.as_micros() as u64);
+            let us = latency.as_micros() as u64;
+            self.histogram.record(us);
+            if let Some(w) = &mut self.windows {
+                w.roll(at);
+                w.histogram.record(us);
+            }
         }
         Some(latency)
     }
 
     /// Counts as lost the statuses older than [`LOST_AFTER`] at `now` not fully answered.
     fn judge(&mut self, now: Instant) {
+        if let Some(w) = &mut self.windows {
+            w.roll(now);
+        }
         let streams = self.streams as u32;
         let mut lost = 0;
         for p in self.ring.iter_mut().flatten() {
@@ -186,7 +306,7 @@ impl RoundTrips {
                 lost += (streams - p.answered.count_ones()) as u64;
             }
         }
-        self.lost += lost;
+        self.count_lost(lost);
     }
 
     pub fn histogram(&self) -> &Histogram {
@@ -212,6 +332,19 @@ impl RoundTrips {
         ];
         for (name, value) in figures {
             ctx.set_counter(name, value.min(i64::MAX as u64) as i64);
+        }
+        if let Some(w) = self.last_window() {
+            let figures = [
+                ("rt_win_index", w.index),
+                ("rt_win_samples", w.samples),
+                ("rt_win_p50_us", w.p50_us),
+                ("rt_win_p99_us", w.p99_us),
+                ("rt_win_max_us", w.max_us),
+                ("rt_win_lost", w.lost),
+            ];
+            for (name, value) in figures {
+                ctx.set_counter(name, value.min(i64::MAX as u64) as i64);
+            }
         }
     }
 }
@@ -261,7 +394,7 @@ mod tests {
     fn round_trips_measure_first_answers_and_count_the_unanswered_as_lost() {
         let t0 = Instant::now();
         let ms = Duration::from_millis(1);
-        let mut rt = RoundTrips::new(2);
+        let mut rt = RoundTrips::with_window(2, None);
         rt.published(1, t0);
         rt.published(1, t0 + ms); // re-publication: the first time counts
         rt.published(2, t0 + 2 * ms);
@@ -283,5 +416,67 @@ mod tests {
         rt.published(3, t0);
         rt.published(3 + RING as i64, t0);
         assert_eq!(rt.lost(), 3);
+    }
+
+    #[test]
+    fn windows_keep_their_own_figures_beside_the_whole_run() {
+        let t0 = Instant::now();
+        let us = Duration::from_micros;
+        let s = Duration::from_secs;
+        let mut rt = RoundTrips::with_window(1, Some(s(10)));
+        assert_eq!(rt.last_window().map(|w| w.index), Some(0));
+        // Window 1 (t0..t0+10 s): 100 round trips of 200 µs; window 2: 100 of 5000 µs and
+        // one status never answered.
+        for k in 0..100 {
+            let at = t0 + Duration::from_millis(50 * k);
+            rt.published(k as i64, at);
+            rt.answered(0, k as i64, at + us(200));
+        }
+        assert_eq!(rt.last_window().unwrap().index, 0, "window 1 still open");
+        for k in 100..200 {
+            let at = t0 + s(10) + Duration::from_millis(40 * (k - 100));
+            rt.published(k as i64, at);
+            if k != 150 {
+                rt.answered(0, k as i64, at + us(5000));
+            }
+        }
+        let w1 = rt.last_window().unwrap();
+        assert_eq!(
+            w1,
+            WindowFigures {
+                index: 1,
+                samples: 100,
+                p50_us: 200,
+                p99_us: 200,
+                max_us: 200,
+                lost: 0
+            }
+        );
+        rt.judge(t0 + s(20)); // closes window 2; seq 150 is judged lost in window 3
+        let w2 = rt.last_window().unwrap();
+        assert_eq!((w2.index, w2.samples, w2.lost), (2, 99, 0));
+        assert!((4990..=5000).contains(&w2.p50_us), "{w2:?}");
+        assert_eq!(w2.max_us, 5000);
+        rt.judge(t0 + s(30));
+        let w3 = rt.last_window().unwrap();
+        assert_eq!((w3.index, w3.samples, w3.lost), (3, 0, 1));
+        // The whole run is unchanged by the windows.
+        assert_eq!(rt.histogram().count(), 199);
+        assert_eq!(rt.lost(), 1);
+        assert!((200..=201).contains(&rt.histogram().quantile(0.25)));
+        // A pause of 35 s: one window closes, the next ends on the first window's grid.
+        rt.published(500, t0 + s(65));
+        assert_eq!(rt.last_window().unwrap().index, 4);
+        rt.published(501, t0 + s(69));
+        assert_eq!(rt.last_window().unwrap().index, 4, "window 5 ends at 70 s");
+        rt.published(502, t0 + s(70));
+        assert_eq!(rt.last_window().unwrap().index, 5);
+    }
+
+    #[test]
+    fn no_window_counters_without_windows() {
+        let mut rt = RoundTrips::with_window(1, None);
+        rt.published(1, Instant::now());
+        assert_eq!(rt.last_window(), None);
     }
 }
