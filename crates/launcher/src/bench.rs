@@ -389,6 +389,10 @@ fn start<'a>(
     routed: bool,
     env: &[(&str, String)],
 ) -> anyhow::Result<(Bus, Launcher<'a>, PathBuf)> {
+    // A signal that came between two runs: start no other.
+    if let Some(sig) = signals.stop_signal() {
+        return Err(Interrupted(sig).into());
+    }
     let bus = Bus::new(&opts.lcm_url)?;
     let exe = std::env::current_exe().context("locating the dualarm binary")?;
     std::fs::create_dir_all(&opts.log_dir)
@@ -768,6 +772,34 @@ fn rss_of(pid: i32) -> Option<u64> {
         .and_then(|text| soak::vm_rss(&text))
 }
 
+/// Adds to `rows` the windows up to `figures.index` (at most `windows`): those before it not
+/// heard as missed, then it with `rss`; prints each line.
+fn record_window(
+    rows: &mut Vec<soak::Window>,
+    names: &[String],
+    windows: u64,
+    figures: WindowFigures,
+    rss: Vec<Option<u64>>,
+) {
+    let next = rows.last().map_or(1, |w| w.index + 1);
+    for index in next..figures.index.min(windows + 1) {
+        rows.push(soak::Window {
+            index,
+            round_trips: None,
+            rss: vec![None; names.len()],
+        });
+        println!("{}", soak::row(names, &rows[rows.len() - 1], rows.first()));
+    }
+    if (next..=windows).contains(&figures.index) {
+        rows.push(soak::Window {
+            index: figures.index,
+            round_trips: Some(figures),
+            rss,
+        });
+        println!("{}", soak::row(names, &rows[rows.len() - 1], rows.first()));
+    }
+}
+
 /// The soak: one launch of the real-time stack for `plan.length`, a line per window of
 /// `plan.window`, then the whole run's figures and the verdict (its exit code).
 ///
@@ -841,17 +873,14 @@ fn soak(
     let mut listen_at = (started + plan.window.saturating_mul(ends_after))
         .checked_sub(early)
         .unwrap_or(started);
+    let rss_now = || processes.iter().map(|(_, pid)| rss_of(*pid)).collect();
     let mut rows: Vec<soak::Window> = Vec::new();
-    let mut next = first.index + 1;
-    let missed = |index: u64| soak::Window {
-        index,
-        round_trips: None,
-        rss: vec![None; processes.len()],
-    };
-    for index in 1..next.min(windows + 1) {
-        rows.push(missed(index));
-        println!("{}", soak::row(&names, &rows[rows.len() - 1], rows.first()));
+    if first.index >= 1 {
+        // A slow start: a window ended before the bench heard sim-arm (its figures are as
+        // fresh as any later window's).
+        record_window(&mut rows, &names, windows, first, rss_now());
     }
+    let mut next = first.index + 1;
     while next <= windows {
         pause_until(&mut launcher, listen_at)?;
         let bus = Bus::new(&opts.lcm_url)?;
@@ -872,21 +901,9 @@ fn soak(
             .last()
             .and_then(|(at, s)| Some((*at, window_figures(s)?)))
             .context("no window figures")?;
-        let rss = processes.iter().map(|(_, pid)| rss_of(*pid)).collect();
+        let rss = rss_now();
         drop(bus);
-        while next < figures.index.min(windows + 1) {
-            rows.push(missed(next));
-            println!("{}", soak::row(&names, &rows[rows.len() - 1], rows.first()));
-            next += 1;
-        }
-        if figures.index <= windows {
-            rows.push(soak::Window {
-                index: figures.index,
-                round_trips: Some(figures),
-                rss,
-            });
-            println!("{}", soak::row(&names, &rows[rows.len() - 1], rows.first()));
-        }
+        record_window(&mut rows, &names, windows, figures, rss);
         next = figures.index + 1;
         listen_at = (at + plan.window).checked_sub(early).unwrap_or(at);
     }
