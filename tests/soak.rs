@@ -52,8 +52,11 @@ fn alive(pid: i32) -> bool {
     unsafe { libc::kill(pid, 0) == 0 }
 }
 
+/// A window line: index, round trips, lost, p50, p99, max; per process (MiB, change).
+type Row = (Vec<u64>, Vec<(f64, f64)>);
+
 /// A window line: index, round trips, lost, p50, p99, max, then per process "MiB (+change)".
-fn window_row(line: &str) -> Option<(Vec<u64>, Vec<(f64, f64)>)> {
+fn window_row(line: &str) -> Option<Row> {
     let fields: Vec<&str> = line.split_whitespace().collect();
     if fields.len() != 6 + 2 * PROCESSES.len() {
         return None;
