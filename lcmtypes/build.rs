@@ -1,7 +1,8 @@
 //! Generates the Rust message types from every `lcmtypes/*.lcm` into `$OUT_DIR/lcmtypes.rs`,
-//! and the fingerprints of the previous message set (`lcmtypes/legacy/*.lcm`, before stack
-//! ids) into `$OUT_DIR/legacy.rs`: fingerprints only, so that a tool can name an old-format
-//! message instead of calling it unknown.
+//! and the fingerprints of the previous message sets (`lcmtypes/legacy/*.lcm`, before stack
+//! ids, and `lcmtypes/legacy/before-clearance/*.lcm`, RESOLUTION_STATUS before link distances)
+//! into `$OUT_DIR/legacy.rs`: fingerprints only, so that a tool can name an old-format message
+//! instead of calling it unknown.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -10,11 +11,15 @@ fn main() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
     let out_dir = PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     // The folders themselves, so that adding or removing a .lcm file reruns the build script.
-    let legacy_dir = dir.join("legacy");
+    let legacy_dirs = [
+        dir.join("legacy"),
+        dir.join("legacy").join("before-clearance"),
+    ];
     println!("cargo::rerun-if-changed={}", dir.display());
-    println!("cargo::rerun-if-changed={}", legacy_dir.display());
+    for d in &legacy_dirs {
+        println!("cargo::rerun-if-changed={}", d.display());
+    }
     let files = lcm_files(dir);
-    let legacy = lcm_files(&legacy_dir);
     if let Err(e) = lcmgen::generate_rust(
         &files,
         &out_dir.join("lcmtypes.rs"),
@@ -23,19 +28,23 @@ fn main() {
         fail(&e);
     }
     let current = lcmgen::Schema::from_files(&files).unwrap_or_else(|e| fail(&e));
-    let old = lcmgen::Schema::from_files(&legacy).unwrap_or_else(|e| fail(&e));
     let now: Vec<u64> = (0..current.structs().len())
         .map(|i| current.fingerprint(i))
         .collect();
     let mut code = String::from(
-        "/// `(fingerprint, type name)` of every type of the message set before stack ids whose\n\
-         /// fingerprint no current type has.\n\
+        "/// `(fingerprint, type name)` of every type of the older message sets (before stack ids,\n\
+         /// before link clearance) whose fingerprint no current type has.\n\
          pub const OLDER_FORMAT: &[(u64, &str)] = &[\n",
     );
-    for (i, s) in old.structs().iter().enumerate() {
-        let fingerprint = old.fingerprint(i);
-        if !now.contains(&fingerprint) {
-            let _ = writeln!(code, "    ({fingerprint:#018x}, {:?}),", s.name.to_string());
+    let mut listed = Vec::new();
+    for d in &legacy_dirs {
+        let old = lcmgen::Schema::from_files(&lcm_files(d)).unwrap_or_else(|e| fail(&e));
+        for (i, s) in old.structs().iter().enumerate() {
+            let fingerprint = old.fingerprint(i);
+            if !now.contains(&fingerprint) && !listed.contains(&fingerprint) {
+                listed.push(fingerprint);
+                let _ = writeln!(code, "    ({fingerprint:#018x}, {:?}),", s.name.to_string());
+            }
         }
     }
     code.push_str("];\n");

@@ -27,8 +27,8 @@
 //!
 //! [`header`] reads the fields every stack message starts with (`utime`, `stack_id`, and in
 //! the seq-carrying types `instance` and `seq`) from raw bytes, without decoding the rest;
-//! [`legacy`] names the messages of the previous message set (before stack ids), which no
-//! current type decodes.
+//! [`legacy`] names the messages of the older message sets (before stack ids, before link
+//! clearance), which no current type decodes.
 
 #![forbid(unsafe_code)]
 
@@ -130,15 +130,17 @@ pub mod header {
     }
 }
 
-/// The message set before stack ids (`lcmtypes/legacy/*.lcm`): fingerprints only.
+/// The older message sets: before stack ids (`lcmtypes/legacy/*.lcm`) and RESOLUTION_STATUS
+/// before link clearance (`lcmtypes/legacy/before-clearance/*.lcm`): fingerprints only.
 pub mod legacy {
     include!(concat!(env!("OUT_DIR"), "/legacy.rs"));
 
     /// What the tools say of such a message in a log.
-    pub const NOTE: &str = "recorded with an older message format (before stack ids)";
+    pub const NOTE: &str =
+        "recorded with an older message format (before stack ids, or before link clearance)";
     /// What they say of one heard on the bus.
-    pub const LIVE_NOTE: &str =
-        "of an older message format (before stack ids): an older dualarm publishes on this bus";
+    pub const LIVE_NOTE: &str = "of an older message format (before stack ids, or before link clearance): an older \
+         dualarm publishes on this bus";
 
     /// The type name of the previous message set with this fingerprint.
     pub fn older_type(fingerprint: u64) -> Option<&'static str> {

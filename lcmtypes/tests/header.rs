@@ -1,7 +1,8 @@
 //! The stack's message header and the previous message set: every top-level type starts with
 //! `utime, stack_id` (and the seq-carrying ones go on with `instance, seq`), so that
-//! `lcmtypes::header` reads them at fixed offsets; and a message of the set before stack ids
-//! (`lcmtypes/legacy/`) is named by `lcmtypes::legacy`, never decoded as a current type.
+//! `lcmtypes::header` reads them at fixed offsets; and a message of an older set (before stack
+//! ids, `lcmtypes/legacy/`; before link clearance, `lcmtypes/legacy/before-clearance/`) is named
+//! by `lcmtypes::legacy`, never decoded as a current type.
 
 mod common;
 
@@ -156,29 +157,33 @@ fn the_header_is_read_from_raw_bytes() {
 fn messages_of_the_previous_set_are_named_and_never_decoded() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR"));
     let current = dualarm_schema(dir);
-    let old = dualarm_schema(&dir.join("legacy"));
     let current_fingerprints: BTreeSet<u64> = (0..current.structs().len())
         .map(|i| current.fingerprint(i))
         .collect();
-    // Every type of the old set that was published (and changed) is named.
-    for name in top_level(&old) {
-        let i = schema_index(&old, &name);
-        let fingerprint = old.fingerprint(i);
-        assert!(
-            !current_fingerprints.contains(&fingerprint),
-            "{name}: every published type changed"
-        );
-        assert_eq!(legacy::older_type(fingerprint), Some(name.as_str()));
-        // Real old encodings (the schema-driven model encodes the old layout).
-        for v in common::messages(&old, i, 6) {
-            let bytes = dynamic::encode(&old, &v);
-            assert_eq!(legacy::older_format(&bytes), Some(name.as_str()));
-            for e in registry::all() {
-                assert!(
-                    !(e.decode)(&bytes),
-                    "{name} (old) decoded as {}",
-                    e.type_name
-                );
+    // Every type of each old set that was published (and changed) is named.
+    for old in [
+        dualarm_schema(&dir.join("legacy")),
+        dualarm_schema(&dir.join("legacy").join("before-clearance")),
+    ] {
+        for name in top_level(&old) {
+            let i = schema_index(&old, &name);
+            let fingerprint = old.fingerprint(i);
+            assert!(
+                !current_fingerprints.contains(&fingerprint),
+                "{name}: every published type changed"
+            );
+            assert_eq!(legacy::older_type(fingerprint), Some(name.as_str()));
+            // Real old encodings (the schema-driven model encodes the old layout).
+            for v in common::messages(&old, i, 6) {
+                let bytes = dynamic::encode(&old, &v);
+                assert_eq!(legacy::older_format(&bytes), Some(name.as_str()));
+                for e in registry::all() {
+                    assert!(
+                        !(e.decode)(&bytes),
+                        "{name} (old) decoded as {}",
+                        e.type_name
+                    );
+                }
             }
         }
     }
