@@ -11,10 +11,11 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use dualarm_config::{Angles, ConfigError, FileSet, LoadedFile, Scenario, TaskAxes, Validator};
+use dualarm_math::clearance::ClearanceParams;
 use dualarm_math::resolution::{self, TaskRows};
 use serde::Deserialize;
 
-use crate::group::{ArmSpec, Group, GroupError, GroupSpec};
+use crate::group::{ArmSpec, ClearanceSpec, Group, GroupError, GroupSpec};
 
 /// The file as written.
 #[derive(Debug, Clone, Deserialize)]
@@ -36,6 +37,54 @@ pub struct JointResolutionConfig {
     pub limits: Vec<ArmLimitsConfig>,
     #[serde(default)]
     pub channels: ChannelsConfig,
+    /// Link clearance (absent: no link distances, today's resolution).
+    #[serde(default)]
+    pub clearance: Option<ClearanceConfig>,
+}
+
+/// Link clearance: the distances of the robot description's capsule pairs, reported in
+/// RESOLUTION_STATUS, and (when `enabled`) kept by velocity dampers (`dualarm_math::clearance`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClearanceConfig {
+    /// true: the constraints act; false: the distances are only reported.
+    pub enabled: bool,
+    /// m, d_s ≥ 0: the distance no pair crosses.
+    pub safety: f64,
+    /// m, d_i > d_s: pairs closer than this are constrained.
+    pub influence: f64,
+    /// m/s, ξ > 0: the largest approach speed allowed at d_i (ξ·dt ≤ d_i − d_s).
+    pub gain: f64,
+    /// Also keep each arm's tool point inside its tool box of the robot description.
+    #[serde(default)]
+    pub tool_boxes: bool,
+    /// The formation guarantee: while the clearance slows the formation (clearance_scale < 1),
+    /// a PLANNER_STATUS min_margin (normalised by ρ) below this stops the run
+    /// (FLAG_CLEARANCE_STOP, zero published, the module faults) before the bound is left.
+    #[serde(default = "default_stop_margin")]
+    pub stop_margin: f64,
+    /// Input [default `PLANNER_STATUS`]: the margin for `stop_margin`.
+    #[serde(default)]
+    pub planner_status: Option<String>,
+}
+
+/// Default `clearance.stop_margin`: a tenth of ρ left to the bound.
+pub const DEFAULT_STOP_MARGIN: f64 = 0.1;
+
+fn default_stop_margin() -> f64 {
+    DEFAULT_STOP_MARGIN
+}
+
+/// The validated clearance settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClearanceSetup {
+    pub enabled: bool,
+    pub params: ClearanceParams,
+    pub tool_boxes: bool,
+    pub stop_margin: f64,
+    pub planner_status: String,
+    /// "arm.link–arm.link" of every checked pair, in the geometry's order.
+    pub pair_names: Vec<String>,
 }
 
 fn one() -> f64 {
@@ -112,6 +161,7 @@ pub struct Setup {
     pub max_state_age: Duration,
     pub history: usize,
     pub channels: Channels,
+    pub clearance: Option<ClearanceSetup>,
 }
 
 /// Default number of EE_STATEs kept.
@@ -207,6 +257,10 @@ impl JointResolutionConfig {
             arms.iter()
                 .map(|a| ("channels.arm_command", a.command_channel.as_str())),
         );
+        let clearance = self.clearance_setup(&mut v, &scenario);
+        if let Some(c) = &clearance {
+            all.push(("clearance.planner_status", &c.planner_status));
+        }
         v.channel_names(&all);
         if !v.is_ok() {
             return Err(v.into_errors().remove(0));
@@ -240,6 +294,12 @@ impl JointResolutionConfig {
                     posture_target: posture.map(|p| p.target[i].radians()),
                 })
                 .collect(),
+            clearance: clearance.as_ref().map(|c| ClearanceSpec {
+                enabled: c.enabled,
+                params: c.params,
+                tool_boxes: c.tool_boxes,
+                robot: scenario.robot.clone(),
+            }),
         };
         let group = match Group::new(&spec) {
             Ok(g) => g,
@@ -254,6 +314,94 @@ impl JointResolutionConfig {
             max_state_age: max_state_age.unwrap_or_default(),
             history: self.history,
             channels,
+            clearance,
+        })
+    }
+
+    /// The `clearance` section checked (each error at its key), with the pair names.
+    fn clearance_setup(
+        &self,
+        v: &mut Validator<'_>,
+        scenario: &Scenario,
+    ) -> Option<ClearanceSetup> {
+        let c = self.clearance.as_ref()?;
+        let ok = [
+            ("clearance.safety", c.safety),
+            ("clearance.influence", c.influence),
+            ("clearance.gain", c.gain),
+            ("clearance.stop_margin", c.stop_margin),
+        ]
+        .iter()
+        .all(|(key, value)| v.finite(key, *value));
+        if !ok {
+            return None;
+        }
+        v.check(
+            c.stop_margin > 0.0 && c.stop_margin < 1.0,
+            "clearance.stop_margin",
+            || {
+                format!(
+                    "must be in (0, 1) (a fraction of rho), got {}",
+                    c.stop_margin
+                )
+            },
+        );
+        let params = match ClearanceParams::new(c.safety, c.influence, c.gain, scenario.period) {
+            Ok(p) => p,
+            Err(resolution::Error::InvalidParameter { parameter, reason }) => {
+                let key = match parameter.as_str() {
+                    "dt" => "scenario".to_string(),
+                    p => format!("clearance.{p}"),
+                };
+                v.error(key, reason);
+                return None;
+            }
+            Err(e) => {
+                v.error("clearance", e.to_string());
+                return None;
+            }
+        };
+        let robot = &scenario.robot;
+        let links = robot.arms().iter().any(|a| !a.links().is_empty());
+        v.check(links, "clearance", || {
+            format!(
+                "robot `{}` has no links (capsules) in its description: nothing to keep apart",
+                robot.name()
+            )
+        });
+        if c.tool_boxes && robot.arms().iter().all(|a| a.tool_box().is_none()) {
+            v.error(
+                "clearance.tool_boxes",
+                format!("robot `{}` has no tool_box on any arm", robot.name()),
+            );
+        }
+        let joints = robot.arms()[0].joint_count();
+        if let Some(a) = robot.arms().iter().find(|a| a.joint_count() != joints) {
+            v.error(
+                "clearance",
+                format!(
+                    "link distances need arms of one joint count: `{}` has {}, `{}` has {joints}",
+                    a.name(),
+                    a.joint_count(),
+                    robot.arms()[0].name()
+                ),
+            );
+        }
+        let pair_names = robot
+            .link_pairs()
+            .iter()
+            .map(|&(a, b)| format!("{}–{}", robot.link_name(a), robot.link_name(b)))
+            .collect();
+        Some(ClearanceSetup {
+            enabled: c.enabled,
+            params,
+            tool_boxes: c.tool_boxes,
+            stop_margin: c.stop_margin,
+            planner_status: c
+                .planner_status
+                .clone()
+                .unwrap_or_else(|| module_kit::channels::PLANNER_STATUS.to_string()),
+            pair_names,
         })
     }
 

@@ -17,8 +17,8 @@ use lcmtypes::dualarm::{
     ArmCommand, EeArmState, EeState, EeVelocityCommand, ResolutionArm, ResolutionStatus,
 };
 
-use crate::config::{ArmSetup, Setup};
-use crate::group::Group;
+use crate::config::{ArmSetup, ClearanceSetup, Setup};
+use crate::group::{ClearanceSummary, Group};
 
 // The library's flag values are the message's (resolution_status_t).
 const _: () = {
@@ -26,6 +26,11 @@ const _: () = {
     assert!(resolution::FLAG_POSITION_LIMITED as i32 == ResolutionStatus::FLAG_POSITION_LIMITED);
     assert!(resolution::FLAG_DAMPED as i32 == ResolutionStatus::FLAG_DAMPED);
     assert!(resolution::FLAG_NON_FINITE as i32 == ResolutionStatus::FLAG_NON_FINITE);
+    assert!(resolution::FLAG_CLEARANCE_ACTIVE as i32 == ResolutionStatus::FLAG_CLEARANCE_ACTIVE);
+    assert!(resolution::FLAG_CLEARANCE_SCALED as i32 == ResolutionStatus::FLAG_CLEARANCE_SCALED);
+    assert!(
+        resolution::FLAG_CLEARANCE_VIOLATED as i32 == ResolutionStatus::FLAG_CLEARANCE_VIOLATED
+    );
 };
 
 /// Why an EE_STATE was refused (counted as bad input, not kept).
@@ -116,6 +121,14 @@ pub enum ZeroCause {
         limit: Duration,
     },
     NonFinite(NonFinite),
+    /// The formation guarantee: the clearance slowed the formation (σ < 1) while the planner's
+    /// margin was below `clearance.stop_margin` (latched until a reset).
+    ClearanceStop {
+        /// The planner's min_margin (normalised) of the previous step.
+        margin: f64,
+        scale: f64,
+        stop_margin: f64,
+    },
 }
 
 impl ZeroCause {
@@ -157,6 +170,16 @@ impl fmt::Display for ZeroCause {
             ZeroCause::NonFinite(NonFinite::Result) => {
                 write!(f, "the resolution gave a non-finite result")
             }
+            ZeroCause::ClearanceStop {
+                margin,
+                scale,
+                stop_margin,
+            } => write!(
+                f,
+                "clearance stop: the link constraints slowed the formation to {scale:.3} of its \
+                 command while the planner's margin was {margin:.4} of rho (< stop_margin \
+                 {stop_margin}): stopped before the prescribed bound is left"
+            ),
         }
     }
 }
@@ -255,6 +278,13 @@ pub struct Engine {
     /// One per arm, robot order; rewritten by every answer.
     commands: Vec<ArmCommand>,
     status: ResolutionStatus,
+    clearance: Option<ClearanceSetup>,
+    /// The two newest PLANNER_STATUS (seq, min_margin), newest first: a command of seq k uses
+    /// the newest of a seq below k (the planner publishes status k after command k, so which
+    /// one arrived first never matters).
+    margins: [Option<(i64, f64)>; 2],
+    /// The clearance stop, latched until [`Engine::clear_stop`].
+    stopped: Option<ZeroCause>,
 }
 
 impl Engine {
@@ -271,14 +301,25 @@ impl Engine {
                 ..Default::default()
             })
             .collect();
+        // Room for the longest pair name, so that writing one never allocates.
+        let name_room = setup
+            .clearance
+            .as_ref()
+            .and_then(|c| c.pair_names.iter().map(String::len).max())
+            .unwrap_or(0);
         let status = ResolutionStatus {
             scale: 1.0,
+            min_distance: ResolutionStatus::NO_DISTANCE,
+            closest_pair: String::with_capacity(name_room),
+            clearance_scale: 1.0,
             num_arms: setup.arms.len() as i32,
             arms: setup
                 .arms
                 .iter()
                 .map(|a| ResolutionArm {
                     arm_name: a.name.clone(),
+                    min_distance: ResolutionStatus::NO_DISTANCE,
+                    closest_pair: String::with_capacity(name_room),
                     ..Default::default()
                 })
                 .collect(),
@@ -294,7 +335,36 @@ impl Engine {
             last_answered: None,
             commands,
             status,
+            clearance: setup.clearance,
+            margins: [None; 2],
+            stopped: None,
         }
+    }
+
+    /// The clearance settings, if the config has them.
+    pub fn clearance(&self) -> Option<&ClearanceSetup> {
+        self.clearance.as_ref()
+    }
+
+    /// A PLANNER_STATUS's seq and min_margin (normalised by ρ) for the clearance stop. A
+    /// non-finite margin, or a seq not above the newest, is ignored (`false`).
+    pub fn note_planner_margin(&mut self, seq: i64, margin: f64) -> bool {
+        if !margin.is_finite() || self.margins[0].is_some_and(|(s, _)| seq <= s) {
+            return false;
+        }
+        self.margins = [Some((seq, margin)), self.margins[0]];
+        true
+    }
+
+    /// Leaves a latched clearance stop (an operator reset).
+    pub fn clear_stop(&mut self) {
+        self.stopped = None;
+        self.margins = [None; 2];
+    }
+
+    /// The latched clearance stop, if any.
+    pub fn clearance_stop(&self) -> Option<ZeroCause> {
+        self.stopped
     }
 
     pub fn arms(&self) -> &[ArmSetup] {
@@ -323,6 +393,7 @@ impl Engine {
     pub fn reset(&mut self) {
         self.history.clear();
         self.last_answered = None;
+        self.margins = [None; 2];
     }
 
     /// Checks an EE_STATE against the robot and keeps it for the commands of its seq.
@@ -409,6 +480,9 @@ impl Engine {
             history,
             commands,
             status,
+            clearance,
+            margins,
+            stopped,
             ..
         } = self;
         let n = arms.len();
@@ -534,6 +608,7 @@ impl Engine {
                 i,
                 &entry.jacobian,
                 &entry.joint_position,
+                entry.position,
                 request(*hold_z, command.velocity[i]),
             );
         }
@@ -560,6 +635,51 @@ impl Engine {
             );
             return Ok(Answer {
                 zero: Some(ZeroCause::NonFinite(NonFinite::Result)),
+                repeat,
+            });
+        }
+
+        let links = group.clearance();
+        let pair_name = |pair: usize| {
+            clearance
+                .as_ref()
+                .and_then(|c| c.pair_names.get(pair))
+                .map_or("", String::as_str)
+        };
+        // The formation guarantee (docs/nfppc.md#link-clearance): slowed by the clearance with
+        // too little margin left, or stopped so already: zero, latched.
+        if let Some(c) = clearance.as_ref() {
+            let margin = margins
+                .iter()
+                .flatten()
+                .find(|(seq, _)| *seq < command.seq)
+                .map(|&(_, m)| m);
+            if stopped.is_none()
+                && report.flags & resolution::FLAG_CLEARANCE_SCALED != 0
+                && let Some(margin) = margin.filter(|&m| m < c.stop_margin)
+            {
+                *stopped = Some(ZeroCause::ClearanceStop {
+                    margin,
+                    scale: links.scale,
+                    stop_margin: c.stop_margin,
+                });
+            }
+        }
+        if let Some(cause) = *stopped {
+            let flag = ResolutionStatus::FLAG_CLEARANCE_STOP;
+            write_zero(
+                *task,
+                *hold_z,
+                command,
+                Some(state),
+                flag,
+                commands,
+                status,
+                |_| flag,
+            );
+            write_links(status, links, group, pair_name);
+            return Ok(Answer {
+                zero: Some(cause),
                 repeat,
             });
         }
@@ -605,6 +725,7 @@ impl Engine {
                 report_arm.flags |= ResolutionStatus::FLAG_HOLD;
             }
         }
+        write_links(status, links, group, pair_name);
         Ok(Answer { zero: None, repeat })
     }
 
@@ -674,6 +795,10 @@ fn write_zero(
     status.seq = command.seq;
     status.scale = 1.0;
     status.flags = flags;
+    status.min_distance = ResolutionStatus::NO_DISTANCE;
+    status.closest_pair.clear();
+    status.clearance_scale = 1.0;
+    status.active_constraints = 0;
     let command_flags = if flags & ResolutionStatus::FLAG_HOLD != 0 {
         ArmCommand::FLAG_HOLD
     } else {
@@ -696,5 +821,36 @@ fn write_zero(
         report_arm.saturated_joints = 0;
         report_arm.position_limited_joints = 0;
         report_arm.flags = arm_flags(i);
+        report_arm.min_distance = ResolutionStatus::NO_DISTANCE;
+        report_arm.closest_pair.clear();
+    }
+}
+
+/// The link distances of the last resolve into the status (overall and per arm), the pair
+/// names copied into the reused strings.
+fn write_links<'a>(
+    status: &mut ResolutionStatus,
+    links: ClearanceSummary,
+    group: &Group,
+    pair_name: impl Fn(usize) -> &'a str,
+) {
+    let (distance, pair) = links
+        .closest
+        .map_or((ResolutionStatus::NO_DISTANCE, ""), |(d, p)| {
+            (d, pair_name(p))
+        });
+    status.min_distance = distance;
+    status.closest_pair.clear();
+    status.closest_pair.push_str(pair);
+    status.clearance_scale = links.scale;
+    status.active_constraints = links.active as i32;
+    for (i, arm) in status.arms.iter_mut().enumerate() {
+        let closest = group.summary(i).and_then(|s| s.closest);
+        let (distance, pair) = closest.map_or((ResolutionStatus::NO_DISTANCE, ""), |(d, p)| {
+            (d, pair_name(p))
+        });
+        arm.min_distance = distance;
+        arm.closest_pair.clear();
+        arm.closest_pair.push_str(pair);
     }
 }

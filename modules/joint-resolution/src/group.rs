@@ -8,13 +8,24 @@
 //! them one common scale): an arm with fewer joints than the largest is padded with braked
 //! joints whose Jacobian columns are zero, so their output is exactly 0 and they change
 //! nothing.
+//!
+//! With a [`ClearanceSpec`] the group also holds the robot's link geometry (every arm must
+//! then have N joints) and computes every checked pair's distance from the joint positions of
+//! each resolve; when enabled, the pairs within d_i (and the tool-box faces) become
+//! constraints of [`ClearanceSolver`], which gives exactly [`resolve_group`]'s result when no
+//! constraint is violated by it. Every buffer is sized at construction.
 
+use dualarm_config::Robot;
+use dualarm_math::clearance::{
+    ClearanceParams, ClearanceSolver, Constraint, ToolBox, pair_constraints, tool_box_constraints,
+};
+use dualarm_math::distance::{Distances, LinkGeometry};
 use dualarm_math::kinematics::MAX_JOINTS;
 use dualarm_math::resolution::{
     self, ArmInput, ArmParams, ArmResolver, ArmResult, GroupReport, Posture, TaskRows,
     resolve_group,
 };
-use nalgebra::{SMatrix, SVector, Vector6};
+use nalgebra::{SMatrix, SVector, Vector3, Vector6};
 
 // One variant per joint count: extend `Group` (and `dispatch!`) if this changes.
 const _: () = assert!(
@@ -50,6 +61,20 @@ pub struct GroupSpec {
     /// 1/s; used for every arm with a `posture_target`.
     pub posture_gain: f64,
     pub arms: Vec<ArmSpec>,
+    /// Link distances (and, when enabled, their constraints); `None`: none computed.
+    pub clearance: Option<ClearanceSpec>,
+}
+
+/// The clearance part of a [`GroupSpec`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClearanceSpec {
+    /// The constraints act (false: distances reported only).
+    pub enabled: bool,
+    pub params: ClearanceParams,
+    /// The robot description's tool boxes are constraints too.
+    pub tool_boxes: bool,
+    /// Its links, link pairs and tool boxes are the geometry.
+    pub robot: Robot,
 }
 
 /// A parameter the resolver refused, with the arm it belongs to.
@@ -65,6 +90,29 @@ pub enum GroupError {
     JointCount(usize),
     #[error("a group needs at least one arm")]
     NoArms,
+    #[error("link geometry: {0}")]
+    Geometry(#[from] dualarm_math::distance::Error),
+}
+
+/// The clearance result of one resolve: everything is 1 / none without clearance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClearanceSummary {
+    /// m, smallest distance of every pair and its index (`None`: no pair).
+    pub closest: Option<(f64, usize)>,
+    /// σ: the common factor of the constraints (1: none).
+    pub scale: f64,
+    /// Constraints binding at the solution.
+    pub active: usize,
+}
+
+impl Default for ClearanceSummary {
+    fn default() -> Self {
+        Self {
+            closest: None,
+            scale: 1.0,
+            active: 0,
+        }
+    }
 }
 
 /// What happened to one arm (everything of [`ArmResult`] but the joint velocities); the
@@ -78,6 +126,24 @@ pub struct ArmSummary {
     pub position_limited_joints: u32,
     /// `dualarm_math::resolution::FLAG_*`.
     pub flags: u32,
+    /// m, smallest distance of the pairs involving this arm and its pair index.
+    pub closest: Option<(f64, usize)>,
+}
+
+/// Distances, constraints and the constrained solver of one N.
+#[derive(Debug, Clone)]
+struct Clearance<const N: usize> {
+    enabled: bool,
+    params: ClearanceParams,
+    geometry: LinkGeometry<N>,
+    distances: Distances<N>,
+    solver: ClearanceSolver<N>,
+    constraints: Vec<Constraint<N>>,
+    q: Vec<SVector<f64, N>>,
+    tool_boxes: Vec<Option<ToolBox>>,
+    /// Each arm's tool point (world, m) of the last input.
+    tool_points: Vec<Vector3<f64>>,
+    last: ClearanceSummary,
 }
 
 /// Joints padded onto a shorter arm: braked, with harmless finite limits.
@@ -90,6 +156,7 @@ pub struct Fixed<const N: usize> {
     inputs: Vec<ArmInput<N>>,
     results: Vec<ArmResult<N>>,
     joints: Vec<usize>,
+    clearance: Option<Clearance<N>>,
 }
 
 fn padded<const N: usize>(values: &[f64], pad: f64) -> SVector<f64, N> {
@@ -120,6 +187,31 @@ impl<const N: usize> Fixed<N> {
             );
         }
         let n = arms.len();
+        let clearance = match &spec.clearance {
+            None => None,
+            Some(c) => {
+                let geometry = c.robot.link_geometry::<N>(&[])?;
+                let tool_boxes: Vec<Option<ToolBox>> = c
+                    .robot
+                    .arms()
+                    .iter()
+                    .map(|a| a.tool_box().copied().filter(|_| c.tool_boxes))
+                    .collect();
+                let capacity = geometry.pairs().len() + 6 * tool_boxes.iter().flatten().count();
+                Some(Clearance {
+                    enabled: c.enabled,
+                    params: c.params,
+                    distances: Distances::new(&geometry),
+                    geometry,
+                    solver: ClearanceSolver::new(n, capacity),
+                    constraints: Vec::with_capacity(capacity),
+                    q: vec![SVector::zeros(); n],
+                    tool_boxes,
+                    tool_points: vec![Vector3::zeros(); n],
+                    last: ClearanceSummary::default(),
+                })
+            }
+        };
         Ok(Fixed {
             arms,
             inputs: vec![
@@ -132,15 +224,30 @@ impl<const N: usize> Fixed<N> {
             ],
             results: vec![ArmResult::default(); n],
             joints: spec.arms.iter().map(|a| a.joints).collect(),
+            clearance,
         })
     }
 
     /// Arm `arm`'s input. Rows and joint values beyond the arm's joint count (a malformed
     /// input the caller should have refused) are ignored; padded columns stay zero.
-    fn set_input(&mut self, arm: usize, jacobian: &[Vec<f64>; 6], q: &[f64], velocity: [f64; 3]) {
+    fn set_input(
+        &mut self,
+        arm: usize,
+        jacobian: &[Vec<f64>; 6],
+        q: &[f64],
+        tool_point: [f64; 3],
+        velocity: [f64; 3],
+    ) {
         let (Some(input), Some(&n)) = (self.inputs.get_mut(arm), self.joints.get(arm)) else {
             return;
         };
+        if let Some(p) = self
+            .clearance
+            .as_mut()
+            .and_then(|c| c.tool_points.get_mut(arm))
+        {
+            *p = Vector3::from(tool_point);
+        }
         for (r, row) in jacobian.iter().enumerate() {
             for (c, &value) in row.iter().take(n).enumerate() {
                 input.jacobian[(r, c)] = value;
@@ -153,7 +260,55 @@ impl<const N: usize> Fixed<N> {
     }
 
     fn resolve(&mut self) -> Result<GroupReport, resolution::Error> {
-        resolve_group(&self.arms, &self.inputs, &mut self.results)
+        let Some(c) = self.clearance.as_mut() else {
+            return resolve_group(&self.arms, &self.inputs, &mut self.results);
+        };
+        c.last = ClearanceSummary::default();
+        for (q, input) in c.q.iter_mut().zip(&self.inputs) {
+            *q = input.q;
+        }
+        let params = c.params;
+        if c.distances
+            .update(&c.geometry, &c.q, params.influence)
+            .is_err()
+        {
+            // Only a non-finite joint position, which the engine refuses before: zero.
+            self.results.fill(ArmResult::default());
+            return Ok(GroupReport {
+                scale: 1.0,
+                flags: resolution::FLAG_NON_FINITE,
+            });
+        }
+        c.last.closest = c.distances.closest().map(|k| (k.distance, k.pair));
+        c.constraints.clear();
+        if !c.enabled {
+            return resolve_group(&self.arms, &self.inputs, &mut self.results);
+        }
+        pair_constraints(&c.distances, &params, &mut c.constraints);
+        for (arm, tool_box) in c.tool_boxes.iter().enumerate() {
+            if let Some(b) = tool_box {
+                tool_box_constraints(
+                    arm,
+                    b,
+                    &c.tool_points[arm],
+                    &self.inputs[arm].jacobian,
+                    &params,
+                    &mut c.constraints,
+                );
+            }
+        }
+        let report =
+            c.solver
+                .resolve(&self.arms, &self.inputs, &c.constraints, &mut self.results)?;
+        c.last.scale = report.constraint_scale;
+        c.last.active = c.solver.active_constraints().len();
+        Ok(report.group)
+    }
+
+    fn clearance(&self) -> ClearanceSummary {
+        self.clearance
+            .as_ref()
+            .map_or_else(Default::default, |c| c.last)
     }
 
     fn qdot(&self, arm: usize) -> &[f64] {
@@ -164,7 +319,13 @@ impl<const N: usize> Fixed<N> {
     }
 
     fn summary(&self, arm: usize) -> Option<ArmSummary> {
+        let closest = self.clearance.as_ref().and_then(|c| {
+            c.distances
+                .closest_of_arm(arm)
+                .map(|k| (k.distance, k.pair))
+        });
         self.results.get(arm).map(|r| ArmSummary {
+            closest,
             sigma_min: r.sigma_min,
             damping: r.damping,
             task_error: r.task_error,
@@ -205,7 +366,8 @@ macro_rules! dispatch {
 }
 
 impl Group {
-    /// Validates every arm's parameters (the error names the arm and the parameter).
+    /// Validates every arm's parameters (the error names the arm and the parameter); with
+    /// clearance, the robot's links and pairs are the geometry (every arm must have N joints).
     pub fn new(spec: &GroupSpec) -> Result<Group, GroupError> {
         let width = spec
             .arms
@@ -238,21 +400,29 @@ impl Group {
         dispatch!(self, g => g.arms.len())
     }
 
-    /// Sets arm `arm`'s input: its 6 × n Jacobian rows (vx vy vz wx wy wz), joint positions
-    /// (rad) and requested linear velocity (m/s; only the task rows are used).
+    /// Sets arm `arm`'s input: its 6 × n world-frame Jacobian rows (vx vy vz wx wy wz), joint
+    /// positions (rad), tool point (world, m; for its tool box) and requested linear velocity
+    /// (m/s; only the task rows are used).
     pub fn set_input(
         &mut self,
         arm: usize,
         jacobian: &[Vec<f64>; 6],
         q: &[f64],
+        tool_point: [f64; 3],
         velocity: [f64; 3],
     ) {
-        dispatch!(self, g => g.set_input(arm, jacobian, q, velocity))
+        dispatch!(self, g => g.set_input(arm, jacobian, q, tool_point, velocity))
     }
 
-    /// Resolves every arm with one common scale ([`resolve_group`]).
+    /// Resolves every arm with one common scale ([`resolve_group`]); with clearance, the link
+    /// distances first and, when enabled, [`ClearanceSolver::resolve`].
     pub fn resolve(&mut self) -> Result<GroupReport, resolution::Error> {
         dispatch!(self, g => g.resolve())
+    }
+
+    /// The clearance result of the last resolve (defaults without clearance).
+    pub fn clearance(&self) -> ClearanceSummary {
+        dispatch!(self, g => g.clearance())
     }
 
     /// Arm `arm`'s joint velocities (rad/s, its own joint count) from the last resolve.
@@ -291,6 +461,7 @@ mod tests {
             lambda_max: 1e-3,
             posture_gain: 0.0,
             arms,
+            clearance: None,
         }
     }
 
@@ -343,8 +514,8 @@ mod tests {
         }
         let j3 = [[0.5, 0.2, 0.1], [0.1, 0.6, 0.3]];
         let u = [0.4, -0.3, 0.0];
-        g.set_input(0, &short, &[0.1, 0.2], u);
-        g.set_input(1, &rows(&j3), &[0.0; 3], u);
+        g.set_input(0, &short, &[0.1, 0.2], [0.0; 3], u);
+        g.set_input(1, &rows(&j3), &[0.0; 3], [0.0; 3], u);
         let report = g.resolve().unwrap();
 
         let inverse = Matrix2::new(j2[0][0], j2[0][1], j2[1][0], j2[1][1])

@@ -39,13 +39,21 @@
 //!
 //! A command carrying the planner's FLAG_HOLD / FLAG_FAULT_ZERO is resolved as given (its
 //! request is zero) and shown as FLAG_HOLD / FLAG_SAFE_ZERO on the arm commands.
+//!
+//! Link clearance (a `clearance` section): every resolve also measures the robot description's
+//! link pairs from the state's joint positions (RESOLUTION_STATUS `min_distance`,
+//! `closest_pair`, per arm too) and, when enabled, keeps them d_s apart
+//! (`dualarm_math::clearance`, FLAG_CLEARANCE_*). The module then also reads PLANNER_STATUS for
+//! its margin: a command slowed by the clearance (σ < 1) while the margin of the planner's
+//! previous step is below `stop_margin` is answered with zero and FLAG_CLEARANCE_STOP, as is
+//! every later one, and the module latches a fault until a reset (docs/nfppc.md#link-clearance).
 
 pub mod config;
 pub mod engine;
 pub mod group;
 
 use dualarm_config::{ConfigError, FileSet, LoadedFile};
-use lcmtypes::dualarm::{EeState, EeVelocityCommand, ResolutionStatus};
+use lcmtypes::dualarm::{EeState, EeVelocityCommand, PlannerStatus, ResolutionStatus};
 use module_kit::seq_window::{self, Admit, Limits, Rebase, SeqWindow, Stamp};
 use module_kit::{Context, Meta, Module, NoArgs, RunMode};
 
@@ -79,6 +87,23 @@ pub mod counters {
     /// Commands that arrived before their EE_STATE and waited for it.
     pub const AWAITED_STATE: &str = "awaited_state";
 
+    /// Resolved with a clearance constraint changing the joint velocities.
+    pub const CLEARANCE_ACTIVE: &str = "clearance_active";
+    /// Resolved with the clearance slowing the whole formation (σ < 1).
+    pub const CLEARANCE_SCALED: &str = "clearance_scaled";
+    /// Zeros of the clearance stop (the formation guarantee).
+    pub const CLEARANCE_STOP: &str = "zero_clearance_stop";
+    /// PLANNER_STATUS messages whose margin was not taken (non-finite, or not newer).
+    pub const PLANNER_STATUS_IGNORED: &str = "planner_status_ignored";
+
+    /// Set only with a `clearance` section.
+    pub const CLEARANCE: [&str; 4] = [
+        CLEARANCE_ACTIVE,
+        CLEARANCE_SCALED,
+        CLEARANCE_STOP,
+        PLANNER_STATUS_IGNORED,
+    ];
+
     pub const ALL: [&str; 12] = [
         AWAITED_STATE,
         RESOLVED,
@@ -100,6 +125,8 @@ pub mod counters {
 pub enum Msg {
     State(EeState),
     Command(EeVelocityCommand),
+    /// Only with clearance: its min_margin for the clearance stop.
+    PlannerStatus(PlannerStatus),
 }
 
 /// The joint-resolution module.
@@ -296,11 +323,24 @@ impl JointResolution {
                         counters::POSITION_LIMITED,
                     ),
                     (ResolutionStatus::FLAG_DAMPED, counters::DAMPED),
+                    (
+                        ResolutionStatus::FLAG_CLEARANCE_ACTIVE,
+                        counters::CLEARANCE_ACTIVE,
+                    ),
+                    (
+                        ResolutionStatus::FLAG_CLEARANCE_SCALED,
+                        counters::CLEARANCE_SCALED,
+                    ),
                 ] {
                     if flags & flag != 0 {
                         ctx.add_counter(counter, 1);
                     }
                 }
+            }
+            Some(cause @ ZeroCause::ClearanceStop { .. }) => {
+                // Not bad input: the run stops here, with its reason (the first fault wins).
+                ctx.add_counter(counters::CLEARANCE_STOP, 1);
+                ctx.latch_fault(cause);
             }
             Some(cause) => {
                 let counter = match cause {
@@ -308,6 +348,7 @@ impl JointResolution {
                     ZeroCause::NoState(_) => counters::NO_STATE,
                     ZeroCause::Stale { .. } => counters::STALE_STATE,
                     ZeroCause::NonFinite(_) => counters::NON_FINITE,
+                    ZeroCause::ClearanceStop { .. } => counters::CLEARANCE_STOP,
                 };
                 ctx.add_counter(counter, 1);
                 if cause.is_fault() {
@@ -352,6 +393,12 @@ impl Module for JointResolution {
         ctx.subscribe(&channels.ee_velocity_command, Msg::Command)?;
         for counter in counters::ALL {
             ctx.set_counter(counter, 0);
+        }
+        if let Some(c) = &setup.clearance {
+            ctx.subscribe(&c.planner_status, Msg::PlannerStatus)?;
+            for counter in counters::CLEARANCE {
+                ctx.set_counter(counter, 0);
+            }
         }
         let setup_period = setup.scenario.period;
         let mut engine = Engine::new(setup, ctx.mode() == RunMode::Realtime);
@@ -399,6 +446,17 @@ impl Module for JointResolution {
     fn on_message(&mut self, ctx: &mut Context<Msg>, msg: Msg, meta: &Meta) -> anyhow::Result<()> {
         match msg {
             Msg::State(state) => self.on_state(ctx, state, meta),
+            Msg::PlannerStatus(status) => {
+                let margin = if status.num_components > 0 {
+                    status.min_margin
+                } else {
+                    f64::NAN
+                };
+                if !self.engine.note_planner_margin(status.seq, margin) {
+                    ctx.add_counter(counters::PLANNER_STATUS_IGNORED, 1);
+                }
+                Ok(())
+            }
             Msg::Command(command) => {
                 if !self.admit_command(ctx, &command, meta) {
                     return Ok(());
@@ -421,6 +479,7 @@ impl Module for JointResolution {
     /// A new run: forget every state and answered seq.
     fn on_reset(&mut self, ctx: &mut Context<Msg>, _reason: &str) -> anyhow::Result<()> {
         self.engine.reset();
+        self.engine.clear_stop();
         self.pending = None;
         self.state_window.reset();
         self.lineage = None;

@@ -62,7 +62,13 @@ const AGE: &str = "    max_state_age: 0.05,\n";
 
 #[test]
 fn the_shipped_configs_are_valid() {
-    for name in ["thesis-sim", "dumbo-exp1", "dumbo-exp2"] {
+    for name in [
+        "thesis-sim",
+        "dumbo-exp1",
+        "dumbo-exp2",
+        "elbows",
+        "elbows-unprotected",
+    ] {
         let out = check(&repo(&format!("config/joint-resolution/{name}.ron")));
         assert_eq!(
             out.status.code(),
@@ -375,4 +381,70 @@ fn help_names_the_contract_flags_and_the_channels() {
     ] {
         assert!(text.contains(part), "{part} missing from --help:\n{text}");
     }
+}
+
+/// Every clearance value is checked where it is written: a non-finite or negative d_s, d_i not
+/// above d_s, a gain one period of which crosses d_i − d_s, a stop margin outside (0, 1), tool
+/// boxes the robot does not have.
+#[test]
+fn bad_clearance_values_are_named_with_file_line_and_key() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for (values, key, words) in [
+        (
+            "safety: -0.01, influence: 0.05, gain: 0.1",
+            "clearance.safety",
+            ">= 0 m",
+        ),
+        (
+            "safety: 0.02, influence: 0.02, gain: 0.1",
+            "clearance.influence",
+            "above safety",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.0",
+            "clearance.gain",
+            "> 0 m/s",
+        ),
+        // 100 Hz: 4 m/s for 0.01 s is 0.04 m > 0.03 m.
+        (
+            "safety: 0.02, influence: 0.05, gain: 4.0",
+            "clearance.gain",
+            "cross the safety distance",
+        ),
+        (
+            "safety: 0.02, influence: inf, gain: 0.1",
+            "clearance.influence",
+            "finite",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, stop_margin: 1.5",
+            "clearance.stop_margin",
+            "(0, 1)",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, tool_boxes: true",
+            "clearance.tool_boxes",
+            "no tool_box",
+        ),
+    ] {
+        let p = write_config(
+            &dir,
+            &format!("{AGE}    clearance: (enabled: true, {values}),\n"),
+        );
+        assert_refused(
+            &check(&p),
+            &[
+                &format!("{}:4:", p.display()),
+                &format!("key `{key}`"),
+                words,
+            ],
+        );
+    }
+    let p = write_config(
+        &dir,
+        &format!(
+            "{AGE}    clearance: (enabled: true, safety: 0.02, influence: 0.05, gain: 0.1),\n"
+        ),
+    );
+    assert_eq!(check(&p).status.code(), Some(0));
 }

@@ -834,8 +834,13 @@ fn module_status_shows_the_counters() {
             .position(|n| n == name)
             .map(|i| m.counter_value[i])
     };
-    // Its own counters and the runtime's foreign_stack.
-    assert_eq!(m.num_counters as usize, counters::ALL.len() + 1);
+    // Its own counters (the clearance ones too: the config has a clearance section) and the
+    // runtime's foreign_stack.
+    assert_eq!(
+        m.num_counters as usize,
+        counters::ALL.len() + counters::CLEARANCE.len() + 1
+    );
+    assert_eq!(value(counters::CLEARANCE_ACTIVE), Some(0));
     assert_eq!(value(module_kit::identity::FOREIGN_STACK), Some(0));
     assert_eq!(value(counters::RESOLVED), Some(1));
     assert_eq!(value(counters::SCALED), Some(1));
