@@ -9,7 +9,7 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use lcm::Message;
-use lcmtypes::dualarm::{ArmStatus, ModuleStatus, PlannerStatus, StackControl};
+use lcmtypes::dualarm::{ArmStatus, ModuleStatus, PlannerStatus, ResolutionStatus, StackControl};
 use lcmtypes::header;
 use module_kit::channels;
 use module_kit::identity::{SeenCommands, control_admitted};
@@ -66,6 +66,36 @@ pub struct PlannerStats {
     pub min_obstacle_clearance: Option<f64>,
     /// The first fault reported (state Faulted).
     pub fault: Option<String>,
+}
+
+/// Link distances over the run (RESOLUTION_STATUS).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LinkStats {
+    /// m: the smallest `min_distance` reported and its pair (`None`: no pair reported).
+    pub closest: Option<(f64, String)>,
+    /// Statuses with FLAG_CLEARANCE_ACTIVE.
+    pub constrained: u64,
+    /// The first status with FLAG_CLEARANCE_STOP was seen.
+    pub stopped: bool,
+}
+
+impl LinkStats {
+    pub fn observe(&mut self, s: &ResolutionStatus) {
+        let d = s.min_distance;
+        if d.is_finite()
+            && d < ResolutionStatus::NO_DISTANCE
+            && !s.closest_pair.is_empty()
+            && self.closest.as_ref().is_none_or(|(best, _)| d < *best)
+        {
+            self.closest = Some((d, s.closest_pair.clone()));
+        }
+        if s.flags & ResolutionStatus::FLAG_CLEARANCE_ACTIVE != 0 {
+            self.constrained += 1;
+        }
+        if s.flags & ResolutionStatus::FLAG_CLEARANCE_STOP != 0 {
+            self.stopped = true;
+        }
+    }
 }
 
 fn min_opt(acc: &mut Option<f64>, v: f64) {
@@ -170,6 +200,7 @@ pub struct BusStats {
     /// STACK_CONTROL messages not yet handled by the supervisor.
     pub controls: Vec<StackControl>,
     pub planner: PlannerStats,
+    pub links: LinkStats,
     /// By channel.
     pub arms: BTreeMap<String, ArmStats>,
     pub ee_state_messages: u64,
@@ -246,7 +277,13 @@ impl BusStats {
                 },
                 Err(_) => self.decode_errors += 1,
             },
-            // LAUNCH_STATUS, RESOLUTION_STATUS, ...: not the launcher's business here.
+            _ if fingerprint == Some(ResolutionStatus::FINGERPRINT) => {
+                match ResolutionStatus::decode(data) {
+                    Ok(s) => self.links.observe(&s),
+                    Err(_) => self.decode_errors += 1,
+                }
+            }
+            // LAUNCH_STATUS, ...: not the launcher's business here.
             _ => {}
         }
     }

@@ -236,6 +236,12 @@ pub struct Summary {
     pub min_margin_m: Option<f64>,
     pub min_agent_clearance: Option<f64>,
     pub min_obstacle_clearance: Option<f64>,
+    /// m: the smallest link distance of the run (RESOLUTION_STATUS) and its pair.
+    pub min_link_distance: Option<(f64, String)>,
+    /// RESOLUTION_STATUS messages with a clearance constraint active.
+    pub link_constrained: u64,
+    /// joint-resolution's clearance stop happened (FLAG_CLEARANCE_STOP).
+    pub link_stop: bool,
     pub joint_speed: Option<JointSpeed>,
     /// A joint over its limit (speed > limit).
     pub speed_over_limit: bool,
@@ -320,6 +326,9 @@ pub fn summarize(run: &RunRecord<'_>) -> Summary {
         min_margin_m: planner.min_margin_m,
         min_agent_clearance: planner.min_agent_clearance,
         min_obstacle_clearance: planner.min_obstacle_clearance,
+        min_link_distance: run.bus.links.closest.clone(),
+        link_constrained: run.bus.links.constrained,
+        link_stop: run.bus.links.stopped,
         joint_speed,
         speed_over_limit,
         losses: Losses {
@@ -426,6 +435,19 @@ pub fn render(s: &Summary) -> String {
         }
     };
     let _ = writeln!(out, "  clearance        {}", or_none(clearance, n));
+    if let Some((d, pair)) = &s.min_link_distance {
+        let mut line = format!("smallest {d:.4} m ({pair})");
+        if *d < 0.0 {
+            line.push_str(" (CONTACT)");
+        }
+        if s.link_constrained > 0 {
+            let _ = write!(line, ", constrained in {} steps", s.link_constrained);
+        }
+        if s.link_stop {
+            line.push_str(", clearance stop");
+        }
+        let _ = writeln!(out, "  link distance    {line}");
+    }
     let speed = match &s.joint_speed {
         None => "no arm status seen".to_string(),
         Some(j) => {
@@ -506,7 +528,7 @@ mod tests {
     use crate::gaps::GapTracker;
     use crate::monitor::ArmStats;
     use lcm::Message;
-    use lcmtypes::dualarm::PlannerStatus;
+    use lcmtypes::dualarm::{PlannerStatus, ResolutionStatus};
     use std::time::Instant;
 
     fn outcome(name: &str, code: i32, clean: bool) -> ProcessOutcome {
@@ -622,6 +644,66 @@ mod tests {
             timeout: 1.0,
         };
         assert!(render(&summarize(&r)).starts_with("== t: FAILED (exit 1)"));
+    }
+
+    /// The smallest link distance of the run and its pair, from every RESOLUTION_STATUS (the
+    /// no-pair sentinel never wins); contact, constraint and stop are said.
+    #[test]
+    fn the_smallest_link_distance_and_its_pair_are_reported() {
+        let mut bus = BusStats::default();
+        let now = Instant::now();
+        let r = record(&bus, StopReason::GoalReached { t: 1.0 });
+        assert_eq!(summarize(&r).min_link_distance, None);
+        assert!(!render(&summarize(&r)).contains("link distance"));
+        for (d, pair, flags) in [
+            (0.30, "left_arm.hand–right_arm.hand", 0),
+            (ResolutionStatus::NO_DISTANCE, "", 0),
+            (
+                0.02,
+                "left_arm.forearm–right_arm.forearm",
+                ResolutionStatus::FLAG_CLEARANCE_ACTIVE,
+            ),
+            (
+                0.05,
+                "left_arm.hand–right_arm.hand",
+                ResolutionStatus::FLAG_CLEARANCE_STOP,
+            ),
+        ] {
+            let s = ResolutionStatus {
+                min_distance: d,
+                closest_pair: pair.into(),
+                flags,
+                ..Default::default()
+            };
+            bus.observe("RESOLUTION_STATUS", &s.encode().unwrap(), now);
+        }
+        let s = summarize(&record(&bus, StopReason::GoalReached { t: 1.0 }));
+        assert_eq!(
+            s.min_link_distance,
+            Some((0.02, "left_arm.forearm–right_arm.forearm".to_string()))
+        );
+        let text = render(&s);
+        assert!(
+            text.contains(
+                "  link distance    smallest 0.0200 m (left_arm.forearm–right_arm.forearm), \
+                 constrained in 1 steps, clearance stop\n"
+            ),
+            "{text}"
+        );
+        let contact = ResolutionStatus {
+            min_distance: -0.01,
+            closest_pair: "left_arm.forearm–right_arm.upper_arm".into(),
+            ..Default::default()
+        };
+        bus.observe("RESOLUTION_STATUS", &contact.encode().unwrap(), now);
+        let text = render(&summarize(&record(
+            &bus,
+            StopReason::GoalReached { t: 1.0 },
+        )));
+        assert!(
+            text.contains("smallest -0.0100 m (left_arm.forearm–right_arm.upper_arm) (CONTACT)"),
+            "{text}"
+        );
     }
 
     #[test]
