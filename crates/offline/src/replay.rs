@@ -304,7 +304,7 @@ fn compare(types: &Types, ch: &Channel, states: &States, tolerance: f64) -> Chan
 }
 
 /// A module of the recorded run, set up from the recorded texts.
-fn setup<M: Module<Args = NoArgs>>(
+pub(crate) fn setup<M: Module<Args = NoArgs>>(
     config: &RunConfig,
     process: &RecordedProcess,
 ) -> anyhow::Result<M::Setup> {

@@ -55,6 +55,11 @@ pub struct RunData {
     pub arms: Vec<ArmData>,
     /// Messages on the stack's channels that did not decode.
     pub decode_errors: usize,
+    /// RESOLUTION_STATUS link distances, one per seq with a pair (`min_distance` <
+    /// NO_DISTANCE): (utime, m, flags).
+    pub links: Vec<(i64, f64, i32)>,
+    /// The recorded joint-resolution config's d_s and d_i (m), if it has link clearance.
+    pub clearance: Option<(f64, f64)>,
     /// Messages of the previous message set (before stack ids), skipped.
     pub older_format: usize,
 }
@@ -99,9 +104,22 @@ impl RunData {
             planner: Vec::new(),
             ee_command_host: BTreeMap::new(),
             arms: Vec::new(),
+            links: Vec::new(),
+            clearance: None,
             decode_errors: 0,
             older_format: 0,
         };
+        // The distances' reference lines; a config that does not load only loses them.
+        data.clearance = data
+            .config
+            .process("dualarm-joint-resolution")
+            .and_then(|p| {
+                crate::replay::setup::<dualarm_joint_resolution::JointResolution>(&data.config, p)
+                    .ok()
+            })
+            .and_then(|s| s.clearance)
+            .map(|c| (c.params.safety, c.params.influence));
+        let mut last_resolution_seq = i64::MIN;
         let mut last_state_seq = i64::MIN;
         let mut seen_planner: BTreeMap<(i32, i64), ()> = BTreeMap::new();
         let mut last_status_seq = vec![i64::MIN; arms.len()];
@@ -152,7 +170,17 @@ impl RunData {
                     }
                     Err(_) => count(false),
                 },
-                channels::RESOLUTION_STATUS => count(ResolutionStatus::decode(&ev.data).is_ok()),
+                channels::RESOLUTION_STATUS => match ResolutionStatus::decode(&ev.data) {
+                    Ok(r) => {
+                        if r.seq != last_resolution_seq
+                            && r.min_distance < ResolutionStatus::NO_DISTANCE
+                        {
+                            last_resolution_seq = r.seq;
+                            data.links.push((r.utime, r.min_distance, r.flags));
+                        }
+                    }
+                    Err(_) => count(false),
+                },
                 _ => {
                     if let Some(i) = status_channels.iter().position(|c| c == ch) {
                         match ArmStatus::decode(&ev.data) {

@@ -42,6 +42,9 @@ pub fn all(d: &RunData) -> anyhow::Result<Vec<Figure>> {
     if let Some(f) = planner(d)? {
         out.push(f);
     }
+    if let Some(f) = links(d) {
+        out.push(f);
+    }
     out.push(timing(d));
     Ok(out)
 }
@@ -592,6 +595,86 @@ pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
         size: (1400, 1100),
         rows: vec![vec![phi], vec![clear], vec![flags]],
     }))
+}
+
+/// `links`: the smallest link distance over time (RESOLUTION_STATUS `min_distance`, every
+/// checked capsule pair of the robot description) with the safety distance d_s, the influence
+/// distance d_i and contact; the steps with a clearance constraint active as bars. `None`
+/// when the run reported no link distance.
+pub fn links(d: &RunData) -> Option<Figure> {
+    let t0 = d.links.first()?.0;
+    let t = |utime: i64| (utime - t0) as f64 * 1e-6;
+    let t_end = t(d.links.last()?.0).max(1e-3) * 1.01;
+    let mut p = Panel::new("smallest link distance", "t (s)", "distance (m)");
+    p.lines.push(Line::new(
+        "smallest link distance",
+        PALETTE[0],
+        d.links.iter().map(|&(u, dist, _)| (t(u), dist)).collect(),
+    ));
+    if let Some((safety, influence)) = d.clearance {
+        p.lines.push(
+            Line::new(
+                format!("d_s = {safety} m"),
+                BOUND,
+                vec![(0.0, safety), (t_end, safety)],
+            )
+            .dashed()
+            .width(1),
+        );
+        p.lines.push(
+            Line::new(
+                format!("d_i = {influence} m"),
+                GREY,
+                vec![(0.0, influence), (t_end, influence)],
+            )
+            .dashed()
+            .width(1),
+        );
+    }
+    p.lines.push(
+        Line::new("contact", DARK, vec![(0.0, 0.0), (t_end, 0.0)])
+            .dashed()
+            .width(1),
+    );
+    p.fit(0.05);
+    p.x_range = (0.0, t_end);
+    let active = lcmtypes::dualarm::ResolutionStatus::FLAG_CLEARANCE_ACTIVE;
+    let (lo, hi) = p.y_range;
+    let bar = (lo, lo + (hi - lo) * 0.03);
+    let mut start: Option<f64> = None;
+    for (i, &(u, _, flags)) in d.links.iter().enumerate() {
+        let set = flags & active != 0;
+        let last = i + 1 == d.links.len();
+        match (set, start) {
+            (true, None) => start = Some(t(u)),
+            (false, Some(from)) => {
+                p.shapes.push(Shape::Rect {
+                    from: (from, bar.0),
+                    to: (t(u), bar.1),
+                    color: PALETTE[2],
+                });
+                start = None;
+            }
+            _ => {}
+        }
+        if last && let Some(from) = start {
+            p.shapes.push(Shape::Rect {
+                from: (from, bar.0),
+                to: (t(u).max(from + t_end * 0.004), bar.1),
+                color: PALETTE[2],
+            });
+        }
+    }
+    p.y_label_area = 120;
+    Some(Figure {
+        name: "links".into(),
+        title: format!(
+            "{}: link clearance (bars: a constraint active)",
+            d.config.launch_name
+        ),
+        size: (1400, 600),
+        rows: vec![vec![p]],
+    })
 }
 
 /// Median, 99th percentile and largest value.

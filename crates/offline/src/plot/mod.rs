@@ -5,7 +5,7 @@
 //! LAUNCH_CONFIG, states, planner statuses, arm messages, host stamps); [`figures`] turns that
 //! into [`chart::Figure`]s (what each figure shows is documented there); [`chart`] renders a
 //! figure with plotters (PNG through the bitmap backend, SVG) and holds the drawing helpers
-//! (clipping, thinning, the font). Files: `DIR/{paths,formation,joints,planner,timing}.{png,svg}`;
+//! (clipping, thinning, the font). Files: `DIR/{paths,formation,joints,planner,links,timing}.{png,svg}`;
 //! `DIR` defaults to `<log stem>-plots/` beside the log.
 
 pub mod chart;
