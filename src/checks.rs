@@ -242,3 +242,130 @@ pub fn joint_limits(run: &RunLog, scenario: &Scenario) -> JointLimits {
     }
     r
 }
+
+/// The smallest link distance of a run, recomputed from the recorded joint positions.
+#[derive(Debug, Clone)]
+pub struct LinkDistance {
+    /// States checked.
+    pub samples: usize,
+    /// m: the smallest surface distance (< 0: overlap), to within [`LINK_DISTANCE_TOLERANCE`].
+    pub distance: f64,
+    /// `arm.link–arm.link`.
+    pub pair: String,
+    /// The EE_STATE seq where it was.
+    pub seq: i64,
+}
+
+/// m: how far [`link_distance`]'s value can be above the true one (its finest sample spacing).
+pub const LINK_DISTANCE_TOLERANCE: f64 = 1e-4;
+
+/// Every capsule's world segment (a, b) and radius, per arm, at joint positions `q` (rad),
+/// from the robot description's DH rows taken one by one (not the distance code).
+fn placed_links(
+    robot: &dualarm_config::Robot,
+    q: &[Vec<f64>],
+) -> Vec<Vec<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>, f64)>> {
+    use dualarm_math::distance::LinkFrame;
+    use dualarm_math::kinematics::dh_transform;
+    robot
+        .arms()
+        .iter()
+        .zip(q)
+        .map(|(arm, q)| {
+            let chain = arm.chain();
+            let mut frames = Vec::with_capacity(q.len());
+            let mut t = *chain.base();
+            for (joint, &qj) in chain.joints().iter().zip(q) {
+                t *= dh_transform(&joint.row(qj));
+                frames.push(t);
+            }
+            let tool = t * chain.tool();
+            arm.links()
+                .iter()
+                .map(|l| {
+                    let f = match l.capsule.frame {
+                        LinkFrame::Base => *chain.base(),
+                        LinkFrame::Joint(k) => frames[k - 1],
+                        LinkFrame::Tool => tool,
+                    };
+                    let a = f.transform_point(&l.capsule.a.into()).coords;
+                    let b = f.transform_point(&l.capsule.b.into()).coords;
+                    (a, b, l.capsule.radius)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Brute-force segment distance: the two segments sampled at `n + 1` points each in the
+/// parameter windows `[s0, s1]`, `[t0, t1]`; the smallest sampled distance and its parameters.
+fn sampled(
+    (p1, q1): (&nalgebra::Vector3<f64>, &nalgebra::Vector3<f64>),
+    (p2, q2): (&nalgebra::Vector3<f64>, &nalgebra::Vector3<f64>),
+    (s0, s1): (f64, f64),
+    (t0, t1): (f64, f64),
+    n: usize,
+) -> (f64, f64, f64) {
+    let mut best = (f64::INFINITY, 0.0, 0.0);
+    for i in 0..=n {
+        let s = s0 + (s1 - s0) * i as f64 / n as f64;
+        let a = p1 + (q1 - p1) * s;
+        for j in 0..=n {
+            let t = t0 + (t1 - t0) * j as f64 / n as f64;
+            let d = (a - (p2 + (q2 - p2) * t)).norm();
+            if d < best.0 {
+                best = (d, s, t);
+            }
+        }
+    }
+    best
+}
+
+/// The smallest distance of every link pair of the robot description over every recorded
+/// state, by sampling (independent of `dualarm_math::distance`): 40 intervals per segment,
+/// then 40 again within ±2 intervals of the best sample, twice (spacing L/40³ ≤ 1e-4 m for a
+/// 0.42 m link); the squared distance is convex in the two parameters, so the true minimum lies
+/// in the refined window.
+pub fn link_distance(run: &RunLog, scenario: &Scenario) -> LinkDistance {
+    let robot = &scenario.robot;
+    let mut out = LinkDistance {
+        samples: 0,
+        distance: f64::INFINITY,
+        pair: String::new(),
+        seq: -1,
+    };
+    for state in run.unique_states() {
+        let q: Vec<Vec<f64>> = state
+            .arms
+            .iter()
+            .map(|a| a.joint_position.clone())
+            .collect();
+        let placed = placed_links(robot, &q);
+        out.samples += 1;
+        for &(a, b) in robot.link_pairs() {
+            let (pa, qa, ra) = &placed[a.arm][a.link];
+            let (pb, qb, rb) = &placed[b.arm][b.link];
+            let (mut s_window, mut t_window) = ((0.0, 1.0), (0.0, 1.0));
+            let mut best = sampled((pa, qa), (pb, qb), s_window, t_window, 40);
+            // The nearest samples are within half a spacing of the true closest points.
+            let slack = ((qa - pa).norm() + (qb - pb).norm()) / 80.0;
+            if best.0 - ra - rb - slack >= out.distance {
+                continue;
+            }
+            for _ in 0..2 {
+                let ds = 2.0 * (s_window.1 - s_window.0) / 40.0;
+                let dt = 2.0 * (t_window.1 - t_window.0) / 40.0;
+                s_window = ((best.1 - ds).max(0.0), (best.1 + ds).min(1.0));
+                t_window = ((best.2 - dt).max(0.0), (best.2 + dt).min(1.0));
+                best = sampled((pa, qa), (pb, qb), s_window, t_window, 40);
+            }
+            let d = best.0 - ra - rb;
+            if d < out.distance {
+                out.distance = d;
+                out.pair = format!("{}–{}", robot.link_name(a), robot.link_name(b));
+                out.seq = state.seq;
+            }
+        }
+    }
+    out
+}
