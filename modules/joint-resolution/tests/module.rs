@@ -10,7 +10,8 @@ use common::*;
 use dualarm_config::Scenario;
 use dualarm_joint_resolution::counters;
 use lcmtypes::dualarm::{
-    ArmCommand, EeState, EeVelocityCommand, ModuleStatus, ResolutionStatus, StackControl,
+    ArmCommand, EeState, EeVelocityCommand, ModuleStatus, PlannerStatus, ResolutionStatus,
+    StackControl,
 };
 use module_kit::{Harness, RunMode};
 use nalgebra::{Matrix2, Vector2};
@@ -1091,5 +1092,66 @@ fn forged_states_and_commands_are_bad_input_and_genuine_ones_go_on() {
         genuine(&mut h, 4242, 3);
         genuine(&mut h, 4242, 4);
         assert_eq!(bad(&h), 11, "{mode:?}");
+    }
+}
+
+/// The elbows scenario's goal pose: the right hand inside the left forearm (−0.037 m), the
+/// right end-effector asked to go on deeper. Distances are reported; the clearance slows the
+/// formation to a stop (σ = 0, no redundancy with joints 2 and 4) and, with the planner's
+/// margin of an earlier seq below stop_margin, stops: zero, FLAG_CLEARANCE_STOP, a latched
+/// fault, and every later command zero too. A margin of the command's own seq is not used (the
+/// planner publishes it after the command), and a large margin does not stop.
+#[test]
+fn the_clearance_stop_needs_a_slowed_formation_and_an_earlier_low_margin() {
+    let s = scenario("elbows");
+    let q: Vec<Vec<f64>> = s.goal_q.clone();
+    let deeper = [[0.0, 0.0, 0.0], [-0.05, -0.044, 0.0]];
+    let margin = |seq: i64, m: f64| PlannerStatus {
+        seq,
+        num_components: 1,
+        e: vec![0.0],
+        rho: vec![1.0],
+        eps: vec![0.0],
+        margin: vec![m],
+        margin_m: vec![m],
+        min_margin: m,
+        min_margin_m: m,
+        ..Default::default()
+    };
+    for (status_seq, value, stops) in [(0, 0.05, true), (1, 0.05, false), (0, 0.5, false)] {
+        let mut h = harness("elbows", RunMode::Lockstep);
+        let out = Outputs::new(&h, &s);
+        h.publish("PLANNER_STATUS", &margin(status_seq, value));
+        send(&mut h, &ee_state(&s, 1, &q), &deeper);
+        let (commands, status) = out.one();
+        assert!(status.min_distance < 0.0, "{status:?}");
+        assert_eq!(status.closest_pair, "left_arm.forearm–right_arm.hand");
+        assert_eq!(status.arms[1].closest_pair, status.closest_pair);
+        let stopped = status.flags & ResolutionStatus::FLAG_CLEARANCE_STOP != 0;
+        assert_eq!(
+            stopped, stops,
+            "status {status_seq} margin {value}: {status:?}"
+        );
+        if stops {
+            assert!(
+                commands
+                    .iter()
+                    .all(|c| c.velocity.iter().all(|&v| v == 0.0))
+            );
+            h.advance(Duration::from_millis(1001));
+            let m = last_module_status(&h);
+            assert_eq!(m.state, ModuleStatus::STATE_FAULTED);
+            assert!(m.last_error.contains("clearance stop"), "{}", m.last_error);
+            // Latched: a harmless command later is zero with the flag too.
+            send(&mut h, &ee_state(&s, 2, &q), &[[0.0; 3]; 2]);
+            let (_, later) = out.one();
+            assert!(later.flags & ResolutionStatus::FLAG_CLEARANCE_STOP != 0);
+        } else {
+            assert!(
+                status.flags & ResolutionStatus::FLAG_CLEARANCE_SCALED != 0
+                    && status.clearance_scale < 1.0,
+                "{status:?}"
+            );
+        }
     }
 }
