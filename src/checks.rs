@@ -259,12 +259,12 @@ pub struct LinkDistance {
 /// m: how far [`link_distance`]'s value can be above the true one (its finest sample spacing).
 pub const LINK_DISTANCE_TOLERANCE: f64 = 1e-4;
 
+/// A capsule in the world: its segment's ends (m) and its radius (m).
+type PlacedLink = (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>, f64);
+
 /// Every capsule's world segment (a, b) and radius, per arm, at joint positions `q` (rad),
 /// from the robot description's DH rows taken one by one (not the distance code).
-fn placed_links(
-    robot: &dualarm_config::Robot,
-    q: &[Vec<f64>],
-) -> Vec<Vec<(nalgebra::Vector3<f64>, nalgebra::Vector3<f64>, f64)>> {
+fn placed_links(robot: &dualarm_config::Robot, q: &[Vec<f64>]) -> Vec<Vec<PlacedLink>> {
     use dualarm_math::distance::LinkFrame;
     use dualarm_math::kinematics::dh_transform;
     robot

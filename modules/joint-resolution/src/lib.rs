@@ -125,8 +125,9 @@ pub mod counters {
 pub enum Msg {
     State(EeState),
     Command(EeVelocityCommand),
-    /// Only with clearance: its min_margin for the clearance stop.
-    PlannerStatus(PlannerStatus),
+    /// Only with clearance: its min_margin for the clearance stop (boxed: much larger than
+    /// the others).
+    PlannerStatus(Box<PlannerStatus>),
 }
 
 /// The joint-resolution module.
@@ -395,7 +396,7 @@ impl Module for JointResolution {
             ctx.set_counter(counter, 0);
         }
         if let Some(c) = &setup.clearance {
-            ctx.subscribe(&c.planner_status, Msg::PlannerStatus)?;
+            ctx.subscribe(&c.planner_status, |s| Msg::PlannerStatus(Box::new(s)))?;
             for counter in counters::CLEARANCE {
                 ctx.set_counter(counter, 0);
             }
