@@ -249,10 +249,15 @@ impl DerivedLaunch {
     }
 }
 
+/// Where [`launch_recorded`] records the run started in `dir`.
+pub fn recorded_log(dir: &Path) -> PathBuf {
+    dir.join("run.lcmlog")
+}
+
 /// `dualarm launch FILE --lcm-url URL --record DIR/run.lcmlog --quiet --log-dir DIR EXTRA...`
 /// started in `dir` (what the run writes to relative paths, its candump log say, stays there).
 pub fn launch_recorded(dir: &Path, launch: &Path, url: &str, extra: &[&str]) -> Running {
-    let log = dir.join("run.lcmlog");
+    let log = recorded_log(dir);
     let mut args = vec![
         "launch",
         launch.to_str().expect("utf-8 path"),

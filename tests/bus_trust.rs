@@ -17,7 +17,7 @@ use std::time::Duration;
 
 use dualarm_stack::compare;
 use dualarm_stack::log::RunLog;
-use dualarm_stack::run::{Running, repo_root, unique_lcm_url};
+use dualarm_stack::run::{launch_recorded, recorded_log, repo_root, unique_lcm_url};
 use std::cell::Cell;
 use std::rc::Rc;
 
@@ -111,25 +111,13 @@ fn last_status<'a>(run: &'a RunLog, name: &str) -> &'a ModuleStatus {
 /// genuine stale-state ones.
 fn forged_run(launch: &str, extra: &[&str], exact: bool) {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("forged.lcmlog");
+    let log = recorded_log(dir.path());
     let url = unique_lcm_url();
     let stop = Arc::new(AtomicBool::new(false));
     let forged = Arc::new(Forged::default());
     let thread = forger(url.clone(), stop.clone(), forged.clone());
-    let file = repo_root().join(launch);
-    let mut args = vec![
-        "launch",
-        file.to_str().unwrap(),
-        "--lcm-url",
-        &url,
-        "--record",
-        log.to_str().unwrap(),
-        "--quiet",
-        "--log-dir",
-        dir.path().to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    let finished = Running::spawn(&args).wait(Duration::from_secs(400));
+    let finished = launch_recorded(dir.path(), &repo_root().join(launch), &url, extra)
+        .wait(Duration::from_secs(400));
     stop.store(true, Ordering::Relaxed);
     thread.join().unwrap();
     assert_eq!(
@@ -251,25 +239,14 @@ fn other_stack(
     })
 }
 
-/// exp1 in lockstep on its own URL with stack id [`OWN_STACK`], recorded to `dir/NAME.lcmlog`.
+/// exp1 in lockstep on `url` with stack id [`OWN_STACK`], recorded in `dir/NAME/`.
 fn exp1_run(dir: &Path, name: &str, url: &str) -> (RunLog, dualarm_stack::run::Finished) {
-    let log = dir.join(format!("{name}.lcmlog"));
+    let dir = dir.join(name);
+    std::fs::create_dir_all(&dir).unwrap();
     let file = repo_root().join("launch/exp1.ron");
     let own = OWN_STACK.to_string();
-    let finished = Running::spawn(&[
-        "launch",
-        file.to_str().unwrap(),
-        "--lcm-url",
-        url,
-        "--stack-id",
-        &own,
-        "--record",
-        log.to_str().unwrap(),
-        "--quiet",
-        "--log-dir",
-        dir.to_str().unwrap(),
-    ])
-    .wait(Duration::from_secs(300));
+    let finished =
+        launch_recorded(&dir, &file, url, &["--stack-id", &own]).wait(Duration::from_secs(300));
     assert_eq!(
         finished.code,
         Some(0),
@@ -281,7 +258,7 @@ fn exp1_run(dir: &Path, name: &str, url: &str) -> (RunLog, dualarm_stack::run::F
         "{}",
         finished.output()
     );
-    (RunLog::read(&log).unwrap(), finished)
+    (RunLog::read(recorded_log(&dir)).unwrap(), finished)
 }
 
 #[test]

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use dualarm_stack::compare;
 use dualarm_stack::log::RunLog;
-use dualarm_stack::run::{dualarm, repo_root, unique_lcm_url};
+use dualarm_stack::run::{launch_recorded, recorded_log, repo_root, unique_lcm_url};
 use lcmtypes::dualarm::ResolutionStatus;
 
 /// A copy of launch/exp1.ron whose sim-arm drops the first command for each of `drops`.
@@ -49,25 +49,14 @@ fn launch_with_drops(dir: &Path, drops: &[i64]) -> PathBuf {
     path
 }
 
+/// A run of `launch` recorded in `dir/NAME/`.
 fn record(launch: &Path, dir: &Path, name: &str) -> RunLog {
-    let log = dir.join(format!("{name}.lcmlog"));
-    let url = unique_lcm_url();
-    let finished = dualarm(
-        &[
-            "launch",
-            launch.to_str().unwrap(),
-            "--lcm-url",
-            &url,
-            "--record",
-            log.to_str().unwrap(),
-            "--quiet",
-            "--log-dir",
-            dir.to_str().unwrap(),
-        ],
-        Duration::from_secs(180),
-    );
+    let dir = dir.join(name);
+    std::fs::create_dir_all(&dir).unwrap();
+    let finished =
+        launch_recorded(&dir, launch, &unique_lcm_url(), &[]).wait(Duration::from_secs(180));
     assert_eq!(finished.code, Some(0), "{name}\n{}", finished.output());
-    RunLog::read(&log).unwrap()
+    RunLog::read(recorded_log(&dir)).unwrap()
 }
 
 fn assert_same(a: &RunLog, b: &RunLog, what: &str) {

@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 
 use dualarm_stack::checks;
 use dualarm_stack::log::RunLog;
-use dualarm_stack::run::{Finished, Running, dualarm, repo_root, unique_lcm_url};
+use dualarm_stack::run::{
+    Finished, Running, dualarm, launch_recorded, recorded_log, repo_root, unique_lcm_url,
+};
 use lcm::{Lcm, Subscription};
 use lcmtypes::Message;
 use lcmtypes::dualarm::{
@@ -144,22 +146,9 @@ fn commands_flowing(h: &Heard) -> bool {
             .any(|s| s.velocity.iter().any(|v| *v != 0.0))
 }
 
-/// `dualarm launch launch/exp1.ron ARGS --lcm-url URL --record LOG --quiet --log-dir DIR`.
-fn launch_exp1(url: &str, log: &Path, dir: &Path, extra: &[&str]) -> Running {
-    let file = repo_root().join("launch/exp1.ron");
-    let mut args = vec![
-        "launch",
-        file.to_str().unwrap(),
-        "--lcm-url",
-        url,
-        "--record",
-        log.to_str().unwrap(),
-        "--quiet",
-        "--log-dir",
-        dir.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    Running::spawn(&args)
+/// launch/exp1.ron recorded in `dir` ([`launch_recorded`]).
+fn launch_exp1(url: &str, dir: &Path, extra: &[&str]) -> Running {
+    launch_recorded(dir, &repo_root().join("launch/exp1.ron"), url, extra)
 }
 
 fn operator(command: &str, url: &str, reason: &str) -> Finished {
@@ -192,10 +181,10 @@ fn tick_age_us(s: &ArmStatus) -> Option<i64> {
 #[test]
 fn a_frozen_then_killed_planner_is_stopped_by_the_watchdog_then_by_the_launcher() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("fault.lcmlog");
+    let log = recorded_log(dir.path());
     let url = unique_lcm_url();
     let bus = Bus::new(&url, false, true);
-    let mut launch = launch_exp1(&url, &log, dir.path(), &["--mode", "realtime"]);
+    let mut launch = launch_exp1(&url, dir.path(), &["--mode", "realtime"]);
     bus.wait_for(
         &mut launch,
         "every process Running",
@@ -328,10 +317,10 @@ fn a_frozen_then_killed_planner_is_stopped_by_the_watchdog_then_by_the_launcher(
 #[test]
 fn an_operator_stop_leaves_every_arm_standing_and_every_module_exited_0() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("stop.lcmlog");
+    let log = recorded_log(dir.path());
     let url = unique_lcm_url();
     let bus = Bus::new(&url, false, true);
-    let mut launch = launch_exp1(&url, &log, dir.path(), &["--mode", "realtime"]);
+    let mut launch = launch_exp1(&url, dir.path(), &["--mode", "realtime"]);
     bus.wait_for(
         &mut launch,
         "every process Running",
@@ -415,10 +404,10 @@ fn an_operator_stop_leaves_every_arm_standing_and_every_module_exited_0() {
 #[test]
 fn hold_and_resume_keep_the_run_and_its_bounds() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("hold.lcmlog");
+    let log = recorded_log(dir.path());
     let url = unique_lcm_url();
     let bus = Bus::new(&url, true, true);
-    let mut launch = launch_exp1(&url, &log, dir.path(), &[]);
+    let mut launch = launch_exp1(&url, dir.path(), &[]);
     bus.wait_for(
         &mut launch,
         "planner time 20 s",
@@ -599,10 +588,10 @@ fn operator_copies(log: &Path) -> BTreeMap<i64, usize> {
 #[test]
 fn one_reset_is_one_new_run_of_every_module() {
     let dir = tempfile::tempdir().unwrap();
-    let log = dir.path().join("reset.lcmlog");
+    let log = recorded_log(dir.path());
     let url = unique_lcm_url();
     let bus = Bus::new(&url, true, false);
-    let mut launch = launch_exp1(&url, &log, dir.path(), &[]);
+    let mut launch = launch_exp1(&url, dir.path(), &[]);
     bus.wait_for(
         &mut launch,
         "planner time 20 s",

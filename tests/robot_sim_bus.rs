@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use dualarm_stack::checks;
 use dualarm_stack::log::{CanLine, RunLog, read_candump};
-use dualarm_stack::run::{DerivedLaunch, dualarm, dualarm_in, repo_root, unique_lcm_url};
+use dualarm_stack::run::{DerivedLaunch, dualarm, launch_recorded, repo_root, unique_lcm_url};
 use lcmtypes::dualarm::ArmStatus;
 
 const ACTUATED: [u8; 2] = [2, 4];
@@ -34,21 +34,7 @@ fn launch_file(
     extra: &[&str],
     deadline: Duration,
 ) -> dualarm_stack::run::Finished {
-    let url = unique_lcm_url();
-    let log = dir.join("run.lcmlog");
-    let mut args = vec![
-        "launch",
-        launch.to_str().unwrap(),
-        "--lcm-url",
-        &url,
-        "--record",
-        log.to_str().unwrap(),
-        "--quiet",
-        "--log-dir",
-        dir.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    dualarm_in(dir, &args, deadline)
+    launch_recorded(dir, launch, &unique_lcm_url(), extra).wait(deadline)
 }
 
 /// What a frame is, by the table of docs/arm-io-can.md#payload, for the frames arm-io may use with

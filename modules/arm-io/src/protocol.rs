@@ -1381,7 +1381,7 @@ mod tests {
     ///   with the command echoed for the "special no param id commands" (lines 543–545: reset and
     ///   halt pass parameter -1, lines 821 and 829); a value needs `msg.len - 2 >= bits/8` (line
     ///   546); the short state is read `if msg.len >= 7` (line 559); a SET's status byte is read
-    ///   into `ret` and not checked (`pcio_group_setd`, line 751: "FIXME: should check status").
+    ///   into `ret` and not checked (`pcio_group_setd`, line 751, whose comment says it should be).
     /// - fevb/dumbo_hardware_interface `powerarm.c` (5127831): a reset acknowledge is taken by
     ///   the replying module alone (`pa_reset_L`, lines 677–678), a halt's by byte 0 (`pa_halt`,
     ///   line 1672), a SET of a limit by `[08][par][0x64]` (lines 716–720); its
