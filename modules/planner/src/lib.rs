@@ -16,7 +16,9 @@
 //!   driver restarting (EE_STATE `arm_instance` changed to a live instance; its utime may start
 //!   again), starts a new run (`run` + 1), and so does the first state after a gap longer than
 //!   the window's (no state accepted for `seq_window::MAX_GAP`, from a live kinematics); utime
-//!   going back alone never does. The monotonic
+//!   going back alone never does. A run's anchor that the next state does not confirm (a state
+//!   of the old run still in flight when the reset arrived, then the arms' new run at utime 0)
+//!   is replaced by that state: the same run, anchored again. The monotonic
 //!   clock is never used for control, in either mode.
 //! - Every state passes the accepted window of kinematics' EE_STATEs
 //!   (`module_kit::seq_window`): lockstep the seq last answered again with the same utime (a
@@ -94,6 +96,10 @@ enum Admit {
     Restart { arm: usize, instance: i64 },
     /// The first state after a gap longer than the window's (`seq_window::MAX_GAP`): a new run.
     AfterGap,
+    /// The run's anchor was never confirmed and kinematics' next state does not fit it (a
+    /// state of the previous run still in flight when the reset arrived, then the arms' new
+    /// run starting again at utime 0): the same run, anchored again on this state.
+    Reanchor,
     /// The next state, or the last one again (a lockstep retry).
     Continue { retry: bool },
 }
@@ -330,6 +336,9 @@ impl Planner {
                 // another time; a new run from where the arms are now.
                 return Ok((Admit::AfterGap, window));
             }
+            if window == seq_window::Admit::Rebase(seq_window::Rebase::Provisional) {
+                return Ok((Admit::Reanchor, window));
+            }
             let retry = window == seq_window::Admit::Repeat;
             return Ok((Admit::Continue { retry }, window));
         };
@@ -350,15 +359,7 @@ impl Planner {
     }
 
     fn start_run(&mut self, ctx: &mut Context<Msg>, state: &EeState) -> anyhow::Result<()> {
-        self.planner.start_run(&self.positions)?;
-        self.run = Some(Run {
-            number: self.next_run,
-            start_utime: state.utime,
-            arm_instances: seq_window::lineage(state),
-            last_utime: state.utime,
-            held_us: 0,
-            last_held: false,
-        });
+        self.anchor_run(state, self.next_run)?;
         self.next_run += 1;
         ctx.add_counter(counters::RUNS, 1);
         tracing::info!(
@@ -367,6 +368,20 @@ impl Planner {
             utime = state.utime,
             "run started"
         );
+        Ok(())
+    }
+
+    /// Run `number` from `state` (its positions read): t = 0 there, e0 and ρ0 from it.
+    fn anchor_run(&mut self, state: &EeState, number: i32) -> anyhow::Result<()> {
+        self.planner.start_run(&self.positions)?;
+        self.run = Some(Run {
+            number,
+            start_utime: state.utime,
+            arm_instances: seq_window::lineage(state),
+            last_utime: state.utime,
+            held_us: 0,
+            last_held: false,
+        });
         Ok(())
     }
 
@@ -400,6 +415,16 @@ impl Planner {
                 tracing::info!(seq = state.seq, "the first state after a long gap: new run");
                 self.bad_inputs = 0;
                 self.start_run(ctx, state)?;
+            }
+            Admit::Reanchor => {
+                let number = self.run.as_ref().map_or(self.next_run, |r| r.number);
+                tracing::info!(
+                    run = number,
+                    seq = state.seq,
+                    utime = state.utime,
+                    "the run's first state was not confirmed by the next: anchored again here"
+                );
+                self.anchor_run(state, number)?;
             }
             Admit::Continue { retry } => {
                 if retry {

@@ -272,6 +272,54 @@ fn reset_starts_a_new_run_at_the_next_state() {
     assert_eq!(r.h.context().counter(counters::RUNS), 2);
 }
 
+/// A reset overtaking the last state of the old run (in lockstep under load: kinematics
+/// answered the arms' seq k before the reset, the planner reads the reset first): that state
+/// anchors the new run provisionally, and the arms' new run starting again at utime 0 in the
+/// next state anchors it again, with the same run number, instead of being refused for
+/// "utime going back" for ever (the stack would wait on retries until an operator reset).
+#[test]
+fn a_state_of_the_old_run_after_a_reset_does_not_lock_out_the_new_run() {
+    const KINEMATICS: i64 = 301;
+    let mut r = Rig::new("thesis-sim");
+    r.h.hear_instance(KINEMATICS, ModuleStatus::STATE_RUNNING);
+    r.h.step();
+    let p0 = r.start();
+    let from = |r: &Rig, seq, utime, p: &[[f64; 3]]| {
+        let mut st = r.state(seq, utime, p);
+        st.instance = KINEMATICS;
+        st
+    };
+    for k in 0..3 {
+        r.send(&from(&r, k, T0_US + k * PERIOD_US, &p0)).unwrap();
+    }
+    r.control(StackControl::COMMAND_RESET);
+    // The old run's next state, in flight when the reset went out.
+    let mut moved = p0.clone();
+    moved[0][0] += 0.01;
+    let (_, late) = r.send(&from(&r, 3, T0_US + 3 * PERIOD_US, &moved)).unwrap();
+    assert_eq!((late.run, late.t), (1, 0.0));
+    // The arms' new run: utime from 0, kinematics' seq goes on.
+    let first = from(&r, 4, 0, &p0);
+    let answer = r
+        .send(&first)
+        .expect("the new run's first state is answered");
+    let ev = r
+        .direct(&p0)
+        .evaluate(0.0, &task(&r.scenario, &p0))
+        .unwrap()
+        .clone();
+    assert_answer(&answer, &ev, &first, 2);
+    assert_eq!(answer.1.run, 1, "the same run, anchored again");
+    let (_, s) = r.send(&from(&r, 5, PERIOD_US, &p0)).unwrap();
+    assert_eq!((s.run, s.t), (1, t_of(PERIOD_US, 0)));
+    assert_eq!(r.h.context().counters().bad_inputs, 0);
+    assert_eq!(
+        r.h.context().counter(counters::RUNS),
+        2,
+        "one new run for one reset"
+    );
+}
+
 /// A new run without an operator reset: an arm's driver restarted (EE_STATE `arm_instance`
 /// changed to a live instance; its utime starts again at 0). utime going back alone is bad
 /// input (never a new run), and so is a lineage from an instance that is not live.
