@@ -10,7 +10,7 @@ use dualarm_launcher::control::{self, Command as ControlCommand, ControlOptions}
 use dualarm_launcher::launch::{self, LaunchOptions};
 use dualarm_launcher::stack::StackChoice;
 use dualarm_launcher::{bench, console, status};
-use dualarm_offline::{export, plot, replay};
+use dualarm_offline::{config_diff, export, plot, replay};
 use module_kit::RunMode;
 
 #[derive(Parser)]
@@ -95,6 +95,12 @@ enum Command {
         /// The stack id of the run recorded in this log (a replay of it through the bus).
         #[arg(long, value_name = "LOG", conflicts_with = "stack_id")]
         stack_id_from: Option<PathBuf>,
+        /// Change one config value for this run (repeatable): the path walks PROCESS's config
+        /// and follows keys that name another file (`planner.scenario.planner.gains.gain_k=0.1`
+        /// changes the scenario's gain for every process reading it). VALUE is RON. Recorded
+        /// in LAUNCH_CONFIG; invalid keys or values exit 2 naming the --set.
+        #[arg(long = "set", value_name = "PROCESS.KEY.PATH=VALUE")]
+        set: Vec<String>,
     },
     /// Stop the stack (STACK_CONTROL stop) and wait for the launcher to finish.
     Stop(ControlArgs),
@@ -168,6 +174,16 @@ enum Command {
         /// lcm-logplayer) instead of running the modules in process.
         #[arg(long, value_name = "OTHER.lcmlog")]
         against: Option<PathBuf>,
+    },
+    /// The configurations two recorded runs read, compared key by key (exit 0 the same, 1
+    /// different).
+    ConfigDiff {
+        /// Run A's log.
+        #[arg(value_name = "LOG_A")]
+        log_a: PathBuf,
+        /// Run B's log.
+        #[arg(value_name = "LOG_B")]
+        log_b: PathBuf,
     },
     /// One CSV file per channel (flattened field names, full precision).
     Export {
@@ -421,6 +437,7 @@ fn main() -> std::process::ExitCode {
             log_dir,
             stack_id,
             stack_id_from,
+            set,
         } => launch::main(&LaunchOptions {
             file,
             check,
@@ -437,6 +454,7 @@ fn main() -> std::process::ExitCode {
                 (None, Some(log)) => StackChoice::FromLog(log),
                 (None, None) => StackChoice::Random,
             },
+            sets: set,
         }),
         Command::Stop(a) => control(ControlCommand::Stop, a),
         Command::Hold(a) => control(ControlCommand::Hold, a),
@@ -477,6 +495,7 @@ fn main() -> std::process::ExitCode {
                 2
             }))
         }
+        Command::ConfigDiff { log_a, log_b } => config_diff::main(&log_a, &log_b),
         Command::Export { log, csv } => export::run(&log, &csv),
     };
     match result {

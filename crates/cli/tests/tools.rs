@@ -129,6 +129,11 @@ fn run(args: &[&str], within: Duration) -> (i32, String, String) {
 /// Records `launch/exp1.ron` (lockstep, ~110 s of planner time) into `path`; the launch's
 /// summary.
 fn record_exp1(path: &Path, url: &str) -> String {
+    record_exp1_with(path, url, &[])
+}
+
+/// [`record_exp1`] with more launcher arguments (`--set ...`).
+fn record_exp1_with(path: &Path, url: &str, extra: &[&str]) -> String {
     ensure_modules();
     let logs = tempfile::tempdir().unwrap();
     let launch = repo().join("launch/exp1.ron");
@@ -143,10 +148,14 @@ fn record_exp1(path: &Path, url: &str) -> String {
             "--quiet",
             "--log-dir",
             logs.path().to_str().unwrap(),
-        ],
+        ]
+        .iter()
+        .chain(extra)
+        .copied()
+        .collect::<Vec<_>>(),
         Duration::from_secs(180),
     );
-    assert_eq!(code, 0, "recording exp1\n{out}\n{err}");
+    assert_eq!(code, 0, "recording exp1 {extra:?}\n{out}\n{err}");
     out
 }
 
@@ -554,6 +563,128 @@ fn replay_reports_a_difference_when_the_recorded_gain_is_altered() {
     }
     assert!(replay_row(&out, "PLANNER_STATUS")[3] > 0, "{out}");
     assert!(out.contains("flags first differs at seq"), "{out}");
+}
+
+// ---------------------------------------------------------------------------------------
+// --set and config-diff
+
+const SET_GAIN: &str = "planner.scenario.planner.gains.gain_k=0.06";
+
+/// The first LAUNCH_CONFIG of a log.
+fn launch_config(log: &Path) -> LaunchConfig {
+    events(log)
+        .iter()
+        .find(|e| e.channel == "LAUNCH_CONFIG")
+        .map(|e| LaunchConfig::decode(&e.data).unwrap())
+        .expect("a LAUNCH_CONFIG recorded")
+}
+
+#[test]
+fn a_set_gain_is_what_the_run_read_recorded_replayed_bit_for_bit_and_named_by_config_diff() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("set.lcmlog");
+    record_exp1_with(&log, &unique_url(), &["--set", SET_GAIN]);
+    // LAUNCH_CONFIG holds the text the processes read: the file with that one value changed.
+    let recorded = launch_config(&log);
+    let scenario = recorded
+        .files
+        .iter()
+        .find(|f| f.path == "../config/scenarios/dumbo-exp1.ron")
+        .expect("the scenario among the recorded files");
+    let disk = std::fs::read_to_string(repo().join("config/scenarios/dumbo-exp1.ron")).unwrap();
+    assert!(disk.contains("gain_k: 0.05,"));
+    assert_eq!(
+        scenario.text,
+        disk.replace("gain_k: 0.05,", "gain_k: 0.06,")
+    );
+    let baseline = launch_config(&exp1_log());
+    for f in &recorded.files {
+        let same = baseline.files.iter().find(|b| b.path == f.path).unwrap();
+        assert_eq!(f.text == same.text, f.path != scenario.path, "{}", f.path);
+    }
+    // The run's modules read the changed gain: replayed through them, every answer matches.
+    let (code, out, err) = run(&["replay", log.to_str().unwrap()], Duration::from_secs(120));
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert!(out.contains("result: match"), "{out}");
+    for channel in ANSWER_CHANNELS {
+        let [compared, missing, extra, differing] = replay_row(&out, channel);
+        assert!(compared > 1000, "{channel}\n{out}");
+        assert_eq!((missing, extra, differing), (0, 0, 0), "{channel}\n{out}");
+    }
+    // config-diff names exactly that key, and nothing for a run against itself.
+    let (code, out, err) = run(
+        &[
+            "config-diff",
+            exp1_log().to_str().unwrap(),
+            log.to_str().unwrap(),
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 1, "{out}\n{err}");
+    let differences: Vec<&str> = out
+        .lines()
+        .filter(|l| !l.starts_with("A: ") && !l.starts_with("B: "))
+        .collect();
+    assert_eq!(
+        differences,
+        [
+            "../config/scenarios/dumbo-exp1.ron: planner.gains.gain_k: 0.05 -> 0.06",
+            "1 difference"
+        ],
+        "{out}"
+    );
+    let (code, out, _) = run(
+        &["config-diff", log.to_str().unwrap(), log.to_str().unwrap()],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 0, "{out}");
+    assert!(out.contains("the same configuration"), "{out}");
+}
+
+#[test]
+fn an_invalid_set_exits_2_naming_it_and_starts_nothing() {
+    let launch = repo().join("launch/exp1.ron");
+    ensure_modules();
+    for (set, says) in [
+        (
+            "planner.scenario.planner.gains.gain_k=\"x\"",
+            "Expected float",
+        ),
+        ("planner.scenario.planner.gains.gain_k=-1", "must be > 0"),
+        (
+            "planner.scenario.planner.gains.gain_kk=1",
+            "Unexpected field named `gain_kk`",
+        ),
+        (
+            "planner.scenario.planner.gainz.k=1",
+            "no key `gainz` under `planner`",
+        ),
+        ("plannr.max_state_age=0.1", "no process `plannr`"),
+        ("planner.max_state_age=0.1), x: (1", "not one RON value"),
+        ("planner.max_state_age", "no `=`"),
+    ] {
+        let (code, out, err) = run(
+            &["launch", launch.to_str().unwrap(), "--check", "--set", set],
+            Duration::from_secs(60),
+        );
+        assert_eq!(code, 2, "{set}\n{out}\n{err}");
+        assert!(
+            err.contains(&format!("--set {set}")),
+            "{set}: names the --set\n{err}"
+        );
+        assert!(err.contains(says), "{set}: {says}\n{err}");
+    }
+    let (code, out, err) = run(
+        &[
+            "launch",
+            launch.to_str().unwrap(),
+            "--check",
+            "--set",
+            SET_GAIN,
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 0, "a valid --set passes --check\n{out}\n{err}");
 }
 
 #[test]

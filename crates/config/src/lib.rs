@@ -7,11 +7,15 @@
 //! (`Deg(90)`, `Rad(1.5708)`); [`duration`] checks durations from users against their range
 //! ([`SecondsRange`], for files and flags alike); [`robot`] holds robot descriptions (arms as
 //! modified-DH chains with joint limits, [`load_robot`]). Everything downstream of loading is SI (radians, metres).
-//! Paths inside a config file are relative to that file ([`resolve_path`]).
+//! Paths inside a config file are relative to that file ([`resolve_path`]). [`overrides`]
+//! changes one value of a file's text (`--set`) as [`FileSet`] reads it, located by
+//! [`ron_tree`], a structural view of RON text with byte spans.
 
 pub mod duration;
 pub mod load;
+pub mod overrides;
 pub mod robot;
+pub mod ron_tree;
 pub mod scenario;
 pub mod units;
 

@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 
+use crate::overrides::{Applied, Override, apply_all};
+
 /// A configuration problem, located as precisely as the source allows.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub struct ConfigError {
@@ -636,6 +638,9 @@ mod tests {
 pub struct FileSet {
     files: Vec<LoadedFile>,
     recorded: Option<Vec<LoadedFile>>,
+    /// `--set` overrides, applied to a file's text as it is read from the disk.
+    overrides: Vec<Override>,
+    applied: Vec<Applied>,
 }
 
 /// `a/./b/../c` → `a/c` without touching the file system (`..` at the start is kept).
@@ -678,9 +683,45 @@ impl FileSet {
             })
             .collect();
         FileSet {
-            files: Vec::new(),
             recorded: Some(recorded),
+            ..FileSet::default()
         }
+    }
+
+    /// A set that applies `overrides` to each file it reads from the disk (the texts it
+    /// keeps, and so LAUNCH_CONFIG's, are the changed ones).
+    pub fn with_overrides(overrides: Vec<Override>) -> Self {
+        FileSet {
+            overrides: overrides
+                .into_iter()
+                .map(|o| Override {
+                    file: normalize_path(&o.file),
+                    ..o
+                })
+                .collect(),
+            ..FileSet::default()
+        }
+    }
+
+    /// `e` with the `--set` named when it is located in a value an override changed (its
+    /// key, under it, or on its lines).
+    pub fn attribute(&self, mut e: ConfigError) -> ConfigError {
+        let file = normalize_path(&e.file);
+        let hit = self.applied.iter().find(|a| {
+            a.file == file
+                && (e.key == a.key
+                    || e.key.starts_with(&format!("{}.", a.key))
+                    || e.key.starts_with(&format!("{}[", a.key))
+                    || e.line.is_some_and(|l| a.lines.contains(&l)))
+        });
+        if let Some(a) = hit
+            && !e
+                .message
+                .ends_with(&format!("(the value set by {})", a.origin))
+        {
+            e.message = format!("{} (the value set by {})", e.message, a.origin);
+        }
+        e
     }
 
     /// Reads `path` (once) and deserializes it.
@@ -689,7 +730,7 @@ impl FileSet {
         path: impl AsRef<Path>,
     ) -> Result<(T, LoadedFile), ConfigError> {
         let file = self.read(path)?;
-        let value = load_str(&file.path, &file.text)?;
+        let value = load_str(&file.path, &file.text).map_err(|e| self.attribute(e))?;
         Ok((value, file))
     }
 
@@ -707,7 +748,14 @@ impl FileSet {
                 .ok_or_else(|| {
                     ConfigError::file(&path, "not among the recorded configuration files")
                 })?,
-            None => LoadedFile::read(&path)?,
+            None => {
+                let mut file = LoadedFile::read(&path)?;
+                let (text, applied) = apply_all(&path, &file.text, &self.overrides)
+                    .map_err(|(origin, e)| ConfigError::file(&path, format!("{origin}: {e}")))?;
+                file.text = text;
+                self.applied.extend(applied);
+                file
+            }
         };
         self.files.push(file.clone());
         Ok(file)

@@ -6,6 +6,7 @@ use std::rc::Rc;
 use std::time::Instant;
 
 use clap::{CommandFactory, FromArgMatches, Parser};
+use dualarm_config::overrides::{self, OVERRIDES_ENV, Override};
 use dualarm_config::{ConfigError, FileSet};
 use lcm::Lcm;
 
@@ -126,9 +127,27 @@ pub fn load_setup<M: Module>(
     config: &Path,
     args: &M::Args,
 ) -> Result<(M::Setup, FileSet), ConfigError> {
-    let mut files = FileSet::new();
-    let setup = load_setup_from::<M>(&mut files, config, args)?;
+    load_setup_with::<M>(config, args, Vec::new())
+}
+
+/// [`load_setup`] with `--set` overrides applied to the files as they are read (the
+/// launcher's, from [`OVERRIDES_ENV`]); an error in a value they changed names the `--set`.
+pub fn load_setup_with<M: Module>(
+    config: &Path,
+    args: &M::Args,
+    overrides: Vec<Override>,
+) -> Result<(M::Setup, FileSet), ConfigError> {
+    let mut files = FileSet::with_overrides(overrides);
+    let setup = load_setup_from::<M>(&mut files, config, args).map_err(|e| files.attribute(e))?;
     Ok((setup, files))
+}
+
+/// The overrides the launcher passed in [`OVERRIDES_ENV`] (none when it is unset).
+fn overrides_from_env(config: &Path) -> Result<Vec<Override>, ConfigError> {
+    match std::env::var(OVERRIDES_ENV) {
+        Ok(text) => overrides::decode(&text).map_err(|e| ConfigError::file(config, e)),
+        Err(_) => Ok(Vec::new()),
+    }
 }
 
 /// [`load_setup`] through a given file set: with [`FileSet::from_texts`] a module is set up
@@ -148,7 +167,9 @@ fn run_module<M: Module>(common: CommonArgs, args: M::Args) -> i32 {
         eprintln!("error: --config FILE is required (see --help)");
         return 2;
     };
-    let setup = match load_setup::<M>(&config, &args) {
+    let setup = match overrides_from_env(&config)
+        .and_then(|overrides| load_setup_with::<M>(&config, &args, overrides))
+    {
         Ok((setup, files)) => {
             if common.print_files {
                 for f in files.files() {

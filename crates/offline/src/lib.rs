@@ -7,8 +7,10 @@
 //! (the recorded states through the planner and joint-resolution, compared with the recorded
 //! answers field by field); [`plot`] is `dualarm plot` (the thesis's figures as PNG and SVG);
 //! [`export`] is `dualarm export` (one CSV file per channel, decoded by fingerprint with
-//! `dualarm_bus_tools::dynamic`).
+//! `dualarm_bus_tools::dynamic`); [`config_diff`] is `dualarm config-diff` (two runs'
+//! recorded configurations compared key by key).
 
+pub mod config_diff;
 pub mod export;
 pub mod plot;
 pub mod recorded;

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use dualarm_config::{LoadedFile, Robot, RobotDescription};
+use dualarm_config::overrides::Override;
+use dualarm_config::{FileSet, LoadedFile, Robot, RobotDescription};
 use lcmtypes::dualarm::ConfigFile;
 
 use crate::launch::file::Launch;
@@ -123,18 +124,25 @@ pub fn check_modules(launch: &Launch, run: &RunEnv) -> Result<FilesRead, Vec<Che
 }
 
 /// The launch file and every file the modules read, each once, keyed by its path relative
-/// to the launch file's folder; their texts as they are now (what this run reads).
-pub fn config_files(launch: &Launch, files: &FilesRead) -> std::io::Result<Vec<ConfigFile>> {
+/// to the launch file's folder; their texts as they are now with the run's `--set`
+/// overrides applied (what this run's processes read).
+pub fn config_files(
+    launch: &Launch,
+    files: &FilesRead,
+    overrides: &[Override],
+) -> std::io::Result<Vec<ConfigFile>> {
     let mut seen: Vec<PathBuf> = Vec::new();
     let mut out = Vec::new();
+    let mut reader = FileSet::with_overrides(overrides.to_vec());
     for path in files.iter().flatten() {
         if seen.contains(path) {
             continue;
         }
         seen.push(path.clone());
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            std::io::Error::new(e.kind(), format!("reading {}: {e}", path.display()))
-        })?;
+        let text = reader
+            .read(path)
+            .map_err(|e| std::io::Error::other(format!("reading {}: {e}", path.display())))?
+            .text;
         out.push(ConfigFile {
             path: relative_to(path, &launch.dir).display().to_string(),
             text,

@@ -21,6 +21,8 @@ use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context as _;
+use dualarm_config::FileSet;
+use dualarm_config::overrides::{self, Override};
 use module_kit::RunMode;
 use module_kit::bus::Routes;
 
@@ -49,6 +51,52 @@ pub struct LaunchOptions {
     pub log_dir: PathBuf,
     /// The stack id of the launch (`--stack-id`, `--stack-id-from LOG`; else random).
     pub stack: StackChoice,
+    /// `--set PROCESS.KEY.PATH=VALUE`, in the order given.
+    pub sets: Vec<String>,
+}
+
+/// Each `--set` as the override of one file ([`dualarm_config::overrides`]): the process
+/// named, its config walked (into the files its keys name), the value checked to be one RON
+/// value. Whether the value suits its key is the processes' own config check. Every bad
+/// `--set` is reported, each naming itself.
+fn resolve_sets(launch: &Launch, sets: &[String]) -> Result<Vec<Override>, Vec<String>> {
+    let mut resolved: Vec<Override> = Vec::new();
+    let mut errors = Vec::new();
+    for spec in sets {
+        let origin = format!("--set {spec}");
+        let one = (|| {
+            let (name, key, value) = overrides::split_set(spec)?;
+            let process = launch
+                .processes
+                .iter()
+                .find(|p| p.name == name)
+                .ok_or_else(|| {
+                    let names: Vec<&str> =
+                        launch.processes.iter().map(|p| p.name.as_str()).collect();
+                    format!(
+                        "no process `{name}` in the launch file ({})",
+                        names.join(", ")
+                    )
+                })?;
+            let config = process
+                .config
+                .as_ref()
+                .filter(|_| process.module)
+                .ok_or_else(|| format!("process `{name}` is not a module with a config file"))?;
+            // Earlier sets applied: a set that names another scenario is followed by later ones.
+            let mut files = FileSet::with_overrides(resolved.clone());
+            overrides::resolve(&mut files, config, key, value, &origin)
+        })();
+        match one {
+            Ok(o) => resolved.push(o),
+            Err(e) => errors.push(format!("{origin}: {e}")),
+        }
+    }
+    if errors.is_empty() {
+        Ok(resolved)
+    } else {
+        Err(errors)
+    }
 }
 
 /// `--lcm-url`, else the file's, else `$LCM_DEFAULT_URL`, else liblcm's default; checked
@@ -133,11 +181,21 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
             return Ok(exit_codes::INVALID);
         }
     };
+    let overrides = match resolve_sets(&launch, &opts.sets) {
+        Ok(o) => o,
+        Err(errors) => {
+            for e in &errors {
+                eprintln!("error: {e}");
+            }
+            return Ok(exit_codes::INVALID);
+        }
+    };
     let env = RunEnv {
         lcm_url,
         mode: mode(opts, &launch),
         routes,
         stack_id,
+        overrides,
     };
     if opts.check {
         return check_only(&launch, &env);
@@ -168,7 +226,8 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         );
         return Ok(128 + sig);
     }
-    let files = config_files(&launch, &files).context("reading the config files")?;
+    let files =
+        config_files(&launch, &files, &env.overrides).context("reading the config files")?;
     let run_dir = create_run_dir(&opts.log_dir, &launch.name)?;
     let console = Console::global();
     let width = launch
@@ -188,6 +247,15 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         env.stack_id,
         run_dir.display()
     ));
+    for o in &env.overrides {
+        console.line(&format!(
+            "[dualarm] {}: {} `{}` = {}",
+            o.origin,
+            relative_to(&o.file, &launch.dir).display(),
+            o.key,
+            o.value
+        ));
+    }
     if !env.routes.is_empty() {
         console.line(&format!(
             "[dualarm] lcm_routes: {} channels on {} URLs of their own",

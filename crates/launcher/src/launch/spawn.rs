@@ -12,6 +12,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use crossbeam_channel::Sender;
+use dualarm_config::overrides::{self, OVERRIDES_ENV, Override};
 use module_kit::RunMode;
 use module_kit::bus::{ROUTES_ENV, Routes};
 
@@ -27,11 +28,14 @@ pub struct RunEnv {
     pub routes: Routes,
     /// The launch's stack: every process's (`--stack-id`, `DUALARM_STACK_ID`).
     pub stack_id: i64,
+    /// `--set` overrides of config values (`DUALARM_CONFIG_SET`); empty: none.
+    pub overrides: Vec<Override>,
 }
 
 /// The command for `p`: `--config <path> --lcm-url <url> --name <name> --mode <mode>
 /// --stack-id <id>`, then its `args` (a plain program gets only its `args`).
-/// `LCM_DEFAULT_URL`, `DUALARM_MODE` and `DUALARM_STACK_ID` are set, the rest of the
+/// `LCM_DEFAULT_URL`, `DUALARM_MODE`, `DUALARM_STACK_ID` (and `DUALARM_CONFIG_SET` with
+/// `--set` overrides) are set, the rest of the
 /// environment (`RUST_LOG`, ...) is inherited, then `env`.
 pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
     let mut cmd = Command::new(&p.binary);
@@ -50,6 +54,11 @@ pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
         .env("LCM_DEFAULT_URL", &run.lcm_url)
         .env("DUALARM_MODE", run.mode.as_str())
         .env(module_kit::identity::STACK_ID_ENV, run.stack_id.to_string());
+    if run.overrides.is_empty() {
+        cmd.env_remove(OVERRIDES_ENV);
+    } else {
+        cmd.env(OVERRIDES_ENV, overrides::encode(&run.overrides));
+    }
     if run.routes.is_empty() {
         cmd.env_remove(ROUTES_ENV);
     } else {
