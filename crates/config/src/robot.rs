@@ -280,6 +280,20 @@ impl RobotDescription {
 }
 
 impl ArmDescription {
+    /// m: a bound on the distance of any point of the arm's links from its base frame's origin
+    /// (see [`Arm::z_span`]).
+    fn reach(&self) -> f64 {
+        let chain: f64 = self.joints.iter().map(|j| j.a.abs() + j.d.abs()).sum();
+        let tool = self.tool.to_isometry().translation.vector.norm();
+        let norm = |p: (f64, f64, f64)| vector(p).norm();
+        let link = self
+            .links
+            .iter()
+            .map(|l| norm(l.from).max(norm(l.to)) + l.radius)
+            .fold(0.0, f64::max);
+        chain + tool + link
+    }
+
     fn check(&self, v: &mut Validator<'_>, key: &str) {
         self.base.check(v, &format!("{key}.base"));
         self.tool.check(v, &format!("{key}.tool"));
@@ -436,6 +450,10 @@ pub struct Arm {
     limits: JointLimits,
     links: Vec<Link>,
     tool_box: Option<ToolBox>,
+    /// World z of the base frame's origin (m).
+    base_z: f64,
+    /// m: no point of any link is farther than this from the base frame's origin.
+    reach: f64,
 }
 
 impl Arm {
@@ -464,6 +482,14 @@ impl Arm {
     /// The box the tool point is meant to stay in, if the file gives one.
     pub fn tool_box(&self) -> Option<&ToolBox> {
         self.tool_box.as_ref()
+    }
+
+    /// World z range (m) that every point of the arm's links stays within, whatever the joints:
+    /// the base frame's z ± a bound on the links' distance from it (each joint row moves its
+    /// frame's origin by at most |a| + |d|, the tool frame by its translation, and a link
+    /// reaches its farthest end plus its radius).
+    pub fn z_span(&self) -> (f64, f64) {
+        (self.base_z - self.reach, self.base_z + self.reach)
     }
 
     /// The upper-cased name that prefixes the arm's channels (`left_arm` → `LEFT_ARM`).
@@ -539,6 +565,8 @@ impl Robot {
                             min: vector(b.min),
                             max: vector(b.max),
                         }),
+                        base_z: arm.base.to_isometry().translation.z,
+                        reach: arm.reach(),
                     }),
                     Err(e) => v.error(format!("arms[{i}].joints"), e.to_string()),
                 }
@@ -580,6 +608,27 @@ impl Robot {
         &self.link_pairs
     }
 
+    /// The link called `arm.link` (the names of the file).
+    pub fn find_link(&self, name: &str) -> Option<LinkRef> {
+        let (arm_name, link_name) = name.split_once('.')?;
+        let arm = self.arms.iter().position(|a| a.name == arm_name)?;
+        let link = self.arms[arm]
+            .links
+            .iter()
+            .position(|l| l.name == link_name)?;
+        Some(LinkRef { arm, link })
+    }
+
+    /// The world z range every link of every arm stays within ([`Arm::z_span`] of all arms).
+    pub fn z_span(&self) -> (f64, f64) {
+        self.arms
+            .iter()
+            .map(Arm::z_span)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), (a, b)| {
+                (lo.min(a), hi.max(b))
+            })
+    }
+
     /// `arm.link` of a link.
     pub fn link_name(&self, link: LinkRef) -> String {
         let arm = &self.arms[link.arm];
@@ -595,12 +644,53 @@ impl Robot {
         format!("{}–{}", self.link_name(pair.a), b)
     }
 
+    /// The pairs of [`Robot::link_geometry_excluding`], in its order: the link pairs, then each
+    /// link (arm-major) against each of `obstacles` obstacles not in `excluded`.
+    pub fn pairs_excluding(
+        &self,
+        obstacles: usize,
+        excluded: &[(LinkRef, Option<usize>)],
+    ) -> Vec<Pair> {
+        let mut pairs: Vec<Pair> = self
+            .link_pairs
+            .iter()
+            .map(|&(a, b)| Pair {
+                a,
+                b: Body::Link(b),
+            })
+            .collect();
+        for (arm, a) in self.arms.iter().enumerate() {
+            for link in 0..a.links.len() {
+                let l = LinkRef { arm, link };
+                for o in 0..obstacles {
+                    if !excluded.contains(&(l, None)) && !excluded.contains(&(l, Some(o))) {
+                        pairs.push(Pair {
+                            a: l,
+                            b: Body::Obstacle(o),
+                        });
+                    }
+                }
+            }
+        }
+        pairs
+    }
+
     /// The link geometry for distances: every arm as a [`DhChain<N>`](dualarm_math::kinematics::DhChain)
     /// (every arm must have `N` joints), the robot's link pairs, then every link against every
     /// one of `obstacles` (link-major).
     pub fn link_geometry<const N: usize>(
         &self,
         obstacles: &[WorldCapsule],
+    ) -> Result<LinkGeometry<N>, distance::Error> {
+        self.link_geometry_excluding(obstacles, &[])
+    }
+
+    /// [`Robot::link_geometry`] without the link–obstacle pairs of `excluded`: a link and
+    /// `Some(i)` leaves out its pair with obstacle i, `None` its pairs with every obstacle.
+    pub fn link_geometry_excluding<const N: usize>(
+        &self,
+        obstacles: &[WorldCapsule],
+        excluded: &[(LinkRef, Option<usize>)],
     ) -> Result<LinkGeometry<N>, distance::Error> {
         let mut arms = Vec::with_capacity(self.arms.len());
         for (i, arm) in self.arms.iter().enumerate() {
@@ -616,24 +706,7 @@ impl Robot {
                 links: arm.links.iter().map(|l| l.capsule).collect(),
             });
         }
-        let mut pairs: Vec<Pair> = self
-            .link_pairs
-            .iter()
-            .map(|&(a, b)| Pair {
-                a,
-                b: Body::Link(b),
-            })
-            .collect();
-        for (arm, a) in self.arms.iter().enumerate() {
-            for link in 0..a.links.len() {
-                for o in 0..obstacles.len() {
-                    pairs.push(Pair {
-                        a: LinkRef { arm, link },
-                        b: Body::Obstacle(o),
-                    });
-                }
-            }
-        }
+        let pairs = self.pairs_excluding(obstacles.len(), excluded);
         LinkGeometry::new(arms, obstacles.to_vec(), pairs)
     }
 

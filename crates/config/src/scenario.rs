@@ -9,6 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
+use dualarm_math::distance::WorldCapsule;
 use dualarm_math::nfppc::{self, Planner};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -429,6 +430,35 @@ impl Scenario {
     /// A planner for this scenario (a run starts with `start_run`).
     pub fn planner(&self) -> Result<Planner, nfppc::Error> {
         Planner::new(self.problem.clone(), self.spec.planner.clone())
+    }
+
+    /// The obstacles as bodies for the links' distances (docs/nfppc.md#link-clearance). A 3-D
+    /// task's obstacle is the sphere it is. A planar task gives only an obstacle's footprint
+    /// in the plane, not its height: it is a vertical capsule over that disc spanning every
+    /// height a link can reach ([`Robot::z_span`]), so a link is kept off the obstacle
+    /// wherever it passes over or under its footprint, and an in-plane link sees exactly the
+    /// planner's disc.
+    pub fn obstacle_capsules(&self) -> Vec<WorldCapsule> {
+        let (low, high) = self.robot.z_span();
+        self.spec
+            .obstacles
+            .iter()
+            .map(|o| match self.spec.task.axes {
+                TaskAxes::XY => WorldCapsule {
+                    a: Vector3::new(o.centre[0], o.centre[1], low),
+                    b: Vector3::new(o.centre[0], o.centre[1], high),
+                    radius: o.radius,
+                },
+                TaskAxes::XYZ => {
+                    let c = Vector3::new(o.centre[0], o.centre[1], o.centre[2]);
+                    WorldCapsule {
+                        a: c,
+                        b: c,
+                        radius: o.radius,
+                    }
+                }
+            })
+            .collect()
     }
 
     /// Actuated mask of arm `i` as bits (bit j = joint j + 1).

@@ -332,3 +332,68 @@ fn the_math_crates_link_geometry_is_the_files() {
         links_common::thesis_sim_geometry(&[obstacle])
     );
 }
+
+/// A planar scenario's obstacle is a vertical capsule over its disc spanning every height a
+/// link can reach (dumbo: the base z ± 0.5795 m of joint rows + 0.42 m of tool + 0.465 m of the
+/// hand's far end and radius); every link point sampled over random joint states lies inside
+/// that span. Exclusions drop a link's pairs with every obstacle or with one.
+#[test]
+fn obstacles_are_vertical_capsules_over_their_disc_and_exclusions_drop_pairs() {
+    let mut files = dualarm_config::FileSet::new();
+    let exp1 = dualarm_config::Scenario::load(
+        &mut files,
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios/dumbo-exp1.ron"),
+    )
+    .expect("exp1 loads");
+    let dumbo = &exp1.robot;
+    let (low, high) = dumbo.z_span();
+    assert!(
+        (high - 1.4645).abs() < 1e-12 && (low + 1.4645).abs() < 1e-12,
+        "{low} {high}"
+    );
+    let bodies = exp1.obstacle_capsules();
+    assert_eq!(bodies.len(), 1);
+    assert_eq!(bodies[0].a, Vector3::new(0.5, 0.65, low));
+    assert_eq!(bodies[0].b, Vector3::new(0.5, 0.65, high));
+    assert_eq!(bodies[0].radius, 0.05);
+    let geometry = dumbo.link_geometry::<7>(&bodies).expect("7 joints");
+    let mut rng = StdRng::seed_from_u64(5);
+    let mut highest = 0.0f64;
+    for _ in 0..2000 {
+        let q: Vec<SVector<f64, 7>> = (0..2)
+            .map(|_| SVector::from_fn(|_, _| rng.random_range(-PI..PI)))
+            .collect();
+        for (arm, qa) in geometry.arms().iter().zip(&q) {
+            let mut frames = [dualarm_math::kinematics::Frame::default(); 7];
+            arm.chain.joint_frames(qa, &mut frames);
+            for c in &arm.links {
+                let f = match c.frame {
+                    dualarm_math::distance::LinkFrame::Base => arm.chain.base_frame(),
+                    dualarm_math::distance::LinkFrame::Joint(k) => frames[k - 1],
+                    dualarm_math::distance::LinkFrame::Tool => arm.chain.tool_frame(&frames[6]),
+                };
+                for p in [f.point(&c.a), f.point(&c.b)] {
+                    highest = highest.max(p.z.abs() + c.radius);
+                }
+            }
+        }
+    }
+    assert!(
+        highest < high && highest > 1.0,
+        "links reach {highest} m of {high} m"
+    );
+    let shoulder = dumbo.find_link("left_arm.shoulder").expect("a link");
+    let hand = dumbo.find_link("right_arm.hand").expect("a link");
+    assert!(dumbo.find_link("left_arm.elbow").is_none() && dumbo.find_link("hand").is_none());
+    let two = [bodies[0], bodies[0]];
+    let pairs = dumbo.pairs_excluding(2, &[(shoulder, None), (hand, Some(1))]);
+    let names: Vec<String> = pairs[21..].iter().map(|p| dumbo.pair_name(p)).collect();
+    assert_eq!(names.len(), 16 - 2 - 1);
+    assert!(!names.iter().any(|n| n.starts_with("left_arm.shoulder")));
+    assert!(names.contains(&"right_arm.hand–obstacle[0]".to_string()));
+    assert!(!names.contains(&"right_arm.hand–obstacle[1]".to_string()));
+    let excluded = dumbo
+        .link_geometry_excluding::<7>(&two, &[(shoulder, None), (hand, Some(1))])
+        .expect("valid");
+    assert_eq!(excluded.pairs(), pairs.as_slice());
+}

@@ -249,25 +249,32 @@ fn link_exclusions() {
 
 #[test]
 fn tool_box() {
-    let good = "tool_box: (min: (-0.6, 0.4, -0.5), max: (0, 0.9995, 0.5)),\n            links: [";
-    let dir = tempfile::tempdir().expect("temp dir");
-    let (text, _) = edit("links: [", good);
-    let path = dir.path().join("box.ron");
-    std::fs::write(&path, text).expect("temp file");
-    let (robot, _) = load_robot(&path).unwrap_or_else(|e| panic!("{e}"));
-    let b = robot.arms()[0].tool_box().expect("the box is kept");
-    assert_eq!((b.min.x, b.min.y, b.min.z), (-0.6, 0.4, -0.5));
-    assert_eq!((b.max.x, b.max.y, b.max.z), (0.0, 0.9995, 0.5));
-    assert!(robot.arms()[1].tool_box().is_none());
+    // dumbo.ron has the earlier driver's boxes (collision_defines.h), in the same world frame.
+    let (robot, _) =
+        load_robot(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/robots/dumbo.ron"))
+            .unwrap_or_else(|e| panic!("{e}"));
+    let corners = |arm: usize| {
+        let b = robot.arms()[arm].tool_box().expect("each arm has a box");
+        (b.min.as_slice().to_vec(), b.max.as_slice().to_vec())
+    };
+    assert_eq!(corners(0), (vec![-0.6, 0.4, -0.5], vec![0.0, 0.9995, 0.5]));
+    assert_eq!(corners(1), (vec![0.1, 0.4, -0.5], vec![0.6, 0.9995, 0.5]));
+    let left = "tool_box: (min: (-0.6, 0.4, -0.5), max: (0.0, 0.9995, 0.5))";
     expect_error(
-        "links: [",
-        "tool_box: (min: (0, 0.4, -0.5), max: (-0.6, 0.9995, 0.5)),\n            links: [",
+        left,
+        "tool_box: (min: (0, 0.4, -0.5), max: (-0.6, 0.9995, 0.5))",
         "arms[0].tool_box.min",
         "x = 0 must be below max's -0.6",
     );
     expect_error(
-        "links: [",
-        "tool_box: (min: (-0.6, 0.4, -0.5), max: (0, NaN, 0.5)),\n            links: [",
+        left,
+        "tool_box: (min: (-0.6, 0.4, 0.5), max: (0, 0.9995, 0.5))",
+        "arms[0].tool_box.min",
+        "z = 0.5 must be below max's 0.5",
+    );
+    expect_error(
+        left,
+        "tool_box: (min: (-0.6, 0.4, -0.5), max: (0, NaN, 0.5))",
         "arms[0].tool_box",
         "finite",
     );

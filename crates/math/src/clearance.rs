@@ -7,7 +7,9 @@
 //! - [`ClearanceParams`]: d_s, d_i, ξ, checked against the control period; [`ClearanceParams::damper`]
 //!   is the damper's bound.
 //! - [`Constraint`]: one inequality `Σ rows[k]·q̇(arms[k]) ≥ bound`; [`pair_constraints`] makes
-//!   them from [`Distances`], [`tool_box_constraints`] from a [`ToolBox`] and the tool point.
+//!   them from [`Distances`] (link–link and link–obstacle pairs alike;
+//!   [`pair_constraints_by_kind`] with a damper of each kind), [`tool_box_constraints`] from a
+//!   [`ToolBox`] and the tool point.
 //! - [`ClearanceSolver`] owns the buffers (sized once); [`ClearanceSolver::resolve`] runs
 //!   [`resolve_group`] (today's resolution, unchanged) and only when a constraint is violated by
 //!   its result solves the constrained problem below, returning a [`ClearanceReport`].
@@ -176,14 +178,34 @@ pub fn pair_constraints<const N: usize>(
     params: &ClearanceParams,
     out: &mut Vec<Constraint<N>>,
 ) {
+    pair_constraints_by_kind(distances, params, params, out);
+}
+
+/// [`pair_constraints`] with one damper for the link–link pairs (`links`) and another for the
+/// link–obstacle pairs (`obstacles`): a pair is constrained within its own kind's influence
+/// distance. `distances`' last update must have used the larger of the two.
+pub fn pair_constraints_by_kind<const N: usize>(
+    distances: &Distances<N>,
+    links: &ClearanceParams,
+    obstacles: &ClearanceParams,
+    out: &mut Vec<Constraint<N>>,
+) {
     for &i in distances.within() {
         let p = &distances.pairs()[i];
-        out.push(Constraint {
-            arms: p.arms,
-            rows: p.jacobian,
-            bound: params.damper(p.distance),
-            source: ConstraintSource::Pair(i),
-        });
+        // Side b of a link–obstacle pair has no arm.
+        let params = if p.arms[1].is_none() {
+            obstacles
+        } else {
+            links
+        };
+        if p.distance < params.influence {
+            out.push(Constraint {
+                arms: p.arms,
+                rows: p.jacobian,
+                bound: params.damper(p.distance),
+                source: ConstraintSource::Pair(i),
+            });
+        }
     }
 }
 

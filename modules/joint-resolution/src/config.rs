@@ -12,6 +12,7 @@ use std::time::Duration;
 
 use dualarm_config::{Angles, ConfigError, FileSet, LoadedFile, Scenario, TaskAxes, Validator};
 use dualarm_math::clearance::ClearanceParams;
+use dualarm_math::distance::{LinkRef, WorldCapsule};
 use dualarm_math::resolution::{self, TaskRows};
 use serde::Deserialize;
 
@@ -66,6 +67,39 @@ pub struct ClearanceConfig {
     /// Input [default `PLANNER_STATUS`]: the margin for `stop_margin`.
     #[serde(default)]
     pub planner_status: Option<String>,
+    /// Also keep the links off the scenario's obstacles (absent: no link–obstacle pairs).
+    #[serde(default)]
+    pub obstacles: Option<ObstacleClearanceConfig>,
+}
+
+/// The link–obstacle pairs: every link of the robot against every obstacle of the scenario,
+/// less the exclusions; each damper value defaults to the link–link one.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleClearanceConfig {
+    /// m, d_s of the link–obstacle pairs.
+    #[serde(default)]
+    pub safety: Option<f64>,
+    /// m, d_i of the link–obstacle pairs.
+    #[serde(default)]
+    pub influence: Option<f64>,
+    /// m/s, ξ of the link–obstacle pairs.
+    #[serde(default)]
+    pub gain: Option<f64>,
+    /// Pairs not checked: a link against every obstacle, or against `obstacle` only.
+    #[serde(default)]
+    pub exclusions: Vec<ObstacleExclusion>,
+}
+
+/// One excluded link–obstacle pair (or a link against every obstacle).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleExclusion {
+    /// `arm.link`, the robot description's names.
+    pub link: String,
+    /// Index into the scenario's `obstacles` (absent: every obstacle).
+    #[serde(default)]
+    pub obstacle: Option<usize>,
 }
 
 /// Default `clearance.stop_margin`: a tenth of ρ left to the bound.
@@ -83,7 +117,15 @@ pub struct ClearanceSetup {
     pub tool_boxes: bool,
     pub stop_margin: f64,
     pub planner_status: String,
-    /// "arm.link–arm.link" of every checked pair, in the geometry's order.
+    /// The link–obstacle pairs' damper (the link–link one without an `obstacles` section).
+    pub obstacle_params: ClearanceParams,
+    /// The scenario's obstacles as bodies (`Scenario::obstacle_capsules`); empty without an
+    /// `obstacles` section.
+    pub obstacles: Vec<WorldCapsule>,
+    /// The excluded link–obstacle pairs (`None`: the link against every obstacle).
+    pub obstacle_exclusions: Vec<(LinkRef, Option<usize>)>,
+    /// "arm.link–arm.link" or "arm.link–obstacle[i]" of every checked pair, in the geometry's
+    /// order (`Robot::pairs_excluding`).
     pub pair_names: Vec<String>,
 }
 
@@ -297,8 +339,11 @@ impl JointResolutionConfig {
             clearance: clearance.as_ref().map(|c| ClearanceSpec {
                 enabled: c.enabled,
                 params: c.params,
+                obstacle_params: c.obstacle_params,
                 tool_boxes: c.tool_boxes,
                 robot: scenario.robot.clone(),
+                obstacles: c.obstacles.clone(),
+                obstacle_exclusions: c.obstacle_exclusions.clone(),
             }),
         };
         let group = match Group::new(&spec) {
@@ -374,6 +419,35 @@ impl JointResolutionConfig {
                 "clearance.tool_boxes",
                 format!("robot `{}` has no tool_box on any arm", robot.name()),
             );
+        } else if c.tool_boxes {
+            // A start outside its box would be pushed back in from the first step, a goal
+            // outside could never be reached: both are refused here.
+            for (arm, (start, goal)) in robot.arms().iter().zip(
+                scenario
+                    .initial_positions
+                    .iter()
+                    .zip(&scenario.goal_positions),
+            ) {
+                let Some(b) = arm.tool_box() else { continue };
+                for (what, p) in [("initial", start), ("goal", goal)] {
+                    if let Some(axis) = (0..3).find(|&k| p[k] < b.min[k] || p[k] > b.max[k]) {
+                        v.error(
+                            "clearance.tool_boxes",
+                            format!(
+                                "the scenario's {what} tool point of `{}`, ({:.4}, {:.4}, {:.4}) m, \
+                                 is outside its tool box ({} in [{}, {}] m)",
+                                arm.name(),
+                                p.x,
+                                p.y,
+                                p.z,
+                                ["x", "y", "z"][axis],
+                                b.min[axis],
+                                b.max[axis]
+                            ),
+                        );
+                    }
+                }
+            }
         }
         let joints = robot.arms()[0].joint_count();
         if let Some(a) = robot.arms().iter().find(|a| a.joint_count() != joints) {
@@ -387,10 +461,17 @@ impl JointResolutionConfig {
                 ),
             );
         }
+        let (obstacle_params, obstacles, obstacle_exclusions) = match &c.obstacles {
+            None => (params, Vec::new(), Vec::new()),
+            Some(o) => {
+                let (p, exclusions) = obstacle_setup(v, o, &params, scenario)?;
+                (p, scenario.obstacle_capsules(), exclusions)
+            }
+        };
         let pair_names = robot
-            .link_pairs()
+            .pairs_excluding(obstacles.len(), &obstacle_exclusions)
             .iter()
-            .map(|&(a, b)| format!("{}–{}", robot.link_name(a), robot.link_name(b)))
+            .map(|p| robot.pair_name(p))
             .collect();
         Some(ClearanceSetup {
             enabled: c.enabled,
@@ -401,6 +482,9 @@ impl JointResolutionConfig {
                 .planner_status
                 .clone()
                 .unwrap_or_else(|| module_kit::channels::PLANNER_STATUS.to_string()),
+            obstacle_params,
+            obstacles,
+            obstacle_exclusions,
             pair_names,
         })
     }
@@ -623,6 +707,83 @@ impl JointResolutionConfig {
                     .unwrap_or_else(|| arm.command_channel()),
             })
             .collect()
+    }
+}
+
+/// The `clearance.obstacles` section checked (each error at its key): the link–obstacle damper
+/// (each value defaulting to the link–link one) and the exclusions as pairs.
+fn obstacle_setup(
+    v: &mut Validator<'_>,
+    o: &ObstacleClearanceConfig,
+    links: &ClearanceParams,
+    scenario: &Scenario,
+) -> Option<(ClearanceParams, Vec<(LinkRef, Option<usize>)>)> {
+    let count = scenario.spec.obstacles.len();
+    v.check(count > 0, "clearance.obstacles", || {
+        format!(
+            "scenario `{}` has no obstacles: nothing to keep the links from",
+            scenario.name()
+        )
+    });
+    let safety = o.safety.unwrap_or(links.safety);
+    let influence = o.influence.unwrap_or(links.influence);
+    let gain = o.gain.unwrap_or(links.gain);
+    let finite = [
+        ("clearance.obstacles.safety", safety),
+        ("clearance.obstacles.influence", influence),
+        ("clearance.obstacles.gain", gain),
+    ]
+    .iter()
+    .all(|(key, value)| v.finite(key, *value));
+    let robot = &scenario.robot;
+    let mut exclusions: Vec<(LinkRef, Option<usize>)> = Vec::with_capacity(o.exclusions.len());
+    for (k, e) in o.exclusions.iter().enumerate() {
+        let key = format!("clearance.obstacles.exclusions[{k}]");
+        let Some(link) = robot.find_link(&e.link) else {
+            v.error(
+                format!("{key}.link"),
+                format!(
+                    "`{}` is not a link of robot `{}` (write `arm.link` with an arm's name and \
+                     one of its links' names)",
+                    e.link,
+                    robot.name()
+                ),
+            );
+            continue;
+        };
+        if let Some(i) = e.obstacle
+            && i >= count
+        {
+            v.error(
+                format!("{key}.obstacle"),
+                format!("no obstacle {i}: the scenario has {count}"),
+            );
+            continue;
+        }
+        let entry = (link, e.obstacle);
+        if let Some(j) = exclusions.iter().position(|x| *x == entry) {
+            v.error(key, format!("repeats clearance.obstacles.exclusions[{j}]"));
+            continue;
+        }
+        exclusions.push(entry);
+    }
+    if !finite {
+        return None;
+    }
+    match ClearanceParams::new(safety, influence, gain, scenario.period) {
+        Ok(p) => Some((p, exclusions)),
+        Err(resolution::Error::InvalidParameter { parameter, reason }) => {
+            let key = match parameter.as_str() {
+                "dt" => "scenario".to_string(),
+                p => format!("clearance.obstacles.{p}"),
+            };
+            v.error(key, reason);
+            None
+        }
+        Err(e) => {
+            v.error("clearance.obstacles", e.to_string());
+            None
+        }
     }
 }
 

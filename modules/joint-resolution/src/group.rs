@@ -17,9 +17,10 @@
 
 use dualarm_config::Robot;
 use dualarm_math::clearance::{
-    ClearanceParams, ClearanceSolver, Constraint, ToolBox, pair_constraints, tool_box_constraints,
+    ClearanceParams, ClearanceSolver, Constraint, ToolBox, pair_constraints_by_kind,
+    tool_box_constraints,
 };
-use dualarm_math::distance::{Distances, LinkGeometry};
+use dualarm_math::distance::{Distances, LinkGeometry, LinkRef, WorldCapsule};
 use dualarm_math::kinematics::MAX_JOINTS;
 use dualarm_math::resolution::{
     self, ArmInput, ArmParams, ArmResolver, ArmResult, GroupReport, Posture, TaskRows,
@@ -70,11 +71,18 @@ pub struct GroupSpec {
 pub struct ClearanceSpec {
     /// The constraints act (false: distances reported only).
     pub enabled: bool,
+    /// The damper of the link–link pairs and the tool-box faces.
     pub params: ClearanceParams,
+    /// The damper of the link–obstacle pairs.
+    pub obstacle_params: ClearanceParams,
     /// The robot description's tool boxes are constraints too.
     pub tool_boxes: bool,
     /// Its links, link pairs and tool boxes are the geometry.
     pub robot: Robot,
+    /// Fixed bodies every link is kept from (`Scenario::obstacle_capsules`), less
+    /// `obstacle_exclusions` (`Robot::link_geometry_excluding`).
+    pub obstacles: Vec<WorldCapsule>,
+    pub obstacle_exclusions: Vec<(LinkRef, Option<usize>)>,
 }
 
 /// A parameter the resolver refused, with the arm it belongs to.
@@ -135,6 +143,9 @@ pub struct ArmSummary {
 struct Clearance<const N: usize> {
     enabled: bool,
     params: ClearanceParams,
+    obstacle_params: ClearanceParams,
+    /// m: the larger influence distance of the two kinds (the distances' Jacobian rows).
+    influence: f64,
     geometry: LinkGeometry<N>,
     distances: Distances<N>,
     solver: ClearanceSolver<N>,
@@ -190,7 +201,9 @@ impl<const N: usize> Fixed<N> {
         let clearance = match &spec.clearance {
             None => None,
             Some(c) => {
-                let geometry = c.robot.link_geometry::<N>(&[])?;
+                let geometry = c
+                    .robot
+                    .link_geometry_excluding::<N>(&c.obstacles, &c.obstacle_exclusions)?;
                 let tool_boxes: Vec<Option<ToolBox>> = c
                     .robot
                     .arms()
@@ -201,6 +214,8 @@ impl<const N: usize> Fixed<N> {
                 Some(Clearance {
                     enabled: c.enabled,
                     params: c.params,
+                    obstacle_params: c.obstacle_params,
+                    influence: c.params.influence.max(c.obstacle_params.influence),
                     distances: Distances::new(&geometry),
                     geometry,
                     solver: ClearanceSolver::new(n, capacity),
@@ -268,10 +283,7 @@ impl<const N: usize> Fixed<N> {
             *q = input.q;
         }
         let params = c.params;
-        if c.distances
-            .update(&c.geometry, &c.q, params.influence)
-            .is_err()
-        {
+        if c.distances.update(&c.geometry, &c.q, c.influence).is_err() {
             // Only a non-finite joint position, which the engine refuses before: zero.
             self.results.fill(ArmResult::default());
             return Ok(GroupReport {
@@ -284,7 +296,12 @@ impl<const N: usize> Fixed<N> {
         if !c.enabled {
             return resolve_group(&self.arms, &self.inputs, &mut self.results);
         }
-        pair_constraints(&c.distances, &params, &mut c.constraints);
+        pair_constraints_by_kind(
+            &c.distances,
+            &params,
+            &c.obstacle_params,
+            &mut c.constraints,
+        );
         for (arm, tool_box) in c.tool_boxes.iter().enumerate() {
             if let Some(b) = tool_box {
                 tool_box_constraints(

@@ -385,7 +385,8 @@ fn help_names_the_contract_flags_and_the_channels() {
 
 /// Every clearance value is checked where it is written: a non-finite or negative d_s, d_i not
 /// above d_s, a gain one period of which crosses d_i − d_s, a stop margin outside (0, 1), tool
-/// boxes the robot does not have.
+/// boxes the robot does not have or the scenario starts outside, the link–obstacle damper's
+/// values and exclusions, obstacles the scenario does not have.
 #[test]
 fn bad_clearance_values_are_named_with_file_line_and_key() {
     let dir = tempfile::tempdir().expect("temp dir");
@@ -421,10 +422,42 @@ fn bad_clearance_values_are_named_with_file_line_and_key() {
             "clearance.stop_margin",
             "(0, 1)",
         ),
+        // dumbo's tool boxes are the earlier driver's, in front of the robot; exp1 starts
+        // with the arms stretched sideways, outside them.
         (
             "safety: 0.02, influence: 0.05, gain: 0.1, tool_boxes: true",
             "clearance.tool_boxes",
-            "no tool_box",
+            "initial tool point of `left_arm`, (-1.2133, 0.3230, 0.0000) m, is outside its tool box (x in [-0.6, 0] m)",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, obstacles: (influence: 0.01)",
+            "clearance.obstacles.influence",
+            "above safety",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, obstacles: (safety: -0.01)",
+            "clearance.obstacles.safety",
+            ">= 0 m",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, obstacles: (gain: 4.0)",
+            "clearance.obstacles.gain",
+            "cross the safety distance",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, obstacles: (exclusions: [(link: \"left_arm.elbow\")])",
+            "clearance.obstacles.exclusions[0].link",
+            "`left_arm.elbow` is not a link",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, obstacles: (exclusions: [(link: \"left_arm.hand\", obstacle: 1)])",
+            "clearance.obstacles.exclusions[0].obstacle",
+            "no obstacle 1: the scenario has 1",
+        ),
+        (
+            "safety: 0.02, influence: 0.05, gain: 0.1, obstacles: (exclusions: [(link: \"left_arm.hand\"), (link: \"left_arm.hand\")])",
+            "clearance.obstacles.exclusions[1]",
+            "repeats clearance.obstacles.exclusions[0]",
         ),
     ] {
         let p = write_config(
@@ -440,11 +473,49 @@ fn bad_clearance_values_are_named_with_file_line_and_key() {
             ],
         );
     }
-    let p = write_config(
-        &dir,
-        &format!(
-            "{AGE}    clearance: (enabled: true, safety: 0.02, influence: 0.05, gain: 0.1),\n"
+    // Per-robot and per-scenario refusals: thesis-sim has no tool boxes, elbows no obstacles.
+    for (scenario, values, key, words) in [
+        (
+            "thesis-sim",
+            "tool_boxes: true",
+            "clearance.tool_boxes",
+            "robot `thesis-sim` has no tool_box",
         ),
-    );
-    assert_eq!(check(&p).status.code(), Some(0));
+        (
+            "elbows",
+            "obstacles: ()",
+            "clearance.obstacles",
+            "scenario `elbows` has no obstacles",
+        ),
+    ] {
+        let p = write_config_for(
+            &dir,
+            &repo(&format!("config/scenarios/{scenario}.ron")),
+            &format!(
+                "{AGE}    clearance: (enabled: true, safety: 0.02, influence: 0.05, gain: 0.1, \
+                 {values}),\n"
+            ),
+        );
+        assert_refused(
+            &check(&p),
+            &[
+                &format!("{}:4:", p.display()),
+                &format!("key `{key}`"),
+                words,
+            ],
+        );
+    }
+    for values in [
+        "",
+        ", obstacles: (safety: 0.005, influence: 0.01, exclusions: [(link: \"left_arm.shoulder\"), (link: \"right_arm.hand\", obstacle: 0)])",
+    ] {
+        let p = write_config(
+            &dir,
+            &format!(
+                "{AGE}    clearance: (enabled: true, safety: 0.02, influence: 0.05, gain: 0.1{values}),\n"
+            ),
+        );
+        let out = check(&p);
+        assert_eq!(out.status.code(), Some(0), "{values}: {out:?}");
+    }
 }
