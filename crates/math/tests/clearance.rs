@@ -1,5 +1,6 @@
 //! Joint resolution kept clear (`dualarm_math::clearance`), over random joint states and
-//! requests of dumbo's two arms: bit-identical to `resolve_group` when no pair is within the
+//! requests of dumbo's two arms among two obstacles (link–link and link–obstacle pairs alike):
+//! bit-identical to `resolve_group` when no pair is within the
 //! influence distance; with constraints active, every pair's one-step-predicted distance stays at
 //! or above d_s while the speed limits, the position limits, the braked joints and the common
 //! scale across the arms still hold.
@@ -8,8 +9,9 @@ mod links_common;
 
 use dualarm_math::clearance::{
     ClearanceParams, ClearanceSolver, Constraint, ConstraintSource, pair_constraints,
+    pair_constraints_by_kind,
 };
-use dualarm_math::distance::{Distances, LinkGeometry};
+use dualarm_math::distance::{Distances, LinkGeometry, WorldCapsule};
 use dualarm_math::resolution::*;
 use links_common::*;
 use nalgebra::{SMatrix, SVector, Vector3};
@@ -25,6 +27,26 @@ const GAIN: f64 = 0.5;
 
 fn clearance() -> ClearanceParams {
     ClearanceParams::new(SAFETY, INFLUENCE, GAIN, DT).expect("valid")
+}
+
+/// dumbo's links and two obstacles within the arms' reach: a planar scenario's obstacle (a
+/// vertical capsule over a disc in front of the robot, spanning every height a link reaches)
+/// and a sphere beside the right arm.
+fn dumbo_with_obstacles() -> LinkGeometry<7> {
+    let column = Vector3::new(0.0, 0.6, 0.0);
+    let sphere = Vector3::new(0.5, 0.3, 0.2);
+    dumbo_geometry(&[
+        WorldCapsule {
+            a: column - Vector3::z() * 1.4645,
+            b: column + Vector3::z() * 1.4645,
+            radius: 0.05,
+        },
+        WorldCapsule {
+            a: sphere,
+            b: sphere,
+            radius: 0.08,
+        },
+    ])
 }
 
 /// One random case: the arms' resolvers, inputs and the constraints of the pairs within d_i.
@@ -101,7 +123,7 @@ fn task_velocity(input: &ArmInput<7>, task: TaskRows, qdot: &V) -> SVector<f64, 
 #[test]
 fn without_a_pair_within_the_influence_distance_the_result_is_bit_identical() {
     let mut rng = StdRng::seed_from_u64(11);
-    let geometry = dumbo_geometry(&[]);
+    let geometry = dumbo_with_obstacles();
     let mut solver = ClearanceSolver::<7>::new(2, 64);
     let (mut free, mut satisfied) = (0, 0);
     for k in 0..20_000 {
@@ -134,9 +156,11 @@ fn without_a_pair_within_the_influence_distance_the_result_is_bit_identical() {
 #[test]
 fn active_constraints_keep_the_predicted_distance_and_every_limit() {
     let mut rng = StdRng::seed_from_u64(12);
-    let geometry = dumbo_geometry(&[]);
+    let geometry = dumbo_with_obstacles();
     let mut solver = ClearanceSolver::<7>::new(2, 64);
     let (mut solved, mut slowed, mut redundant, mut violated) = (0, 0, 0, 0);
+    // Constraints of link–obstacle pairs in the constrained solves, and of those binding.
+    let (mut obstacle_constraints, mut obstacle_active) = (0, 0);
     let mut worst_prediction = f64::INFINITY;
     let mut worst_actual = f64::INFINITY;
     let mut probe = Distances::new(&geometry);
@@ -199,10 +223,14 @@ fn active_constraints_keep_the_predicted_distance_and_every_limit() {
             let null_motion = o.qdot - unconstrained[a].qdot * sigma;
             redundant += usize::from(null_motion.norm() > 1e-9);
         }
-        for c in &case.constraints {
+        for (k, c) in case.constraints.iter().enumerate() {
             let ConstraintSource::Pair(i) = c.source else {
                 unreachable!("pair constraints only")
             };
+            if c.arms[1].is_none() {
+                obstacle_constraints += 1;
+                obstacle_active += usize::from(solver.active_constraints().contains(&k));
+            }
             let d = case.distances.pairs()[i].distance;
             let r = rate(c, &out);
             if any_violated {
@@ -248,13 +276,17 @@ fn active_constraints_keep_the_predicted_distance_and_every_limit() {
     println!(
         "{solved} constrained solves ({clean} with every pair beyond d_s, {slowed} slowed, \
          {redundant} arm results using the null space, {violated} with a pair inside d_s that \
-         could not be separated); worst predicted \
-         distance - d_s = {worst_prediction:.2e} m, worst distance after the step - d_s = \
-         {worst_actual:.2e} m"
+         could not be separated; {obstacle_constraints} link-obstacle constraints, \
+         {obstacle_active} binding); worst predicted distance - d_s = {worst_prediction:.2e} m, \
+         worst distance after the step - d_s = {worst_actual:.2e} m"
     );
     assert!(
         solved > 2000 && clean > 1000 && slowed > 1000 && redundant > 1000,
         "too few active cases"
+    );
+    assert!(
+        obstacle_constraints > 1000 && obstacle_active > 300,
+        "too few link-obstacle constraints: {obstacle_constraints} ({obstacle_active} binding)"
     );
 }
 
@@ -480,4 +512,131 @@ fn the_tool_point_slows_to_a_stop_at_a_box_face() {
     assert_eq!(constraints.len(), 1);
     assert!(constraints[0].bound > 0.0);
     assert_eq!(constraints[0].arms, [Some(1), None]);
+}
+
+/// Each kind of pair is constrained within its own influence distance by its own damper: the
+/// link–link pairs by `links`, the link–obstacle pairs by `obstacles`.
+#[test]
+fn link_and_obstacle_pairs_get_their_own_damper() {
+    let mut rng = StdRng::seed_from_u64(16);
+    let geometry = dumbo_with_obstacles();
+    let links = clearance();
+    let obstacles = ClearanceParams::new(0.005, 0.04, 0.2, DT).expect("valid");
+    let mut distances = Distances::new(&geometry);
+    let mut constraints = Vec::new();
+    let mut seen = [0usize; 2];
+    let p = dumbo_arm_params(TaskRows::Xyz, 0b111_1111, DT);
+    for _ in 0..3000 {
+        let q: Vec<V> = (0..2)
+            .map(|_| V::from_fn(|j, _| rng.random_range(p.q_min[j]..p.q_max[j])))
+            .collect();
+        distances
+            .update(&geometry, &q, links.influence.max(obstacles.influence))
+            .expect("finite");
+        constraints.clear();
+        pair_constraints_by_kind(&distances, &links, &obstacles, &mut constraints);
+        let mut want = Vec::new();
+        for (i, d) in distances.pairs().iter().enumerate() {
+            let kind = if d.arms[1].is_none() {
+                &obstacles
+            } else {
+                &links
+            };
+            if d.distance < kind.influence {
+                want.push((i, kind.damper(d.distance)));
+            }
+        }
+        let got: Vec<(usize, f64)> = constraints
+            .iter()
+            .map(|c| match c.source {
+                ConstraintSource::Pair(i) => (i, c.bound),
+                other => panic!("{other:?}"),
+            })
+            .collect();
+        assert_eq!(got, want);
+        for &(i, _) in &want {
+            seen[usize::from(distances.pairs()[i].arms[1].is_none())] += 1;
+        }
+    }
+    assert!(seen[0] > 100 && seen[1] > 100, "{seen:?}");
+}
+
+/// A tool point driven at 0.1 m/s straight at a face of dumbo's left tool box (the earlier
+/// driver's box, config/robots/dumbo.ron) slows to a stop at it: step after step the one-step
+/// prediction and the true face distance stay at or beyond d_s, the speed and position limits
+/// hold, and after 10 s the tool point rests within 2 mm of d_s from the face.
+#[test]
+fn a_tool_point_driven_into_a_box_face_stops_at_it() {
+    use dualarm_math::clearance::{ToolBox, tool_box_constraints};
+    let geometry = dumbo_geometry(&[]);
+    let tool_box = ToolBox {
+        min: Vector3::new(-0.6, 0.4, -0.5),
+        max: Vector3::new(0.0, 0.9995, 0.5),
+    };
+    let damper = clearance();
+    let p = dumbo_arm_params(TaskRows::Xyz, 0b111_1111, DT);
+    let arms = vec![ArmResolver::new(p.clone()).unwrap()];
+    let chain = &geometry.arms()[0].chain;
+    let mut rng = StdRng::seed_from_u64(17);
+    let mut solver = ClearanceSolver::<7>::new(1, 6);
+    let mut worst = f64::INFINITY;
+    let mut runs = 0;
+    while runs < 6 {
+        // A start well inside the box, away from every face but the one driven at.
+        let mut q = V::from_fn(|j, _| rng.random_range(p.q_min[j]..p.q_max[j]) * 0.8);
+        let start = chain.fk_jacobian(&q).0.translation.vector;
+        let inside = (0..3).all(|k| {
+            start[k] - tool_box.min[k] > 2.0 * INFLUENCE
+                && tool_box.max[k] - start[k] > 2.0 * INFLUENCE
+        });
+        if !inside {
+            continue;
+        }
+        runs += 1;
+        let axis = runs % 3;
+        let upper = runs % 2 == 0;
+        let toward = if upper { 1.0 } else { -1.0 };
+        let face = |x: &Vector3<f64>| {
+            if upper {
+                tool_box.max[axis] - x[axis]
+            } else {
+                x[axis] - tool_box.min[axis]
+            }
+        };
+        let mut request = Vector3::zeros();
+        request[axis] = 0.1 * toward;
+        let mut out = vec![ArmResult::default()];
+        let mut constraints = Vec::new();
+        let mut tool = start;
+        for step in 0..1000 {
+            let (pose, jacobian) = chain.fk_jacobian(&q);
+            tool = pose.translation.vector;
+            let inputs = vec![ArmInput::new(jacobian, q, request)];
+            constraints.clear();
+            tool_box_constraints(0, &tool_box, &tool, &jacobian, &damper, &mut constraints);
+            solver
+                .resolve(&arms, &inputs, &constraints, &mut out)
+                .expect("sizes match");
+            let rate = (jacobian * out[0].qdot)[axis] * -toward;
+            let predicted = face(&tool) + rate * DT;
+            worst = worst.min(face(&tool) - SAFETY);
+            assert!(
+                predicted >= SAFETY - 1e-9 && face(&tool) >= SAFETY - 1e-4,
+                "run {runs} step {step}: face at {}, predicted {predicted}",
+                face(&tool)
+            );
+            for j in 0..7 {
+                assert!(out[0].qdot[j].abs() <= p.qd_max[j] * (1.0 + 1e-12));
+                let next = q[j] + out[0].qdot[j] * DT;
+                assert!(next >= p.q_min[j] - 1e-12 && next <= p.q_max[j] + 1e-12);
+            }
+            q += out[0].qdot * DT;
+        }
+        let rest = face(&tool);
+        assert!(
+            (SAFETY - 1e-4..SAFETY + 2e-3).contains(&rest),
+            "run {runs}: the tool point rests {rest} m from the face"
+        );
+    }
+    println!("box face runs: worst face distance - d_s over every step = {worst:.2e} m");
 }

@@ -1,5 +1,6 @@
 //! Link distances against brute force and their Jacobians against finite differences, over
-//! random segments and random joint states of both robots (dumbo, thesis-sim). The worst errors
+//! random segments and random joint states of both robots (dumbo, thesis-sim), link–link and
+//! link–obstacle pairs (random capsules, spheres and planar obstacles' vertical capsules). The worst errors
 //! are printed (`cargo nextest run -p dualarm-math --no-capture distance`).
 
 mod links_common;
@@ -135,7 +136,10 @@ fn world_capsules(geometry: &LinkGeometry<7>, q: &[SVector<f64, 7>]) -> Vec<Vec<
         .collect()
 }
 
+/// A random capsule, a sphere, and a planar scenario's obstacle: a vertical capsule over a disc
+/// spanning every height dumbo's links reach (`Scenario::obstacle_capsules`).
 fn obstacles(rng: &mut impl Rng) -> Vec<WorldCapsule> {
+    let column = random_point(rng, 0.6);
     vec![
         WorldCapsule {
             a: random_point(rng, 0.6),
@@ -150,8 +154,20 @@ fn obstacles(rng: &mut impl Rng) -> Vec<WorldCapsule> {
                 radius: 0.1,
             }
         },
+        WorldCapsule {
+            a: Vector3::new(column.x, column.y, -1.4645),
+            b: Vector3::new(column.x, column.y, 1.4645),
+            radius: 0.05,
+        },
     ]
 }
+
+/// 0 for a link–link pair, 1 for a link–obstacle pair (the index of the printed worst errors).
+fn kind(body: Body) -> usize {
+    usize::from(matches!(body, Body::Obstacle(_)))
+}
+
+const KINDS: [&str; 2] = ["link-link", "link-obstacle"];
 
 type Robot = (&'static str, fn(&[WorldCapsule]) -> LinkGeometry<7>);
 const ROBOTS: [Robot; 2] = [
@@ -163,8 +179,8 @@ const ROBOTS: [Robot; 2] = [
 fn pair_distances_and_witnesses_match_brute_force_on_both_robots() {
     let mut rng = StdRng::seed_from_u64(2);
     for (name, make) in ROBOTS {
-        let (mut worst_distance, mut worst_witness) = (0.0f64, 0.0f64);
-        let mut negative = 0;
+        let (mut worst_distance, mut worst_witness) = ([0.0f64; 2], [0.0f64; 2]);
+        let mut negative = [0; 2];
         for _ in 0..300 {
             let geometry = make(&obstacles(&mut rng));
             let mut distances = Distances::new(&geometry);
@@ -181,32 +197,37 @@ fn pair_distances_and_witnesses_match_brute_force_on_both_robots() {
                     }
                 };
                 let want = brute_force_segment_distance(&a1, &b1, &a2, &b2) - r1 - r2;
-                worst_distance = worst_distance.max((got.distance - want).abs());
+                let k = kind(pair.b);
+                worst_distance[k] = worst_distance[k].max((got.distance - want).abs());
                 assert!(
                     (got.distance - want).abs() < 1e-9,
                     "{name} {pair:?}: {} vs {want}",
                     got.distance
                 );
-                negative += usize::from(want < 0.0);
+                negative[k] += usize::from(want < 0.0);
                 // Each witness lies on its capsule's surface; they are `distance` apart along
                 // the normal.
                 let on_a = (point_segment_distance(&got.witness[0], &a1, &b1) - r1).abs();
                 let on_b = (point_segment_distance(&got.witness[1], &a2, &b2) - r2).abs();
                 let apart = (got.witness[0] - got.witness[1] - got.normal * got.distance).norm();
                 let w = on_a.max(on_b).max(apart);
-                worst_witness = worst_witness.max(w);
+                worst_witness[k] = worst_witness[k].max(w);
                 assert!(w < 1e-9, "{name} {pair:?}: witness off by {w}");
                 assert!((got.normal.norm() - 1.0).abs() < 1e-12 || got.degenerate);
             }
         }
-        println!(
-            "{name}: worst |distance - brute force| = {worst_distance:.2e} m, worst witness \
-             error = {worst_witness:.2e} m ({negative} overlapping pairs seen)"
-        );
-        assert!(
-            negative > 0,
-            "{name}: random states should include contacts"
-        );
+        for k in 0..2 {
+            println!(
+                "{name}, {}: worst |distance - brute force| = {:.2e} m, worst witness error = \
+                 {:.2e} m ({} overlapping pairs seen)",
+                KINDS[k], worst_distance[k], worst_witness[k], negative[k]
+            );
+            assert!(
+                negative[k] > 0,
+                "{name}, {}: random states should include contacts",
+                KINDS[k]
+            );
+        }
     }
 }
 
@@ -215,8 +236,8 @@ fn jacobians_match_finite_differences_on_both_robots() {
     let mut rng = StdRng::seed_from_u64(3);
     const H: f64 = 1e-6;
     for (name, make) in ROBOTS {
-        let mut worst = 0.0f64;
-        let mut checked = 0;
+        let mut worst = [0.0f64; 2];
+        let mut checked = [0; 2];
         for _ in 0..300 {
             let geometry = make(&obstacles(&mut rng));
             let mut distances = Distances::new(&geometry);
@@ -227,6 +248,7 @@ fn jacobians_match_finite_differences_on_both_robots() {
                 .expect("finite q");
             assert_eq!(distances.within().len(), geometry.pairs().len());
             for (index, got) in distances.pairs().iter().enumerate() {
+                let k = kind(geometry.pairs()[index].b);
                 for side in 0..2 {
                     let Some(arm) = got.arms[side] else {
                         assert_eq!(got.jacobian[side], SVector::<f64, 7>::zeros());
@@ -258,8 +280,8 @@ fn jacobians_match_finite_differences_on_both_robots() {
                             continue;
                         }
                         let err = (row[j] - fd).abs();
-                        worst = worst.max(err);
-                        checked += 1;
+                        worst[k] = worst[k].max(err);
+                        checked[k] += 1;
                         assert!(
                             err < 1e-6,
                             "{name} pair {index} arm {arm} joint {}: {} vs {fd}",
@@ -270,11 +292,18 @@ fn jacobians_match_finite_differences_on_both_robots() {
                 }
             }
         }
-        println!(
-            "{name}: worst |Jacobian - central difference| = {worst:.2e} m/rad over {checked} \
-             entries"
-        );
-        assert!(checked > 1000, "{name}: only {checked} entries checked");
+        for k in 0..2 {
+            println!(
+                "{name}, {}: worst |Jacobian - central difference| = {:.2e} m/rad over {} entries",
+                KINDS[k], worst[k], checked[k]
+            );
+            assert!(
+                checked[k] > 1000,
+                "{name}, {}: only {} entries checked",
+                KINDS[k],
+                checked[k]
+            );
+        }
     }
 }
 
