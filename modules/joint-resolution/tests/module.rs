@@ -1155,3 +1155,94 @@ fn the_clearance_stop_needs_a_slowed_formation_and_an_earlier_low_margin() {
         }
     }
 }
+
+/// exp1 with the link–obstacle pairs on (`clearance.obstacles`, the shoulders excluded): along
+/// the experiment's own joint path the right hand sweeps into the obstacle's vertical capsule
+/// while the tool point passes it. At 3 cm from it, asked on along that path, the module names
+/// the pair (`right_arm.hand–obstacle[0]`, overall and for the right arm), slows the formation
+/// (σ < 1, the damper binds: no redundancy with joints 2 and 4), and the distance after the
+/// step, recomputed from the commanded joints, stays above d_s. The shipped exp1 config (no
+/// `obstacles` section) leaves the same command alone.
+#[test]
+fn a_link_nearing_an_obstacle_is_named_and_slowed() {
+    use dualarm_math::distance::Distances;
+    use nalgebra::SVector;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let (scenario_file, config) = write_variant(
+        dir.path(),
+        "dumbo-exp1",
+        &[],
+        "    clearance: (enabled: true, safety: 0.02, influence: 0.05, gain: 0.1, obstacles: \
+         (exclusions: [(link: \"left_arm.shoulder\"), (link: \"right_arm.shoulder\")])),\n",
+    );
+    let s = scenario_at(&scenario_file);
+    let obstacles = s.obstacle_capsules();
+    let geometry = s.robot.link_geometry::<7>(&obstacles).expect("7 joints");
+    let hand = geometry
+        .pairs()
+        .iter()
+        .position(|p| s.robot.pair_name(p) == "right_arm.hand–obstacle[0]")
+        .expect("the pair");
+    let mut distances = Distances::new(&geometry);
+    let mut distance = |q: &[Vec<f64>]| {
+        let q: Vec<SVector<f64, 7>> = q.iter().map(|a| SVector::from_column_slice(a)).collect();
+        distances.update(&geometry, &q, 0.0).expect("finite");
+        distances.pairs()[hand].distance
+    };
+    // The path from the start to the goal angles, in steps of 1e-4 of it, to 3 cm.
+    let at = |t: f64| -> Vec<Vec<f64>> {
+        s.initial_q
+            .iter()
+            .zip(&s.goal_q)
+            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x + (y - x) * t).collect())
+            .collect()
+    };
+    let t = (0..10_000)
+        .map(|k| k as f64 * 1e-4)
+        .find(|&t| distance(&at(t)) < 0.03)
+        .expect("the hand reaches the obstacle on the path");
+    let q = at(t);
+    let d = distance(&q);
+    // The right tool point's velocity along the path, 0.1 m/s; the left arm holds.
+    let fk = |q: &[f64]| s.robot.arms()[1].chain().fk_jacobian(q).expect("fk").0;
+    let ahead = fk(&at(t + 1e-4)[1]).translation.vector - fk(&q[1]).translation.vector;
+    let u = ahead.normalize() * 0.1;
+    let velocity = [[0.0; 3], [u.x, u.y, 0.0]];
+    let state = ee_state(&s, 0, &q);
+
+    let mut plain = harness("dumbo-exp1", RunMode::Lockstep);
+    let plain_out = Outputs::new(&plain, &s);
+    send(&mut plain, &state, &velocity);
+    let (commands, status) = plain_out.one();
+    assert_matches_reference(&s, &state, &velocity, &commands, &status);
+    assert!(!status.closest_pair.contains("obstacle"), "{status:?}");
+
+    let mut h = harness_from(&config, RunMode::Lockstep);
+    let out = Outputs::new(&h, &s);
+    send(&mut h, &state, &velocity);
+    let (commands, status) = out.one();
+    assert_eq!(status.closest_pair, "right_arm.hand–obstacle[0]");
+    assert_eq!(status.arms[1].closest_pair, status.closest_pair);
+    assert!((status.min_distance - d).abs() < 1e-12, "{status:?} vs {d}");
+    assert!(
+        status.flags & ResolutionStatus::FLAG_CLEARANCE_SCALED != 0
+            && status.clearance_scale < 1.0
+            && status.active_constraints == 1,
+        "{status:?}"
+    );
+    let next: Vec<Vec<f64>> = q
+        .iter()
+        .zip(&commands)
+        .map(|(qa, c)| {
+            qa.iter()
+                .zip(&c.velocity)
+                .map(|(x, v)| x + v * 0.01)
+                .collect()
+        })
+        .collect();
+    let after = distance(&next);
+    assert!(
+        after >= 0.02 && after < d,
+        "from {d} m to {after} m (d_s = 0.02 m)"
+    );
+}
