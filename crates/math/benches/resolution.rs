@@ -1,8 +1,9 @@
 //! Cost of one joint-resolution call (goal: ≤ 300 ns for one arm, 7 joints, 3 task rows), and
-//! of keeping dumbo's links apart per tick (`links/…`, two 7-joint arms, 21 link pairs): the
-//! distances and their Jacobians (goal ≤ 5 µs) and the constrained solve with constraints active
-//! (goal ≤ 20 µs); with no pair within d_i the solve is `resolve_group` (nothing beyond the
-//! distances).
+//! of keeping dumbo's links apart per tick (`links/…`, two 7-joint arms: its 21 link pairs, and
+//! again with exp1's obstacle as a vertical capsule (6 more link–obstacle pairs) and both arms'
+//! tool boxes): the distances and their Jacobians (goal ≤ 5 µs), building the constraints, the
+//! constrained solve with constraints active (goal ≤ 20 µs) and the whole tick; with no pair
+//! within d_i the solve is `resolve_group` (nothing beyond the distances).
 //!
 //! Every case runs twice: `wall/…` is criterion's usual wall-clock time; `cpu/…` measures the
 //! thread's CPU time instead, which leaves out the time the thread was preempted, so that the
@@ -15,8 +16,10 @@ mod resolution_common;
 
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
-use dualarm_math::clearance::{ClearanceParams, ClearanceSolver, Constraint, pair_constraints};
-use dualarm_math::distance::{Distances, LinkGeometry};
+use dualarm_math::clearance::{
+    ClearanceParams, ClearanceSolver, Constraint, ToolBox, pair_constraints, tool_box_constraints,
+};
+use dualarm_math::distance::{Body, Distances, LinkGeometry, Pair, WorldCapsule};
 use dualarm_math::resolution::*;
 use nalgebra::{Matrix3, SVector, Vector3};
 use rand::rngs::StdRng;
@@ -260,8 +263,13 @@ fn all_joint_params() -> ArmParams<7> {
 
 /// A seeded state of dumbo with `want_within` pairs or more within d_i (0: none) whose request
 /// (0.3 m/s per tool point) the constraints change (`slowed`: and slow down), for arms with
-/// every joint actuated.
-fn link_tick(geometry: &LinkGeometry<7>, want_within: usize, slowed: bool) -> LinkTick {
+/// every joint actuated; `want_obstacle`: a link–obstacle pair among them.
+fn link_tick(
+    geometry: &LinkGeometry<7>,
+    want_within: usize,
+    slowed: bool,
+    want_obstacle: bool,
+) -> LinkTick {
     let mut rng = StdRng::seed_from_u64(19);
     let params = link_clearance();
     let arms = [
@@ -312,7 +320,15 @@ fn link_tick(geometry: &LinkGeometry<7>, want_within: usize, slowed: bool) -> Li
         let report = solver
             .resolve(&arms, &inputs, &constraints, &mut out)
             .expect("sizes match");
-        if within >= want_within && report.solved && (!slowed || report.constraint_scale < 1.0) {
+        let obstacle_within = distances
+            .within()
+            .iter()
+            .any(|&i| distances.pairs()[i].arms[1].is_none());
+        if within >= want_within
+            && report.solved
+            && (!slowed || report.constraint_scale < 1.0)
+            && (!want_obstacle || obstacle_within)
+        {
             eprintln!(
                 "links: {within} pairs within d_i, {} active at the solution, σ = {:.3}, {} QP \
                  iterations",
@@ -325,55 +341,143 @@ fn link_tick(geometry: &LinkGeometry<7>, want_within: usize, slowed: bool) -> Li
     }
 }
 
+/// dumbo's links and exp1's obstacle as a planar scenario makes it (a vertical capsule over its
+/// disc, `Scenario::obstacle_capsules`), the fixed shoulders excluded: 21 + 6 pairs.
+fn dumbo_with_obstacle() -> LinkGeometry<7> {
+    let all = links_common::dumbo_geometry(&[WorldCapsule {
+        a: Vector3::new(0.5, 0.65, -1.4645),
+        b: Vector3::new(0.5, 0.65, 1.4645),
+        radius: 0.05,
+    }]);
+    let pairs: Vec<Pair> = all
+        .pairs()
+        .iter()
+        .copied()
+        .filter(|p| !(matches!(p.b, Body::Obstacle(_)) && p.a.link == 0))
+        .collect();
+    LinkGeometry::new(all.arms().to_vec(), all.obstacles().to_vec(), pairs).expect("valid")
+}
+
+/// Each arm's tool box for a tick: every face 1 m from its tool point, except (`near`) the
+/// +x face 0.04 m from it (between d_s and d_i).
+fn tool_boxes(geometry: &LinkGeometry<7>, q: &[V], near: bool) -> Vec<(Vector3<f64>, ToolBox)> {
+    geometry
+        .arms()
+        .iter()
+        .zip(q)
+        .map(|(arm, qa)| {
+            let tool = arm.chain.fk_jacobian(qa).0.translation.vector;
+            let mut b = ToolBox {
+                min: tool - Vector3::repeat(1.0),
+                max: tool + Vector3::repeat(1.0),
+            };
+            if near {
+                b.max.x = tool.x + 0.04;
+            }
+            (tool, b)
+        })
+        .collect()
+}
+
 fn links<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
-    let geometry = links_common::dumbo_geometry(&[]);
     let params = link_clearance();
     let arms = [
         ArmResolver::new(all_joint_params()).expect("valid"),
         ArmResolver::new(all_joint_params()).expect("valid"),
     ];
-    let mut distances = Distances::new(&geometry);
     let mut solver = ClearanceSolver::new(2, 64);
     let mut constraints: Vec<Constraint<7>> = Vec::with_capacity(64);
     let mut out = [ArmResult::default(), ArmResult::default()];
-    for (name, want_within, slowed) in [
-        ("none_within", 0, false),
-        ("active", 2, false),
-        ("active_slowed", 3, true),
+    // dumbo's 21 link pairs; then with exp1's obstacle (6 link–obstacle pairs) and both arms'
+    // tool boxes (6 faces each, one within d_i in the active cases).
+    for (geometry, label, with_boxes) in [
+        (links_common::dumbo_geometry(&[]), "dumbo_21_pairs", false),
+        (dumbo_with_obstacle(), "dumbo_27_pairs_obstacle_boxes", true),
     ] {
-        let tick = link_tick(&geometry, want_within, slowed);
-        c.bench_function(
-            &format!("{prefix}/links/distances_jacobians/dumbo_21_pairs_{name}"),
-            |b| {
+        let mut distances = Distances::new(&geometry);
+        for (name, want_within, slowed) in [
+            ("none_within", 0, false),
+            ("active", 2, false),
+            ("active_slowed", 3, true),
+        ] {
+            let tick = link_tick(
+                &geometry,
+                want_within,
+                slowed,
+                with_boxes && want_within > 0,
+            );
+            let boxes = if with_boxes {
+                tool_boxes(&geometry, &tick.q, want_within > 0)
+            } else {
+                Vec::new()
+            };
+            distances
+                .update(&geometry, &tick.q, params.influence)
+                .expect("finite");
+            let obstacle_within = distances
+                .within()
+                .iter()
+                .filter(|&&i| distances.pairs()[i].arms[1].is_none())
+                .count();
+            eprintln!(
+                "{label}/{name}: {} pairs within d_i ({obstacle_within} link-obstacle)",
+                distances.within().len()
+            );
+            c.bench_function(
+                &format!("{prefix}/links/distances_jacobians/{label}_{name}"),
+                |b| {
+                    b.iter(|| {
+                        let r = distances.update(&geometry, black_box(&tick.q), params.influence);
+                        black_box((&r, distances.pairs()));
+                    })
+                },
+            );
+            let build = |distances: &Distances<7>, constraints: &mut Vec<Constraint<7>>| {
+                constraints.clear();
+                pair_constraints(distances, &params, constraints);
+                for (arm, ((tool, b), input)) in boxes.iter().zip(&tick.inputs).enumerate() {
+                    tool_box_constraints(arm, b, tool, &input.jacobian, &params, constraints);
+                }
+            };
+            c.bench_function(&format!("{prefix}/links/constraints/{label}_{name}"), |b| {
+                b.iter(|| {
+                    build(&distances, &mut constraints);
+                    black_box(&constraints);
+                })
+            });
+            build(&distances, &mut constraints);
+            c.bench_function(
+                &format!(
+                    "{prefix}/links/constrained_solve/{label}_{name}_{}_constraints",
+                    constraints.len()
+                ),
+                |b| {
+                    b.iter(|| {
+                        let r =
+                            solver.resolve(&arms, black_box(&tick.inputs), &constraints, &mut out);
+                        black_box((&r, &out));
+                    })
+                },
+            );
+            let report = solver
+                .resolve(&arms, &tick.inputs, &constraints, &mut out)
+                .expect("sizes match");
+            eprintln!(
+                "{label}/{name}: {} constraints, {} active at the solution, solved {}, σ = {:.3}",
+                constraints.len(),
+                solver.active_constraints().len(),
+                report.solved,
+                report.constraint_scale
+            );
+            c.bench_function(&format!("{prefix}/links/tick/{label}_{name}"), |b| {
                 b.iter(|| {
                     let r = distances.update(&geometry, black_box(&tick.q), params.influence);
-                    black_box((&r, distances.pairs()));
+                    build(&distances, &mut constraints);
+                    let s = solver.resolve(&arms, black_box(&tick.inputs), &constraints, &mut out);
+                    black_box((&r, &s, &out));
                 })
-            },
-        );
-        distances
-            .update(&geometry, &tick.q, params.influence)
-            .expect("finite");
-        constraints.clear();
-        pair_constraints(&distances, &params, &mut constraints);
-        c.bench_function(
-            &format!("{prefix}/links/constrained_solve/2arms_7j_3rows_{name}"),
-            |b| {
-                b.iter(|| {
-                    let r = solver.resolve(&arms, black_box(&tick.inputs), &constraints, &mut out);
-                    black_box((&r, &out));
-                })
-            },
-        );
-        c.bench_function(&format!("{prefix}/links/tick/2arms_7j_3rows_{name}"), |b| {
-            b.iter(|| {
-                let r = distances.update(&geometry, black_box(&tick.q), params.influence);
-                constraints.clear();
-                pair_constraints(&distances, &params, &mut constraints);
-                let s = solver.resolve(&arms, black_box(&tick.inputs), &constraints, &mut out);
-                black_box((&r, &s, &out));
-            })
-        });
+            });
+        }
     }
 }
 
