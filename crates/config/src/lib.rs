@@ -23,6 +23,6 @@ pub use duration::SecondsRange;
 pub use load::{
     ConfigError, FileSet, LoadedFile, Validator, load, load_str, normalize_path, resolve_path,
 };
-pub use robot::{Arm, JointLimits, Link, Robot, RobotDescription, load_robot};
+pub use robot::{Arm, JointLimits, Link, ObstacleExclusion, Robot, RobotDescription, load_robot};
 pub use scenario::{Scenario, ScenarioFile, TaskAxes};
 pub use units::{Angle, Angles};

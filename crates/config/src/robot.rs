@@ -25,6 +25,10 @@ use serde::{Deserialize, Serialize};
 use crate::load::{ConfigError, LoadedFile, Validator, load};
 use crate::units::{Angle, Angles};
 
+/// A link–obstacle pair left out of the distances: a link and `Some(i)` for obstacle i only,
+/// `None` for every obstacle.
+pub type ObstacleExclusion = (LinkRef, Option<usize>);
+
 /// A robot description as written in its file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -646,11 +650,7 @@ impl Robot {
 
     /// The pairs of [`Robot::link_geometry_excluding`], in its order: the link pairs, then each
     /// link (arm-major) against each of `obstacles` obstacles not in `excluded`.
-    pub fn pairs_excluding(
-        &self,
-        obstacles: usize,
-        excluded: &[(LinkRef, Option<usize>)],
-    ) -> Vec<Pair> {
+    pub fn pairs_excluding(&self, obstacles: usize, excluded: &[ObstacleExclusion]) -> Vec<Pair> {
         let mut pairs: Vec<Pair> = self
             .link_pairs
             .iter()
@@ -690,7 +690,7 @@ impl Robot {
     pub fn link_geometry_excluding<const N: usize>(
         &self,
         obstacles: &[WorldCapsule],
-        excluded: &[(LinkRef, Option<usize>)],
+        excluded: &[ObstacleExclusion],
     ) -> Result<LinkGeometry<N>, distance::Error> {
         let mut arms = Vec::with_capacity(self.arms.len());
         for (i, arm) in self.arms.iter().enumerate() {

@@ -10,9 +10,11 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use dualarm_config::{Angles, ConfigError, FileSet, LoadedFile, Scenario, TaskAxes, Validator};
+use dualarm_config::{
+    Angles, ConfigError, FileSet, LoadedFile, ObstacleExclusion, Scenario, TaskAxes, Validator,
+};
 use dualarm_math::clearance::ClearanceParams;
-use dualarm_math::distance::{LinkRef, WorldCapsule};
+use dualarm_math::distance::WorldCapsule;
 use dualarm_math::resolution::{self, TaskRows};
 use serde::Deserialize;
 
@@ -88,13 +90,13 @@ pub struct ObstacleClearanceConfig {
     pub gain: Option<f64>,
     /// Pairs not checked: a link against every obstacle, or against `obstacle` only.
     #[serde(default)]
-    pub exclusions: Vec<ObstacleExclusion>,
+    pub exclusions: Vec<ObstacleExclusionConfig>,
 }
 
 /// One excluded link–obstacle pair (or a link against every obstacle).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ObstacleExclusion {
+pub struct ObstacleExclusionConfig {
     /// `arm.link`, the robot description's names.
     pub link: String,
     /// Index into the scenario's `obstacles` (absent: every obstacle).
@@ -123,7 +125,7 @@ pub struct ClearanceSetup {
     /// `obstacles` section.
     pub obstacles: Vec<WorldCapsule>,
     /// The excluded link–obstacle pairs (`None`: the link against every obstacle).
-    pub obstacle_exclusions: Vec<(LinkRef, Option<usize>)>,
+    pub obstacle_exclusions: Vec<ObstacleExclusion>,
     /// "arm.link–arm.link" or "arm.link–obstacle[i]" of every checked pair, in the geometry's
     /// order (`Robot::pairs_excluding`).
     pub pair_names: Vec<String>,
@@ -717,7 +719,7 @@ fn obstacle_setup(
     o: &ObstacleClearanceConfig,
     links: &ClearanceParams,
     scenario: &Scenario,
-) -> Option<(ClearanceParams, Vec<(LinkRef, Option<usize>)>)> {
+) -> Option<(ClearanceParams, Vec<ObstacleExclusion>)> {
     let count = scenario.spec.obstacles.len();
     v.check(count > 0, "clearance.obstacles", || {
         format!(
@@ -736,7 +738,7 @@ fn obstacle_setup(
     .iter()
     .all(|(key, value)| v.finite(key, *value));
     let robot = &scenario.robot;
-    let mut exclusions: Vec<(LinkRef, Option<usize>)> = Vec::with_capacity(o.exclusions.len());
+    let mut exclusions: Vec<ObstacleExclusion> = Vec::with_capacity(o.exclusions.len());
     for (k, e) in o.exclusions.iter().enumerate() {
         let key = format!("clearance.obstacles.exclusions[{k}]");
         let Some(link) = robot.find_link(&e.link) else {

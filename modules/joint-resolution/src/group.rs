@@ -15,12 +15,12 @@
 //! constraints of [`ClearanceSolver`], which gives exactly [`resolve_group`]'s result when no
 //! constraint is violated by it. Every buffer is sized at construction.
 
-use dualarm_config::Robot;
+use dualarm_config::{ObstacleExclusion, Robot};
 use dualarm_math::clearance::{
     ClearanceParams, ClearanceSolver, Constraint, ToolBox, pair_constraints_by_kind,
     tool_box_constraints,
 };
-use dualarm_math::distance::{Distances, LinkGeometry, LinkRef, WorldCapsule};
+use dualarm_math::distance::{Distances, LinkGeometry, WorldCapsule};
 use dualarm_math::kinematics::MAX_JOINTS;
 use dualarm_math::resolution::{
     self, ArmInput, ArmParams, ArmResolver, ArmResult, GroupReport, Posture, TaskRows,
@@ -82,7 +82,7 @@ pub struct ClearanceSpec {
     /// Fixed bodies every link is kept from (`Scenario::obstacle_capsules`), less
     /// `obstacle_exclusions` (`Robot::link_geometry_excluding`).
     pub obstacles: Vec<WorldCapsule>,
-    pub obstacle_exclusions: Vec<(LinkRef, Option<usize>)>,
+    pub obstacle_exclusions: Vec<ObstacleExclusion>,
 }
 
 /// A parameter the resolver refused, with the arm it belongs to.
