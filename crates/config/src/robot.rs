@@ -273,14 +273,27 @@ impl RobotDescription {
 
     /// `arm.link` → its indices.
     fn find_link(&self, name: &str) -> Option<LinkRef> {
-        let (arm_name, link_name) = name.split_once('.')?;
-        let arm = self.arms.iter().position(|a| a.name == arm_name)?;
-        let link = self.arms[arm]
-            .links
-            .iter()
-            .position(|l| l.name == link_name)?;
-        Some(LinkRef { arm, link })
+        link_by_name(
+            name,
+            &self.arms,
+            |a| &a.name,
+            |a, link| a.links.iter().position(|l| l.name == link),
+        )
     }
+}
+
+/// `arm.link` → its indices among `arms` (each arm's name by `arm_name`, a link's index by
+/// `link_index`): the one lookup of the description and of the validated robot.
+fn link_by_name<A>(
+    name: &str,
+    arms: &[A],
+    arm_name: impl Fn(&A) -> &str,
+    link_index: impl Fn(&A, &str) -> Option<usize>,
+) -> Option<LinkRef> {
+    let (arm_part, link_part) = name.split_once('.')?;
+    let arm = arms.iter().position(|a| arm_name(a) == arm_part)?;
+    let link = link_index(&arms[arm], link_part)?;
+    Some(LinkRef { arm, link })
 }
 
 impl ArmDescription {
@@ -614,13 +627,12 @@ impl Robot {
 
     /// The link called `arm.link` (the names of the file).
     pub fn find_link(&self, name: &str) -> Option<LinkRef> {
-        let (arm_name, link_name) = name.split_once('.')?;
-        let arm = self.arms.iter().position(|a| a.name == arm_name)?;
-        let link = self.arms[arm]
-            .links
-            .iter()
-            .position(|l| l.name == link_name)?;
-        Some(LinkRef { arm, link })
+        link_by_name(
+            name,
+            &self.arms,
+            |a| &a.name,
+            |a, link| a.links.iter().position(|l| l.name == link),
+        )
     }
 
     /// The world z range every link of every arm stays within ([`Arm::z_span`] of all arms).
