@@ -1,11 +1,11 @@
 //! `dualarm`: parses the command line and dispatches to the crate of each command:
 //! `dualarm_launcher` (launch and the operator commands, no module code), `dualarm_bus_tools`
-//! (spy, demo) and `dualarm_offline` (replay, plot, export on recorded runs).
+//! (spy, demo, list, echo, hz) and `dualarm_offline` (replay, plot, export on recorded runs).
 
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use dualarm_bus_tools::{demo, spy};
+use dualarm_bus_tools::{demo, spy, topic};
 use dualarm_launcher::control::{self, Command as ControlCommand, ControlOptions};
 use dualarm_launcher::launch::{self, LaunchOptions};
 use dualarm_launcher::stack::StackChoice;
@@ -149,6 +149,51 @@ enum Command {
         #[arg(long, conflicts_with = "check")]
         classpath: bool,
     },
+    /// Channels heard on the bus: type, message count and rate, publishers, stack, undecodable
+    /// messages (like `ros2 topic list -v`).
+    List {
+        /// How long to listen, seconds, in (0, 3600].
+        #[arg(long, value_name = "SECONDS", default_value = "2", allow_hyphen_values = true,
+              value_parser = seconds_in(LISTEN_RANGE))]
+        seconds: std::time::Duration,
+        #[command(flatten)]
+        bus: BusArgs,
+    },
+    /// Prints the messages of a channel as text (a field per line) or JSON (like `ros2 topic
+    /// echo`); undecodable messages are counted on stderr.
+    Echo {
+        /// The channel (exact name).
+        channel: String,
+        /// Only this part of each message: `arms[0].position`, `arms.0.position`, `seq`.
+        #[arg(long, value_name = "PATH")]
+        field: Option<String>,
+        /// Stop after this many messages [default: never].
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+        count: Option<u64>,
+        /// One JSON object per line instead of text (non-finite numbers as null).
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        bus: BusArgs,
+    },
+    /// The rate of a channel with the min/max/std dev of its period, once a second (like
+    /// `ros2 topic hz`), per stack.
+    Hz {
+        /// The channel (exact name).
+        channel: String,
+        /// Messages the statistics are taken over (the latest).
+        #[arg(long, value_name = "N", default_value_t = 1000, value_parser = clap::value_parser!(u64).range(2..=1_000_000))]
+        window: u64,
+        /// Stop after this many messages [default: never].
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+        count: Option<u64>,
+        /// Stop after this long, seconds, in (0, 3600] [default: never].
+        #[arg(long, value_name = "SECONDS", allow_hyphen_values = true,
+              value_parser = seconds_in(LISTEN_RANGE))]
+        seconds: Option<std::time::Duration>,
+        #[command(flatten)]
+        bus: BusArgs,
+    },
     /// Figures of a recorded run as PNG and SVG: paths, formation error in its bounds,
     /// joints with limits, planner, loop timing.
     Plot {
@@ -185,7 +230,7 @@ enum Command {
         #[arg(value_name = "LOG_B")]
         log_b: PathBuf,
     },
-    /// One CSV file per channel (flattened field names, full precision).
+    /// One CSV file per channel and its units (one column naming rule: docs/formats.md).
     Export {
         /// An LCM log.
         #[arg(value_name = "FILE.lcmlog")]
@@ -193,6 +238,12 @@ enum Command {
         /// Output folder (created).
         #[arg(long, value_name = "DIR")]
         csv: PathBuf,
+        /// Only the channels whose whole name this regex matches.
+        #[arg(long, value_name = "REGEX", value_parser = export::parse_regex)]
+        channels: Option<export::Regex>,
+        /// Only the columns whose name this regex matches anywhere (log_utime stays).
+        #[arg(long, value_name = "REGEX", value_parser = export::parse_regex)]
+        fields: Option<export::Regex>,
     },
 }
 
@@ -221,6 +272,20 @@ and field, and the first integer, flag or text field that differs.
 Exit codes: 0 every answer reproduced within --tolerance (0 by default: a lockstep log must
 replay bit-identically), 1 a mismatch, 2 the log cannot be replayed (no LAUNCH_CONFIG, no
 planner, a recorded config that does not load).";
+
+/// How long `list` and `hz` listen.
+const LISTEN_RANGE: dualarm_config::SecondsRange = dualarm_config::SecondsRange::positive(3600.0);
+
+/// The bus of `list`, `echo` and `hz`.
+#[derive(Args)]
+struct BusArgs {
+    /// LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default].
+    #[arg(long, value_name = "URL")]
+    lcm_url: Option<String>,
+    /// Only this stack [default: every stack heard, each shown with its id].
+    #[arg(long, value_name = "ID", allow_negative_numbers = true)]
+    stack_id: Option<i64>,
+}
 
 #[derive(Args)]
 struct ControlArgs {
@@ -478,6 +543,37 @@ fn main() -> std::process::ExitCode {
             seconds,
             classpath,
         }),
+        Command::List { seconds, bus } => {
+            topic::run_list(bus.lcm_url.as_deref(), seconds.as_secs_f64(), bus.stack_id)
+        }
+        Command::Echo {
+            channel,
+            field,
+            count,
+            json,
+            bus,
+        } => topic::run_echo(&topic::EchoOptions {
+            lcm_url: bus.lcm_url,
+            channel,
+            field,
+            count,
+            json,
+            stack_id: bus.stack_id,
+        }),
+        Command::Hz {
+            channel,
+            window,
+            count,
+            seconds,
+            bus,
+        } => topic::run_hz(&topic::HzOptions {
+            lcm_url: bus.lcm_url,
+            channel,
+            window: window as usize,
+            count,
+            seconds: seconds.map(|s| s.as_secs_f64()),
+            stack_id: bus.stack_id,
+        }),
         Command::Plot { log, out } => plot::run(&log, out.as_deref()),
         Command::Replay {
             log,
@@ -496,7 +592,12 @@ fn main() -> std::process::ExitCode {
             }))
         }
         Command::ConfigDiff { log_a, log_b } => config_diff::main(&log_a, &log_b),
-        Command::Export { log, csv } => export::run(&log, &csv),
+        Command::Export {
+            log,
+            csv,
+            channels,
+            fields,
+        } => export::run(&log, &csv, &export::Selection { channels, fields }),
     };
     match result {
         Ok(code) => std::process::ExitCode::from(code.clamp(0, 255) as u8),
