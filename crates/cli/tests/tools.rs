@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use lcm::{EventLog, Lcm, Message};
 use lcmtypes::dualarm::{
-    ArmCommand, EeArmState, EeState, LaunchConfig, ModuleStatus, StackControl,
+    ArmCommand, EeArmState, EeState, LaunchConfig, ModuleStatus, PlannerStatus, StackControl,
 };
 
 // ---------------------------------------------------------------------------------------
@@ -354,6 +354,224 @@ fn spy_check_fails_when_nothing_is_heard() {
     );
     assert_eq!(code, 1, "{out}\n{err}");
     assert!(out.contains("no message heard"), "{out}");
+}
+
+// ---------------------------------------------------------------------------------------
+// list, echo, hz
+
+/// The rows of `dualarm list`'s table by channel: its whitespace-separated words.
+fn list_rows(out: &str) -> Vec<Vec<String>> {
+    out.lines()
+        .skip(1)
+        .filter(|l| !l.starts_with("note:"))
+        .map(|l| l.split_whitespace().map(String::from).collect())
+        .collect()
+}
+
+/// One realtime exp1 stack (100 Hz) shared by every check: `list`, `echo` as text, JSON and
+/// one field, `hz`, and garbage datagrams on a channel of their own, counted and never a
+/// crash; the stack is stopped at the end (it would run ~110 s).
+#[test]
+fn list_echo_and_hz_show_a_running_stack_and_count_foreign_bytes() {
+    ensure_modules();
+    let url = unique_url();
+    let logs = tempfile::tempdir().unwrap();
+    let launch = repo().join("launch/exp1.ron");
+    let mut stack = Guarded::spawn(
+        Command::new(dualarm())
+            .args([
+                "launch",
+                launch.to_str().unwrap(),
+                "--mode",
+                "realtime",
+                "--lcm-url",
+                &url,
+                "--quiet",
+                "--log-dir",
+                logs.path().to_str().unwrap(),
+            ])
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    );
+    let bus = ["--lcm-url", url.as_str()];
+    let with_bus = |args: &[&'static str]| -> Vec<String> {
+        args.iter().chain(&bus).map(|a| a.to_string()).collect()
+    };
+    // Blocks until the stack publishes: three states as text.
+    let args = with_bus(&["echo", "EE_STATE", "--count", "3"]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let (code, text, err) = run(&args, Duration::from_secs(60));
+    assert_eq!(code, 0, "{text}\n{err}");
+    let docs: Vec<&str> = text.split_terminator("---\n").collect();
+    assert_eq!(docs.len(), 3, "{text}");
+    let field = |doc: &str, name: &str| -> String {
+        doc.lines()
+            .find_map(|l| l.strip_prefix(&format!("{name}: ")))
+            .unwrap_or_else(|| panic!("no {name} in\n{doc}"))
+            .to_string()
+    };
+    let stack_id = field(docs[0], "stack_id");
+    let seqs: Vec<i64> = docs
+        .iter()
+        .map(|d| field(d, "seq").parse().unwrap())
+        .collect();
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
+    for doc in &docs {
+        assert_eq!(field(doc, "stack_id"), stack_id);
+        for line in [
+            "num_arms: 2",
+            "arms:",
+            "  - arm_name: left_arm",
+            "  - arm_name: right_arm",
+        ] {
+            assert!(doc.lines().any(|l| l == line), "{line} in\n{doc}");
+        }
+        for name in ["position", "orientation", "joint_position", "jacobian"] {
+            let prefix = format!("    {name}: [");
+            assert_eq!(
+                doc.lines().filter(|l| l.starts_with(&prefix)).count(),
+                2,
+                "{name} of both arms, one line each:\n{doc}"
+            );
+        }
+    }
+
+    // The rest side by side, while garbage goes out on a channel of its own.
+    let jobs: Vec<Vec<String>> = vec![
+        with_bus(&["list", "--seconds", "3"]),
+        with_bus(&["hz", "EE_STATE", "--seconds", "3"]),
+        with_bus(&["echo", "EE_STATE", "--count", "2", "--json"]),
+        with_bus(&[
+            "echo",
+            "EE_STATE",
+            "--count",
+            "2",
+            "--field",
+            "arms[1].position",
+        ]),
+        with_bus(&["echo", "FORGED", "--count", "1"]),
+    ];
+    let forger = Lcm::new(Some(&url)).unwrap();
+    let results: Vec<(i32, String, String)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = jobs
+            .iter()
+            .map(|job| {
+                scope.spawn(move || {
+                    let args: Vec<&str> = job.iter().map(String::as_str).collect();
+                    run(&args, Duration::from_secs(60))
+                })
+            })
+            .collect();
+        // Garbage (too short for a fingerprint, no stack type, a stack type cut short), then
+        // one message that decodes, so `echo FORGED --count 1` ends.
+        let cut = EeState::default().encode().unwrap();
+        for _ in 0..10 {
+            for bytes in [
+                &b"xyz"[..],
+                &b"not a stack message"[..],
+                &cut[..cut.len() - 1],
+            ] {
+                forger.publish_raw("FORGED", bytes).unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(150));
+        }
+        let status = ModuleStatus {
+            name: "forger".into(),
+            ..Default::default()
+        };
+        for _ in 0..5 {
+            forger.publish("FORGED", &status).unwrap();
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let [list, hz, json, picked, forged] = <[(i32, String, String); 5]>::try_from(results).unwrap();
+
+    assert_eq!(list.0, 0, "{}\n{}", list.1, list.2);
+    let rows = list_rows(&list.1);
+    for (channel, type_name) in [
+        ("LEFT_ARM_STATUS", "dualarm.arm_status_t"),
+        ("RIGHT_ARM_STATUS", "dualarm.arm_status_t"),
+        ("LEFT_ARM_COMMAND", "dualarm.arm_command_t"),
+        ("EE_STATE", "dualarm.ee_state_t"),
+        ("EE_VELOCITY_COMMAND", "dualarm.ee_velocity_command_t"),
+        ("PLANNER_STATUS", "dualarm.planner_status_t"),
+        ("RESOLUTION_STATUS", "dualarm.resolution_status_t"),
+        ("MODULE_STATUS", "dualarm.module_status_t"),
+        ("LAUNCH_STATUS", "dualarm.launch_status_t"),
+    ] {
+        let row = rows
+            .iter()
+            .find(|r| r[0] == channel && r[2] == type_name)
+            .unwrap_or_else(|| panic!("{channel} {type_name} missing:\n{}", list.1));
+        assert_eq!(row[1], stack_id, "{}", list.1);
+        assert!(row[3].parse::<u64>().unwrap() > 0, "{}", list.1);
+        assert_eq!(row[6], "0", "nothing undecodable on {channel}:\n{}", list.1);
+    }
+    let module_status = rows.iter().find(|r| r[0] == "MODULE_STATUS").unwrap();
+    assert_eq!(module_status[5], "4", "four modules publish:\n{}", list.1);
+    let forged_row = rows
+        .iter()
+        .find(|r| r[0] == "FORGED" && r[2] == "?")
+        .unwrap_or_else(|| panic!("FORGED missing:\n{}", list.1));
+    assert!(forged_row[6].parse::<u64>().unwrap() > 0, "{}", list.1);
+    assert!(list.1.contains("note: FORGED: "), "{}", list.1);
+
+    assert_eq!(hz.0, 0, "{}\n{}", hz.1, hz.2);
+    let last = hz.1.lines().last().unwrap_or_default();
+    let prefix = format!("stack {stack_id}: average rate: ");
+    let rate: f64 = last
+        .strip_prefix(&prefix)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|r| r.parse().ok())
+        .unwrap_or_else(|| panic!("{}", hz.1));
+    // 100 Hz: a loaded machine is late, it cannot be 10 times as fast.
+    assert!(rate > 0.0 && rate < 1000.0, "{}", hz.1);
+    for part in ["min: ", "max: ", "std dev: ", "window: "] {
+        assert!(last.contains(part), "{last}");
+    }
+
+    assert_eq!(json.0, 0, "{}", json.2);
+    let objects: Vec<serde_json::Value> = json
+        .1
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")))
+        .collect();
+    assert_eq!(objects.len(), 2);
+    for o in &objects {
+        assert_eq!(o["stack_id"].to_string(), stack_id);
+        assert_eq!(o["arms"][0]["arm_name"], "left_arm");
+        assert_eq!(o["arms"][1]["position"].as_array().unwrap().len(), 3);
+        assert_eq!(o["arms"][0]["jacobian"].as_array().unwrap().len(), 6);
+    }
+
+    assert_eq!(picked.0, 0, "{}", picked.2);
+    let positions: Vec<Vec<f64>> = picked
+        .1
+        .split_terminator("---\n")
+        .map(|d| serde_json::from_str(d.trim()).unwrap_or_else(|e| panic!("{e}: {d}")))
+        .collect();
+    assert_eq!(positions.len(), 2, "{}", picked.1);
+    assert!(
+        positions
+            .iter()
+            .all(|p| p.len() == 3 && p.iter().all(|x| x.is_finite()))
+    );
+
+    assert_eq!(forged.0, 0, "{}\n{}", forged.1, forged.2);
+    assert!(forged.1.contains("name: forger\n"), "{}", forged.1);
+    assert!(forged.2.contains("did not decode"), "{}", forged.2);
+
+    // None of it disturbed the stack: still running, and it stops on request.
+    assert!(
+        stack.0.try_wait().unwrap().is_none(),
+        "the stack ended early"
+    );
+    let (code, out, err) = run(&["stop", "--lcm-url", &url], Duration::from_secs(60));
+    assert_eq!(code, 0, "{out}\n{err}");
+    assert_eq!(stack.wait(Duration::from_secs(30), "the launch"), 4);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -807,6 +1025,26 @@ fn export_round_trips_the_numbers_and_texts_of_a_message() {
         uptime: 0.30000000000000004,
         ..Default::default()
     };
+    // A placeholder (seq -1, before the first state of a run) and a real status.
+    let waiting = PlannerStatus {
+        seq: -1,
+        ..Default::default()
+    };
+    let planner = PlannerStatus {
+        seq: 3,
+        num_agents: 2,
+        goal_distance: vec![0.5, 0.25],
+        num_components: 2,
+        e: vec![0.125, -0.5],
+        rho: vec![1.0, 2.0],
+        eps: vec![0.0, 0.0],
+        margin: vec![0.5, 0.5],
+        margin_m: vec![0.5, 1.0],
+        num_edges: 1,
+        clearance: vec![0.75],
+        flags: PlannerStatus::FLAG_GOAL_REACHED | PlannerStatus::FLAG_HELD,
+        ..Default::default()
+    };
     // A short command (1 joint), then a longer one (3): the header takes the longest.
     let short = ArmCommand {
         seq: 1,
@@ -832,6 +1070,10 @@ fn export_round_trips_the_numbers_and_texts_of_a_message() {
         out.write(4_000, "LEFT_ARM_COMMAND", &long.encode().unwrap())
             .unwrap();
         out.write(5_000, "NOT_OURS", b"garbage").unwrap();
+        out.write(6_000, "PLANNER_STATUS", &waiting.encode().unwrap())
+            .unwrap();
+        out.write(7_000, "PLANNER_STATUS", &planner.encode().unwrap())
+            .unwrap();
         out.flush().unwrap();
     }
     let csv = dir.path().join("csv");
@@ -854,57 +1096,170 @@ fn export_round_trips_the_numbers_and_texts_of_a_message() {
     assert_eq!(cell(&h, r, "utime"), "1700000000123456");
     assert_eq!(cell(&h, r, "stack_id"), (i64::MIN + 1).to_string());
     assert_eq!(cell(&h, r, "instance"), "77");
-    assert_eq!(cell(&h, r, "arms_0_arm_instance"), "-99");
-    assert_eq!(cell(&h, r, "arms_0_arm_seq"), i64::MAX.to_string());
-    assert_eq!(cell(&h, r, "arms_0_arm_utime"), i64::MIN.to_string());
-    assert_eq!(cell(&h, r, "arms_0_arm_name"), "left_arm");
+    assert_eq!(cell(&h, r, "arms1_arm_instance"), "-99");
+    assert_eq!(cell(&h, r, "arms1_arm_seq"), i64::MAX.to_string());
+    assert_eq!(cell(&h, r, "arms1_arm_utime"), i64::MIN.to_string());
+    assert_eq!(cell(&h, r, "arms1_arm_name"), "left_arm");
+    // -7: every bit but 1 and 2, named after arm_status_t's constants beside the bits.
+    assert_eq!(cell(&h, r, "arms1_arm_flag_bits"), "-7");
+    assert!(
+        cell(&h, r, "arms1_arm_flag_names").starts_with(
+            "WAITING_FIRST_COMMAND|VELOCITY_LIMITED|FAULT|HELD|RETRY|NON_FINITE_COMMAND|BIT8|"
+        ),
+        "{}",
+        cell(&h, r, "arms1_arm_flag_names")
+    );
     let bits = |name: &str| cell(&h, r, name).parse::<f64>().unwrap().to_bits();
-    for (k, v) in arm.position.iter().enumerate() {
+    for (axis, v) in ["x", "y", "z"].iter().zip(arm.position) {
         assert_eq!(
-            bits(&format!("arms_0_position_{k}")),
+            bits(&format!("arms1_position_{axis}")),
             v.to_bits(),
-            "position {k}"
+            "position {axis}"
         );
     }
-    for (k, v) in arm.orientation.iter().enumerate() {
+    for (axis, v) in ["w", "x", "y", "z"].iter().zip(arm.orientation) {
         assert_eq!(
-            bits(&format!("arms_0_orientation_{k}")),
+            bits(&format!("arms1_orientation_{axis}")),
             v.to_bits(),
-            "orientation {k}"
+            "orientation {axis}"
+        );
+    }
+    for (k, v) in arm.joint_position.iter().enumerate() {
+        assert_eq!(
+            bits(&format!("arms1_joint_position_j{}", k + 1)),
+            v.to_bits()
         );
     }
     for (row, values) in arm.jacobian.iter().enumerate() {
         for (col, v) in values.iter().enumerate() {
-            assert_eq!(bits(&format!("arms_0_jacobian_{row}_{col}")), v.to_bits());
+            assert_eq!(
+                bits(&format!("arms1_jacobian_r{}_c{}", row + 1, col + 1)),
+                v.to_bits()
+            );
         }
     }
     // Declaration order: the Jacobian's rows after the joint positions, columns in order.
     let at = |n: &str| h.iter().position(|x| x == n).unwrap();
-    assert!(at("arms_0_joint_position_1") < at("arms_0_jacobian_0_0"));
-    assert_eq!(at("arms_0_jacobian_0_1"), at("arms_0_jacobian_0_0") + 1);
+    assert!(at("arms1_joint_position_j2") < at("arms1_jacobian_r1_c1"));
+    assert_eq!(at("arms1_jacobian_r1_c2"), at("arms1_jacobian_r1_c1") + 1);
+    assert_eq!(at("arms1_arm_flag_names"), at("arms1_arm_flag_bits") + 1);
+    // The units sidecar: every column in order, with the .lcm comment's unit.
+    let units = parse_csv(&std::fs::read_to_string(csv.join("EE_STATE.units.csv")).unwrap());
+    assert_eq!(units[0], ["column", "unit"]);
+    let columns: Vec<&str> = units[1..].iter().map(|u| u[0].as_str()).collect();
+    assert_eq!(columns, h.iter().map(String::as_str).collect::<Vec<_>>());
+    let unit_of = |c: &str| units.iter().find(|u| u[0] == c).unwrap()[1].clone();
+    for (column, unit) in [
+        ("log_utime", "us"),
+        ("utime", "us"),
+        ("host_utime", "us"),
+        ("seq", ""),
+        ("arms1_position_x", "m"),
+        ("arms1_joint_position_j1", "rad"),
+        ("arms1_jacobian_r3_c2", "m/rad"),
+        ("arms1_jacobian_r4_c1", "1"),
+        ("arms1_arm_flag_names", ""),
+    ] {
+        assert_eq!(unit_of(column), unit, "{column}");
+    }
 
     let (h, rows) = read_csv(&csv, "MODULE_STATUS");
     let r = &rows[0];
     assert_eq!(cell(&h, r, "name"), status.name);
-    assert_eq!(cell(&h, r, "counter_name_0"), "a,b");
-    assert_eq!(cell(&h, r, "counter_name_1"), "line\nbreak");
-    assert_eq!(cell(&h, r, "counter_value_1"), i64::MAX.to_string());
+    // Counters as columns, named after the counters.
+    assert_eq!(cell(&h, r, "counter_a,b"), "-1");
+    assert_eq!(cell(&h, r, "counter_line\nbreak"), i64::MAX.to_string());
+    assert!(!h.iter().any(|c| c.starts_with("counter_name")), "{h:?}");
     assert_eq!(cell(&h, r, "held"), "1");
     assert_eq!(cell(&h, r, "uptime").parse::<f64>().unwrap(), status.uptime);
 
     let (h, rows) = read_csv(&csv, "LEFT_ARM_COMMAND");
     assert_eq!(rows.len(), 2);
-    assert_eq!(cell(&h, &rows[0], "velocity_0"), "0.5");
+    assert_eq!(cell(&h, &rows[0], "velocity_j1"), "0.5");
     assert_eq!(
-        cell(&h, &rows[0], "velocity_2"),
+        cell(&h, &rows[0], "velocity_j3"),
         "",
         "a shorter array leaves cells empty"
     );
     assert_eq!(
-        cell(&h, &rows[1], "velocity_0").parse::<f64>().unwrap(),
+        cell(&h, &rows[1], "velocity_j1").parse::<f64>().unwrap(),
         -1e-9
     );
-    assert_eq!(cell(&h, &rows[1], "velocity_2"), "3.5");
+    assert_eq!(cell(&h, &rows[1], "velocity_j3"), "3.5");
+
+    // Without the run's scenario (no LAUNCH_CONFIG) components and edges are numbered; the
+    // placeholder is left out.
+    let (h, rows) = read_csv(&csv, "PLANNER_STATUS");
+    assert_eq!(rows.len(), 1, "the seq -1 placeholder is left out");
+    let r = &rows[0];
+    assert_eq!(cell(&h, r, "seq"), "3");
+    assert_eq!(cell(&h, r, "e2"), "-0.5");
+    assert_eq!(cell(&h, r, "goal_distance2"), "0.25");
+    assert_eq!(cell(&h, r, "clearance1"), "0.75");
+    assert_eq!(cell(&h, r, "flag_bits"), "96");
+    assert_eq!(cell(&h, r, "flag_names"), "GOAL_REACHED|HELD");
+    assert!(out.contains("1 placeholders (seq -1) left out"), "{out}");
+    for channel in [
+        "EE_STATE",
+        "MODULE_STATUS",
+        "LEFT_ARM_COMMAND",
+        "PLANNER_STATUS",
+    ] {
+        let (h, _) = read_csv(&csv, channel);
+        for shadow in ["flags", "mode"] {
+            assert!(!h.iter().any(|c| c == shadow), "{channel}: {h:?}");
+        }
+    }
+
+    // --channels (whole names) and --fields (anywhere in a column name).
+    let picked = dir.path().join("picked");
+    let (code, picked_out, picked_err) = run(
+        &[
+            "export",
+            log.to_str().unwrap(),
+            "--csv",
+            picked.to_str().unwrap(),
+            "--channels",
+            "EE_STATE|PLANNER_STAT",
+            "--fields",
+            "position_x|flag",
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 0, "{picked_out}\n{picked_err}");
+    let (h, rows) = read_csv(&picked, "EE_STATE");
+    assert_eq!(
+        h,
+        [
+            "log_utime",
+            "arms1_arm_flag_bits",
+            "arms1_arm_flag_names",
+            "arms1_position_x"
+        ]
+    );
+    assert_eq!(rows[0][3].parse::<f64>().unwrap(), arm.position[0]);
+    let files: Vec<String> = std::fs::read_dir(&picked)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        !files.iter().any(|f| f.starts_with("PLANNER_STATUS")),
+        "a partial name does not match: {files:?}"
+    );
+    assert_eq!(files.len(), 2, "{files:?}");
+    let (code, _, bad_regex) = run(
+        &[
+            "export",
+            log.to_str().unwrap(),
+            "--csv",
+            picked.to_str().unwrap(),
+            "--fields",
+            "(",
+        ],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 2, "{bad_regex}");
+    assert!(bad_regex.contains("--fields"), "{bad_regex}");
 
     assert!(
         !csv.join("NOT_OURS.csv").exists(),
@@ -943,18 +1298,63 @@ fn export_of_a_recorded_run_matches_the_decoded_messages() {
         assert_eq!(cell(&h, r, "seq"), s.seq.to_string());
         for (i, a) in s.arms.iter().enumerate() {
             let f = |name: String| cell(&h, r, &name).parse::<f64>().unwrap().to_bits();
-            for c in 0..3 {
-                assert_eq!(f(format!("arms_{i}_position_{c}")), a.position[c].to_bits());
+            let arm = i + 1;
+            for (c, axis) in ["x", "y", "z"].iter().enumerate() {
+                assert_eq!(
+                    f(format!("arms{arm}_position_{axis}")),
+                    a.position[c].to_bits()
+                );
             }
             for (j, q) in a.joint_position.iter().enumerate() {
-                assert_eq!(f(format!("arms_{i}_joint_position_{j}")), q.to_bits());
+                assert_eq!(
+                    f(format!("arms{arm}_joint_position_j{}", j + 1)),
+                    q.to_bits()
+                );
             }
             for (row, values) in a.jacobian.iter().enumerate() {
                 for (j, v) in values.iter().enumerate() {
-                    assert_eq!(f(format!("arms_{i}_jacobian_{row}_{j}")), v.to_bits());
+                    let name = format!("arms{arm}_jacobian_r{}_c{}", row + 1, j + 1);
+                    assert_eq!(f(name), v.to_bits());
                 }
             }
         }
+    }
+    // The planner's own names from the recorded scenario (two planar agents, one obstacle:
+    // as its simulate CSV), the placeholders left out, the flags named.
+    let statuses: Vec<(&lcm::Event, PlannerStatus)> = evs
+        .iter()
+        .filter(|e| e.channel == "PLANNER_STATUS")
+        .map(|e| (e, PlannerStatus::decode(&e.data).unwrap()))
+        .filter(|(_, s)| s.seq != -1)
+        .collect();
+    let (h, rows) = read_csv(dir.path(), "PLANNER_STATUS");
+    assert_eq!(rows.len(), statuses.len());
+    let components = ["12_x", "12_y", "21_x", "21_y"];
+    let edges = ["agent1_agent2", "agent1_obstacle1", "agent2_obstacle1"];
+    for k in [0, statuses.len() / 2, statuses.len() - 1] {
+        let (ev, s) = &statuses[k];
+        let r = &rows[k];
+        assert_eq!(cell(&h, r, "log_utime"), ev.timestamp.to_string());
+        let f = |name: String| cell(&h, r, &name).parse::<f64>().unwrap().to_bits();
+        for (m, c) in components.iter().enumerate() {
+            assert_eq!(f(format!("e{c}")), s.e[m].to_bits(), "e{c}");
+            assert_eq!(f(format!("rho{c}")), s.rho[m].to_bits(), "rho{c}");
+            assert_eq!(f(format!("margin_m{c}")), s.margin_m[m].to_bits());
+        }
+        for (i, e) in edges.iter().enumerate() {
+            assert_eq!(f(format!("clearance_{e}")), s.clearance[i].to_bits());
+        }
+        assert_eq!(f("goal_distance2".into()), s.goal_distance[1].to_bits());
+        assert_eq!(cell(&h, r, "flag_bits"), s.flags.to_string());
+        let named: Vec<&str> = cell(&h, r, "flag_names")
+            .split('|')
+            .filter(|n| !n.is_empty())
+            .collect();
+        assert_eq!(named.len(), s.flags.count_ones() as usize, "{named:?}");
+        assert_eq!(
+            named.contains(&"NEGLIGIBLE_SPEED"),
+            s.flags & PlannerStatus::FLAG_NEGLIGIBLE_SPEED != 0
+        );
     }
     for channel in ["PLANNER_STATUS", "LEFT_ARM_STATUS", "LAUNCH_CONFIG"] {
         assert!(

@@ -175,7 +175,11 @@ pub fn unit(steps: &[Step<'_>]) -> &'static str {
     };
     if member.name == "jacobian" {
         let row = steps.iter().find_map(|s| match s {
-            Step::Index { dim: 0, index, .. } => Some(*index),
+            Step::Index {
+                member: m,
+                dim: 0,
+                index,
+            } if std::ptr::eq(*m, member) => Some(*index),
             _ => None,
         });
         return if row.is_some_and(|r| r < 3) {
