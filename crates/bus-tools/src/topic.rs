@@ -5,9 +5,9 @@
 //! is shown apart (its id in `list` and `hz`, in the message itself in `echo`).
 //!
 //! The pure parts are [`Tally`] (what `list` shows: per channel and stack the type, count,
-//! rate, publishers, undecodable count), [`echo_text`] (one message as text or JSON) and
-//! [`crate::rate`] (hz's statistics, time passed in); the `run_*` functions only listen and
-//! print.
+//! rate, publishers, undecodable count), [`echo_text`] (one message as text or JSON),
+//! [`hz_lines`] and [`crate::rate`] (hz's statistics, time passed in); the `run_*` functions
+//! only listen and print.
 
 use std::cell::RefCell;
 use std::collections::{BTreeMap, BTreeSet};
@@ -345,10 +345,7 @@ pub fn run_echo(opts: &EchoOptions) -> anyhow::Result<i32> {
         Some(Ok(s)) => Some(s),
         None => None,
     };
-    let field = selectors
-        .as_deref()
-        .zip(opts.field.as_deref())
-        .map(|(s, p)| (s, p));
+    let field = selectors.as_deref().zip(opts.field.as_deref());
     let listener = Listener::new(opts.lcm_url.as_deref(), Some(&opts.channel))?;
     let mut printed = 0u64;
     let mut undecodable = 0u64;
@@ -402,8 +399,8 @@ pub struct HzOptions {
     pub stack_id: Option<i64>,
 }
 
-/// The report lines of every stack heard (`stack ID: average rate: ...`), `no new messages`
-/// for a stack silent since `since_s`.
+/// The report lines of every stack heard (`stack ID: average rate: ...`), then the
+/// undecodable count when there were any.
 pub fn hz_lines(windows: &BTreeMap<Option<i64>, RateWindow>, undecodable: u64) -> Vec<String> {
     let mut lines: Vec<String> = windows
         .iter()
@@ -471,10 +468,8 @@ pub fn run_hz(opts: &HzOptions) -> anyhow::Result<i32> {
                 hz_lines(&windows, undecodable).join("\n") + "\n"
             };
             reported_total = total;
-            if !windows.is_empty() || undecodable > 0 {
-                if !emit(&text)? {
-                    return Ok(0);
-                }
+            if (!windows.is_empty() || undecodable > 0) && !emit(&text)? {
+                return Ok(0);
             }
         }
     }

@@ -16,6 +16,7 @@ use module_kit::RunMode;
 #[derive(Parser)]
 #[command(
     name = "dualarm",
+    version,
     about = "The dualarm stack: launch, operate and inspect dual-arm NF-PPC runs"
 )]
 struct Cli {

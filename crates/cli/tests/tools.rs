@@ -357,6 +357,33 @@ fn spy_check_fails_when_nothing_is_heard() {
 }
 
 // ---------------------------------------------------------------------------------------
+// --version
+
+/// `dualarm` and the modules (through module-kit's one command line, as arm-io and the relay)
+/// print their name and the crate version.
+#[test]
+fn every_binary_prints_its_version() {
+    ensure_modules();
+    let dir = Path::new(dualarm()).parent().unwrap().to_path_buf();
+    let mut binaries = vec![
+        PathBuf::from(dualarm()),
+        PathBuf::from(env!("CARGO_BIN_EXE_dualarm-test-module")),
+    ];
+    for m in ["kinematics", "planner", "joint-resolution", "sim-arm"] {
+        binaries.push(dir.join(format!("dualarm-{m}")));
+    }
+    for binary in binaries {
+        let out = Command::new(&binary).arg("--version").output().unwrap();
+        let name = binary.file_name().unwrap().to_string_lossy().into_owned();
+        assert!(out.status.success(), "{name}: {out:?}");
+        assert_eq!(
+            String::from_utf8_lossy(&out.stdout),
+            format!("{name} {}\n", env!("CARGO_PKG_VERSION")),
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------------
 // list, echo, hz
 
 /// The rows of `dualarm list`'s table by channel: its whitespace-separated words.

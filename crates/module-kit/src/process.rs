@@ -65,7 +65,11 @@ impl RunMode {
 }
 
 #[derive(Parser)]
-#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+#[command(
+    version,
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true
+)]
 struct Cli<A: clap::Args, T: clap::Subcommand> {
     #[command(flatten)]
     common: CommonArgs,
