@@ -39,3 +39,22 @@ if ! cargo nextest --version >/dev/null 2>&1; then
     echo "setup: installing cargo-nextest" >&2
     cargo install --locked cargo-nextest >/dev/null
 fi
+
+# The Foxglove reference readers of tests/foxglove.rs, pinned: the WebSocket protocol's client
+# (npm, tests/foxglove-client/package-lock.json) and the MCAP reader for Python (PyPI,
+# tests/foxglove-client/requirements.txt), both inside tests/foxglove-client/.
+FOXGLOVE_CLIENT="$(cd "$(dirname "$0")/.." && pwd)/tests/foxglove-client"
+if [ ! -f "$FOXGLOVE_CLIENT/node_modules/.installed-lock" ] \
+   || [ "$FOXGLOVE_CLIENT/package-lock.json" -nt "$FOXGLOVE_CLIENT/node_modules/.installed-lock" ]; then
+    echo "setup: installing the Foxglove WebSocket client (npm ci)" >&2
+    (cd "$FOXGLOVE_CLIENT" && npm ci --no-audit --no-fund --loglevel=error >/dev/null)
+    touch "$FOXGLOVE_CLIENT/node_modules/.installed-lock"
+fi
+if [ ! -f "$FOXGLOVE_CLIENT/python/.installed" ] \
+   || [ "$FOXGLOVE_CLIENT/requirements.txt" -nt "$FOXGLOVE_CLIENT/python/.installed" ]; then
+    echo "setup: installing the MCAP reader for Python (pip --target)" >&2
+    rm -rf "$FOXGLOVE_CLIENT/python"
+    python3 -m pip install --quiet --disable-pip-version-check --root-user-action=ignore \
+        --no-deps --target "$FOXGLOVE_CLIENT/python" -r "$FOXGLOVE_CLIENT/requirements.txt"
+    touch "$FOXGLOVE_CLIENT/python/.installed"
+fi

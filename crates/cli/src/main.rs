@@ -231,20 +231,52 @@ enum Command {
         #[arg(value_name = "LOG_B")]
         log_b: PathBuf,
     },
-    /// One CSV file per channel and its units (one column naming rule: docs/formats.md).
+    /// One CSV file per channel and its units (one column naming rule: docs/formats.md),
+    /// and/or an MCAP file for Foxglove (every channel of the run's stack as JSON, and the 3-D
+    /// scene).
+    #[command(group(clap::ArgGroup::new("output").required(true).multiple(true).args(["csv", "mcap"])))]
     Export {
         /// An LCM log.
         #[arg(value_name = "FILE.lcmlog")]
         log: PathBuf,
-        /// Output folder (created).
+        /// CSV output folder (created).
         #[arg(long, value_name = "DIR")]
-        csv: PathBuf,
+        csv: Option<PathBuf>,
         /// Only the channels whose whole name this regex matches.
         #[arg(long, value_name = "REGEX", value_parser = export::parse_regex)]
         channels: Option<export::Regex>,
         /// Only the columns whose name this regex matches anywhere (log_utime stays).
         #[arg(long, value_name = "REGEX", value_parser = export::parse_regex)]
         fields: Option<export::Regex>,
+        /// MCAP output file (replaced).
+        #[arg(long, value_name = "FILE.mcap")]
+        mcap: Option<PathBuf>,
+        /// Scenes per second of log time in the MCAP file.
+        #[arg(long, value_name = "HZ", default_value_t = 30.0, requires = "mcap")]
+        rate: f64,
+    },
+    /// A live Foxglove bridge: every stack channel as JSON with its schema, and the 3-D scene
+    /// of both arms, on a Foxglove WebSocket server (open ws://HOST:PORT in Foxglove).
+    Foxglove {
+        /// The WebSocket port.
+        #[arg(long, default_value_t = 8765)]
+        port: u16,
+        /// The address the server listens on.
+        #[arg(long, default_value = "0.0.0.0")]
+        host: String,
+        /// The launch's LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default]; the
+        /// launch's lcm_routes URLs are learnt from its LAUNCH_CONFIG.
+        #[arg(long, value_name = "URL")]
+        lcm_url: Option<String>,
+        /// Channel updates and scenes sent per second (the newest of each).
+        #[arg(long, value_name = "HZ", default_value_t = 30.0)]
+        rate: f64,
+        /// Only this stack [default: the stack of the newest LAUNCH_CONFIG heard].
+        #[arg(long, value_name = "ID", value_parser = module_kit::identity::parse_stack_id, allow_negative_numbers = true)]
+        stack_id: Option<i64>,
+        /// Stop after this many seconds [default: at Ctrl-C].
+        #[arg(long, value_name = "S")]
+        seconds: Option<f64>,
     },
 }
 
@@ -489,6 +521,23 @@ fn parse_command_line() -> Cli {
     error.exit()
 }
 
+fn export_command(
+    log: &std::path::Path,
+    csv: Option<&std::path::Path>,
+    selection: &export::Selection,
+    mcap: Option<&std::path::Path>,
+    rate: f64,
+) -> anyhow::Result<i32> {
+    let mut code = 0;
+    if let Some(dir) = csv {
+        code = export::run(log, dir, selection)?;
+    }
+    if let Some(file) = mcap {
+        code = code.max(dualarm_foxglove::mcap::command(log, file, rate)?);
+    }
+    Ok(code)
+}
+
 fn main() -> std::process::ExitCode {
     let cli = parse_command_line();
     console::init_tracing();
@@ -598,7 +647,30 @@ fn main() -> std::process::ExitCode {
             csv,
             channels,
             fields,
-        } => export::run(&log, &csv, &export::Selection { channels, fields }),
+            mcap,
+            rate,
+        } => export_command(
+            &log,
+            csv.as_deref(),
+            &export::Selection { channels, fields },
+            mcap.as_deref(),
+            rate,
+        ),
+        Command::Foxglove {
+            port,
+            host,
+            lcm_url,
+            rate,
+            stack_id,
+            seconds,
+        } => dualarm_foxglove::bridge::command(&dualarm_foxglove::bridge::Options {
+            host,
+            port,
+            lcm_url,
+            rate,
+            stack_id,
+            seconds,
+        }),
     };
     match result {
         Ok(code) => std::process::ExitCode::from(code.clamp(0, 255) as u8),

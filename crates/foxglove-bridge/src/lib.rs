@@ -1,0 +1,17 @@
+//! The stack seen in Foxglove: `dualarm foxglove` (a live WebSocket bridge) and
+//! `dualarm export LOG --mcap FILE` (the same channels and scene from a recorded run).
+//!
+//! Layout: [`json`] turns any stack message (decoded by fingerprint, `dualarm_bus_tools::dynamic`)
+//! into JSON with lcmtypes' field names, and each type into a JSON schema whose descriptions
+//! carry the `.lcm` comments (units); [`scene`] is the pure scene builder (messages in;
+//! frame transforms of every joint, the links, agents, obstacles, workspace, goals and the
+//! plot-ready formation topic out), shared by both outputs; [`topics`] holds the Foxglove
+//! channels of one context (a stack channel's JSON channel on first sight, the scene's
+//! channels); [`bridge`] is the live bridge (an LCM thread that never blocks on the viewer, a
+//! bounded queue, a decimating publisher); [`mcap`] is the export.
+
+pub mod bridge;
+pub mod json;
+pub mod mcap;
+pub mod scene;
+pub mod topics;
