@@ -418,6 +418,10 @@ struct BenchArgs {
     /// Folder of the runs' log folders.
     #[arg(long, value_name = "DIR", default_value = "runs/bench")]
     log_dir: PathBuf,
+    /// Throughput of the lockstep stack alone against beside `dualarm foxglove` (alternating
+    /// runs, medians compared) instead of stack against relay; the latency benchmark is not run.
+    #[arg(long, conflicts_with_all = ["soak", "only"])]
+    with_foxglove: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -449,7 +453,7 @@ fn bench_command(a: BenchArgs) -> anyhow::Result<i32> {
         latency_seconds: a.latency_seconds.as_secs_f64(),
         warmup: a.warmup.as_secs_f64(),
         throughput: a.only != Some(BenchKind::Latency),
-        latency: a.only != Some(BenchKind::Throughput),
+        latency: a.only != Some(BenchKind::Throughput) && !a.with_foxglove,
         launch_dir: a.launch_dir,
         lcm_url: a.lcm_url,
         transports,
@@ -458,6 +462,7 @@ fn bench_command(a: BenchArgs) -> anyhow::Result<i32> {
             length,
             window: a.soak_window,
         }),
+        with_foxglove: a.with_foxglove,
     })
 }
 

@@ -1,5 +1,6 @@
 //! `dualarm foxglove`: the live bridge. An LCM thread listens on the launch URL and on every
-//! `lcm_routes` URL of the launch (learnt from LAUNCH_CONFIG, as the recorder listens) and
+//! `lcm_routes` URL of the launch (learnt from LAUNCH_CONFIG, and `$DUALARM_LCM_ROUTES`'s, as
+//! the recorder listens) and
 //! hands each message to a bounded queue without waiting: when the publisher falls behind,
 //! messages are dropped and counted, the stack is never slowed. The publisher keeps the newest
 //! message of every channel of the stack and, `rate` times a second, sends those and the
@@ -135,8 +136,21 @@ fn listen(
             return Err(e);
         }
     };
-    let _ = ready.send(Ok(()));
     let mut listening: BTreeSet<String> = url.into_iter().collect();
+    // Routes given as the launcher takes them ($DUALARM_LCM_ROUTES), besides the launch file's.
+    let routes = module_kit::bus::Routes::from_env().map_err(|e| anyhow!(e))?;
+    for u in routes.urls() {
+        if listening.insert(u.to_string()) {
+            match open(Some(u)) {
+                Ok(i) => instances.push(i),
+                Err(e) => {
+                    let _ = ready.send(Err(anyhow!("{e:#}")));
+                    return Err(e);
+                }
+            }
+        }
+    }
+    let _ = ready.send(Ok(()));
     let mut pollfds = Vec::new();
     loop {
         match stop.try_recv() {

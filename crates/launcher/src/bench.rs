@@ -78,6 +78,9 @@ pub struct BenchOptions {
     pub log_dir: PathBuf,
     /// A soak instead of the benchmarks (on the first of `transports`).
     pub soak: Option<SoakOptions>,
+    /// Throughput of the stack alone against the stack beside `dualarm foxglove`, alternating
+    /// (instead of stack against relay).
+    pub with_foxglove: bool,
 }
 
 /// `--soak`, `--soak-window`.
@@ -616,6 +619,9 @@ fn throughput(opts: &BenchOptions, signals: &SignalFd) -> anyhow::Result<()> {
          thesis-sim (2 x 7 joints); {} runs of {} s after {} s of warm-up",
         opts.runs, opts.seconds, opts.warmup
     );
+    if opts.with_foxglove {
+        return throughput_with_foxglove(opts, signals, &stack_file);
+    }
     println!("  run  transport   stack ticks/s   relay ticks/s   stack/relay");
     let n = opts.transports.len();
     let (mut stack, mut relay) = (vec![Vec::new(); n], vec![Vec::new(); n]);
@@ -667,6 +673,86 @@ fn throughput(opts: &BenchOptions, signals: &SignalFd) -> anyhow::Result<()> {
             transport_name(opts.transports[1]),
             transport_name(opts.transports[0]),
             stack_medians[1] / stack_medians[0]
+        );
+    }
+    Ok(())
+}
+
+/// `dualarm foxglove` beside a run: stopped (SIGTERM, then waited for) when dropped.
+struct Bridge(std::process::Child);
+
+impl Drop for Bridge {
+    fn drop(&mut self) {
+        // SAFETY: signalling the child this bench started (and has not reaped yet).
+        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
+        let _ = self.0.wait();
+    }
+}
+
+fn start_bridge(opts: &BenchOptions, routed: bool) -> anyhow::Result<Bridge> {
+    let exe = std::env::current_exe().context("locating the dualarm binary")?;
+    let output = opts.log_dir.join("bench-foxglove.out");
+    let out =
+        std::fs::File::create(&output).with_context(|| format!("creating {}", output.display()))?;
+    let mut command = Command::new(exe);
+    command
+        .args([
+            "foxglove",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--lcm-url",
+        ])
+        .arg(&opts.lcm_url)
+        .stdin(Stdio::null())
+        .stdout(out.try_clone()?)
+        .stderr(out);
+    if routed {
+        command.env(ROUTES_ENV, per_link_routes(&opts.lcm_url)?.to_env());
+    } else {
+        command.env_remove(ROUTES_ENV);
+    }
+    let bridge = Bridge(command.spawn().context("starting dualarm foxglove")?);
+    // Listening before the launch publishes its LAUNCH_CONFIG.
+    std::thread::sleep(Duration::from_millis(500));
+    Ok(bridge)
+}
+
+/// `--with-foxglove`: the stack alone and beside the bridge, alternating, medians compared.
+fn throughput_with_foxglove(
+    opts: &BenchOptions,
+    signals: &SignalFd,
+    stack_file: &Path,
+) -> anyhow::Result<()> {
+    println!("  run  transport   stack ticks/s   with foxglove   with/alone");
+    let n = opts.transports.len();
+    let (mut alone, mut with) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    for run in 1..=opts.runs {
+        for (k, &routed) in opts.transports.iter().enumerate() {
+            let a = measure(opts, signals, stack_file, false, routed)?;
+            let w = {
+                let _bridge = start_bridge(opts, routed)?;
+                measure(opts, signals, stack_file, false, routed)?
+            };
+            println!(
+                "  {run:>3}  {:<9}   {:>13.0}   {:>13.0}   {:>10.3}",
+                transport_name(routed),
+                a.ticks_per_s,
+                w.ticks_per_s,
+                w.ticks_per_s / a.ticks_per_s
+            );
+            alone[k].push(a.ticks_per_s);
+            with[k].push(w.ticks_per_s);
+        }
+    }
+    for (k, &routed) in opts.transports.iter().enumerate() {
+        let (ma, mw) = (median(&mut alone[k]), median(&mut with[k]));
+        println!(
+            "  med  {:<9}   {ma:>13.0}   {mw:>13.0}   {:>10.3}   (cost of the bridge {:.1} %; goal <= 5 %)",
+            transport_name(routed),
+            mw / ma,
+            100.0 * (1.0 - mw / ma)
         );
     }
     Ok(())
