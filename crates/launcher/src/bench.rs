@@ -379,6 +379,16 @@ pub fn per_link_routes(url: &str) -> anyhow::Result<Routes> {
     Routes::new(pairs).map_err(|e| anyhow::anyhow!(e))
 }
 
+/// The per-link routes for `command` when `routed`, else none (not even inherited ones).
+fn set_routes(command: &mut Command, url: &str, routed: bool) -> anyhow::Result<()> {
+    if routed {
+        command.env(ROUTES_ENV, per_link_routes(url)?.to_env());
+    } else {
+        command.env_remove(ROUTES_ENV);
+    }
+    Ok(())
+}
+
 fn transport_name(routed: bool) -> &'static str {
     if routed { "per-link" } else { "one URL" }
 }
@@ -415,11 +425,7 @@ fn start<'a>(
         .stdin(Stdio::null())
         .stdout(out.try_clone()?)
         .stderr(out);
-    if routed {
-        command.env(ROUTES_ENV, per_link_routes(&opts.lcm_url)?.to_env());
-    } else {
-        command.env_remove(ROUTES_ENV);
-    }
+    set_routes(&mut command, &opts.lcm_url, routed)?;
     command.env_remove(WINDOW_ENV);
     for (k, v) in env {
         command.env(k, v);
@@ -708,11 +714,7 @@ fn start_bridge(opts: &BenchOptions, routed: bool) -> anyhow::Result<Bridge> {
         .stdin(Stdio::null())
         .stdout(out.try_clone()?)
         .stderr(out);
-    if routed {
-        command.env(ROUTES_ENV, per_link_routes(&opts.lcm_url)?.to_env());
-    } else {
-        command.env_remove(ROUTES_ENV);
-    }
+    set_routes(&mut command, &opts.lcm_url, routed)?;
     let bridge = Bridge(command.spawn().context("starting dualarm foxglove")?);
     // Listening before the launch publishes its LAUNCH_CONFIG.
     std::thread::sleep(Duration::from_millis(500));
