@@ -160,7 +160,10 @@ pub fn apply(text: &str, key: &str, value: &str) -> Result<(String, Range<usize>
                 None => (*close..*close, format!("{name}: {value}")),
                 Some(last) => {
                     let end = last.value.span.end;
-                    let comma = text[end..*close].find(',').map(|i| end + i + 1);
+                    // A trailing comma, not one inside a comment before the `)`.
+                    let comma = ron_tree::next_code_byte(text, end)
+                        .filter(|&(at, c)| c == b',' && at < *close)
+                        .map(|(at, _)| at + 1);
                     match comma {
                         Some(c) => (c..c, format!(" {name}: {value},")),
                         None => (end..end, format!(", {name}: {value}")),
@@ -188,7 +191,8 @@ fn check_value(value: &str) -> Result<(), String> {
     }
     let node =
         ron_tree::parse(value).map_err(|e| format!("`{value}` is not one RON value ({e})"))?;
-    if node.span != (0..value.len()) && value.trim() != &value[node.span.clone()] {
+    // A comment before or after the value would comment out the rest of the file's line.
+    if value.trim() != &value[node.span.clone()] {
         return Err(format!("`{value}` is not one RON value"));
     }
     Ok(())
@@ -350,6 +354,11 @@ mod tests {
             "{out}"
         );
         assert_eq!(out.lines().count(), TEXT.lines().count());
+        // A comma inside a comment after the last field is not the trailing comma.
+        let (out, _) = apply("(a: 1 // b, c\n)", "d", "2").unwrap();
+        assert_eq!(out, "(a: 1, d: 2 // b, c\n)");
+        let (out, _) = apply("(a: 1, // b, c\n)", "d", "2").unwrap();
+        assert_eq!(out, "(a: 1, d: 2, // b, c\n)");
     }
 
     #[test]
@@ -366,6 +375,8 @@ mod tests {
         );
         assert!(apply(TEXT, "gains.gain_k", "0.1), x: (2").is_err());
         assert!(apply(TEXT, "gains.gain_k", "1 2").is_err());
+        assert!(apply(TEXT, "gains.gain_k", "0.1 // rest of the line").is_err());
+        assert!(apply(TEXT, "gains.gain_k", "/* x */ 0.1").is_err());
         assert!(apply(TEXT, "gains.gain_k", "").is_err());
         assert!(apply(TEXT, "gains..gain_k", "1").is_err());
         assert!(apply(TEXT, "gains[x]", "1").is_err());

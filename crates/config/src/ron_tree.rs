@@ -470,6 +470,16 @@ fn flatten_into(
     }
 }
 
+/// The first byte of code at or after `at` (whitespace and comments skipped), and its offset.
+pub fn next_code_byte(text: &str, at: usize) -> Option<(usize, u8)> {
+    let mut s = Scanner {
+        b: text.as_bytes(),
+        i: at,
+    };
+    s.skip();
+    s.peek().map(|c| (s.i, c))
+}
+
 /// 1-based line of byte `at`.
 pub fn line_of(text: &str, at: usize) -> usize {
     text.as_bytes()[..at.min(text.len())]
