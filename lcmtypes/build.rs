@@ -1,6 +1,7 @@
 //! Generates the Rust message types from every `lcmtypes/*.lcm` into `$OUT_DIR/lcmtypes.rs`,
 //! and the fingerprints of the previous message sets (`lcmtypes/legacy/*.lcm`, before stack
-//! ids, and `lcmtypes/legacy/before-clearance/*.lcm`, RESOLUTION_STATUS before link distances)
+//! ids, `lcmtypes/legacy/before-clearance/*.lcm`, RESOLUTION_STATUS before link distances, and
+//! `lcmtypes/legacy/before-hosts/*.lcm`, LAUNCH_CONFIG before its `host`)
 //! into `$OUT_DIR/legacy.rs`: fingerprints only, so that a tool can name an old-format message
 //! instead of calling it unknown.
 
@@ -14,6 +15,7 @@ fn main() {
     let legacy_dirs = [
         dir.join("legacy"),
         dir.join("legacy").join("before-clearance"),
+        dir.join("legacy").join("before-hosts"),
     ];
     println!("cargo::rerun-if-changed={}", dir.display());
     for d in &legacy_dirs {
@@ -33,7 +35,7 @@ fn main() {
         .collect();
     let mut code = String::from(
         "/// `(fingerprint, type name)` of every type of the older message sets (before stack ids,\n\
-         /// before link clearance) whose fingerprint no current type has.\n\
+         /// before link clearance, before hosts) whose fingerprint no current type has.\n\
          pub const OLDER_FORMAT: &[(u64, &str)] = &[\n",
     );
     let mut listed = Vec::new();

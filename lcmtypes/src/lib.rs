@@ -130,16 +130,16 @@ pub mod header {
     }
 }
 
-/// The older message sets: before stack ids (`lcmtypes/legacy/*.lcm`) and RESOLUTION_STATUS
-/// before link clearance (`lcmtypes/legacy/before-clearance/*.lcm`): fingerprints only.
+/// The older message sets: before stack ids (`lcmtypes/legacy/*.lcm`), RESOLUTION_STATUS
+/// before link clearance (`lcmtypes/legacy/before-clearance/*.lcm`) and LAUNCH_CONFIG before
+/// its host (`lcmtypes/legacy/before-hosts/*.lcm`): fingerprints only.
 pub mod legacy {
     include!(concat!(env!("OUT_DIR"), "/legacy.rs"));
 
     /// What the tools say of such a message in a log.
-    pub const NOTE: &str =
-        "recorded with an older message format (before stack ids, or before link clearance)";
+    pub const NOTE: &str = "recorded with an older message format (before stack ids, before link clearance, or before hosts)";
     /// What they say of one heard on the bus.
-    pub const LIVE_NOTE: &str = "of an older message format (before stack ids, or before link clearance): an older \
+    pub const LIVE_NOTE: &str = "of an older message format (before stack ids, before link clearance, or before hosts): an older \
          dualarm publishes on this bus";
 
     /// The type name of the previous message set with this fingerprint.

@@ -1,7 +1,8 @@
 //! The stack's message header and the previous message set: every top-level type starts with
 //! `utime, stack_id` (and the seq-carrying ones go on with `instance, seq`), so that
 //! `lcmtypes::header` reads them at fixed offsets; and a message of an older set (before stack
-//! ids, `lcmtypes/legacy/`; before link clearance, `lcmtypes/legacy/before-clearance/`) is named
+//! ids, `lcmtypes/legacy/`; before link clearance, `lcmtypes/legacy/before-clearance/`; before hosts,
+//! `lcmtypes/legacy/before-hosts/`) is named
 //! by `lcmtypes::legacy`, never decoded as a current type.
 
 mod common;
@@ -164,6 +165,7 @@ fn messages_of_the_previous_set_are_named_and_never_decoded() {
     for old in [
         dualarm_schema(&dir.join("legacy")),
         dualarm_schema(&dir.join("legacy").join("before-clearance")),
+        dualarm_schema(&dir.join("legacy").join("before-hosts")),
     ] {
         for name in top_level(&old) {
             let i = schema_index(&old, &name);

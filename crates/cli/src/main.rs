@@ -102,6 +102,11 @@ enum Command {
         /// in LAUNCH_CONFIG; invalid keys or values exit 2 naming the --set.
         #[arg(long = "set", value_name = "PROCESS.KEY.PATH=VALUE")]
         set: Vec<String>,
+        /// A launch across hosts (a file with `hosts`): start this host's processes only and
+        /// join the other hosts' launchers as one stack. Default: this machine's name, if the
+        /// file lists it.
+        #[arg(long, value_name = "NAME")]
+        host: Option<String>,
     },
     /// Stop the stack (STACK_CONTROL stop) and wait for the launcher to finish.
     Stop(ControlArgs),
@@ -558,6 +563,7 @@ fn main() -> std::process::ExitCode {
             stack_id,
             stack_id_from,
             set,
+            host,
         } => launch::main(&LaunchOptions {
             file,
             check,
@@ -575,6 +581,7 @@ fn main() -> std::process::ExitCode {
                 (None, None) => StackChoice::Random,
             },
             sets: set,
+            host,
         }),
         Command::Stop(a) => control(ControlCommand::Stop, a),
         Command::Hold(a) => control(ControlCommand::Hold, a),

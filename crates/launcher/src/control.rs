@@ -312,7 +312,7 @@ pub fn emergency_stop(lcm_url: Option<&str>, target: Option<&str>, stack_id: i64
 /// within [`LAUNCHER_SEEN_WITHIN`]; else (none or several) the error is printed and the
 /// exit code returned.
 fn the_one_stack(command: Command, url: &str) -> anyhow::Result<Result<i64, i32>> {
-    let heard = survey(&[url], LAUNCHER_SEEN_WITHIN)?;
+    let heard = survey(&[url], LAUNCHER_SEEN_WITHIN, None)?;
     let live = heard.live_others(lcmtypes::header::EVERY_STACK);
     let name = command.name();
     match live.as_slice() {

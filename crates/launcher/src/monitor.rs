@@ -9,7 +9,9 @@ use std::collections::BTreeMap;
 use std::time::Instant;
 
 use lcm::Message;
-use lcmtypes::dualarm::{ArmStatus, ModuleStatus, PlannerStatus, ResolutionStatus, StackControl};
+use lcmtypes::dualarm::{
+    ArmStatus, LaunchStatus, ModuleStatus, PlannerStatus, ResolutionStatus, StackControl,
+};
 use lcmtypes::header;
 use module_kit::channels;
 use module_kit::identity::{SeenCommands, control_admitted};
@@ -50,6 +52,13 @@ impl ModuleSeen {
     pub fn decode_errors(&self) -> i64 {
         self.earlier_decode_errors + self.status.decode_errors
     }
+}
+
+/// The latest LAUNCH_STATUS of another launcher of the stack (a launch across hosts).
+#[derive(Debug, Clone)]
+pub struct LauncherSeen {
+    pub status: LaunchStatus,
+    pub received: Instant,
 }
 
 /// Planner statistics over the run.
@@ -208,6 +217,11 @@ pub struct BusStats {
     pub gaps: GapTracker,
     /// Messages on these channels that failed to decode.
     pub decode_errors: u64,
+    /// The other launchers of the stack (a launch across hosts), by host: their own host's
+    /// processes and how their run goes.
+    pub launchers: BTreeMap<String, LauncherSeen>,
+    /// This launcher's own instance: its LAUNCH_STATUS is not another's.
+    pub own_launcher: i64,
 }
 
 impl BusStats {
@@ -266,6 +280,19 @@ impl BusStats {
                 Err(_) => self.decode_errors += 1,
             },
             channels::EE_STATE => self.ee_state_messages += 1,
+            channels::LAUNCH_STATUS => match LaunchStatus::decode(data) {
+                Ok(l) if l.instance != self.own_launcher => {
+                    self.launchers.insert(
+                        l.host.clone(),
+                        LauncherSeen {
+                            status: l,
+                            received: now,
+                        },
+                    );
+                }
+                Ok(_) => {}
+                Err(_) => self.decode_errors += 1,
+            },
             _ if fingerprint == Some(ArmStatus::FINGERPRINT) => match ArmStatus::decode(data) {
                 Ok(s) => match self.arms.get_mut(channel) {
                     Some(a) => a.observe(&s),

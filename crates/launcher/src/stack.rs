@@ -223,6 +223,108 @@ impl BusSurvey {
     }
 }
 
+/// Who this launcher is in a launch across hosts, for [`join_across_hosts`].
+#[derive(Debug, Clone)]
+pub struct HostLaunch<'a> {
+    pub launch_name: &'a str,
+    pub launch_digest: &'a str,
+    /// This launcher's host (the launch file's name for it).
+    pub host: &'a str,
+    /// The stack id it claimed while it listened (its own, unless it adopts another).
+    pub candidate: i64,
+    /// `--stack-id` or `--stack-id-from` chose it: it is never traded for another.
+    pub given: bool,
+}
+
+/// What a launcher across hosts does after listening to the bus.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Join {
+    /// Run with its own candidate stack id (the first launcher of the launch).
+    Own,
+    /// Another host's launcher of the same launch runs this stack: join it.
+    Adopt { stack_id: i64, hosts: Vec<String> },
+    /// Nothing starts (exit 5): each reason names what was heard.
+    Refuse(Vec<String>),
+}
+
+/// A launcher still listening before it starts anything publishes LAUNCH_STATUS Starting with
+/// no processes: its claim of a stack id (see [`join_across_hosts`]).
+pub fn is_claim(l: &LaunchStatus) -> bool {
+    l.state == LaunchStatus::STATE_STARTING && l.processes.is_empty()
+}
+
+/// One launch across hosts is one stack (docs/architecture.md#across-hosts): the first
+/// launcher chooses the stack id, the others adopt it. A live stack of the same launch (name
+/// and digest) whose launchers run on other hosts is joined; when two launchers listen at the
+/// same time (both only claims) the smaller stack id is the one both keep. A launcher of
+/// this host already running, several stacks of the launch, a given stack id that differs, or
+/// any other live stack refuse the start.
+pub fn join_across_hosts(survey: &BusSurvey, me: &HostLaunch<'_>) -> Join {
+    let mut refuse = Vec::new();
+    let mut joinable: Vec<(&HeardStack, Vec<String>)> = Vec::new();
+    for stack in survey.stacks.values() {
+        let live: Vec<&LaunchStatus> = stack
+            .launchers
+            .values()
+            .filter(|l| l.state != LaunchStatus::STATE_FINISHED)
+            .collect();
+        let same_launch = |l: &&LaunchStatus| {
+            l.launch_name == me.launch_name && l.launch_digest == me.launch_digest
+        };
+        if let Some(mine) = live.iter().find(|l| same_launch(l) && l.host == me.host)
+            && stack.stack_id != me.candidate
+        {
+            refuse.push(format!(
+                "a launcher of host `{}` already runs this launch (stack {}, pid {}): one \
+                 launcher per host",
+                me.host, stack.stack_id, mine.pid
+            ));
+            continue;
+        }
+        if stack.stack_id == me.candidate || !stack.is_live() {
+            continue;
+        }
+        let ours = !live.is_empty() && live.iter().all(same_launch);
+        if !ours {
+            refuse.push(format!(
+                "another stack is live on the bus: {}",
+                stack.describe()
+            ));
+            continue;
+        }
+        let only_claims = live.iter().all(|l| is_claim(l)) && stack.modules.is_empty();
+        if only_claims && stack.stack_id > me.candidate {
+            // Listening at the same time with a larger id: that launcher adopts ours.
+            continue;
+        }
+        let mut hosts: Vec<String> = live.iter().map(|l| l.host.clone()).collect();
+        hosts.sort();
+        hosts.dedup();
+        joinable.push((stack, hosts));
+    }
+    if !refuse.is_empty() {
+        return Join::Refuse(refuse);
+    }
+    match joinable.as_slice() {
+        [] => Join::Own,
+        [(stack, hosts)] if !me.given => Join::Adopt {
+            stack_id: stack.stack_id,
+            hosts: hosts.clone(),
+        },
+        [(stack, _)] => Join::Refuse(vec![format!(
+            "this launch already runs as {} and --stack-id gives {}: leave it out to join it",
+            stack.describe(),
+            me.candidate
+        )]),
+        several => Join::Refuse(
+            several
+                .iter()
+                .map(|(s, _)| format!("this launch runs as several stacks: {}", s.describe()))
+                .collect(),
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -387,5 +489,91 @@ mod tests {
             e.contains(legacy::NOTE) && e.contains("--stack-id ID"),
             "{e}"
         );
+    }
+
+    fn host_launch(stack_id: i64, instance: i64, host: &str, claim: bool) -> LaunchStatus {
+        let mut l = launch(stack_id, instance, LaunchStatus::STATE_STARTING);
+        l.launch_digest = "d1".into();
+        l.host = host.into();
+        if !claim {
+            l.state = LaunchStatus::STATE_RUNNING;
+            l.processes = vec![Default::default()];
+        }
+        l
+    }
+
+    fn me(candidate: i64) -> HostLaunch<'static> {
+        HostLaunch {
+            launch_name: "exp1",
+            launch_digest: "d1",
+            host: "station",
+            candidate,
+            given: false,
+        }
+    }
+
+    #[test]
+    fn the_second_host_adopts_the_running_stack_of_the_same_launch() {
+        let mut survey = BusSurvey::default();
+        assert_eq!(join_across_hosts(&survey, &me(50)), Join::Own);
+        survey.launch_status("udpm://a", host_launch(90, 1, "robot", false));
+        assert_eq!(
+            join_across_hosts(&survey, &me(50)),
+            Join::Adopt {
+                stack_id: 90,
+                hosts: vec!["robot".into()]
+            }
+        );
+        // A committed launcher keeps its id whatever ours is.
+        assert_eq!(
+            join_across_hosts(&survey, &me(95)),
+            Join::Adopt {
+                stack_id: 90,
+                hosts: vec!["robot".into()]
+            }
+        );
+        // Another launch file (digest) is another stack: refused.
+        let mut other = host_launch(70, 2, "robot", false);
+        other.launch_digest = "d2".into();
+        survey.launch_status("udpm://a", other);
+        assert!(matches!(join_across_hosts(&survey, &me(50)), Join::Refuse(r) if r.len() == 1));
+    }
+
+    #[test]
+    fn two_launchers_listening_at_once_keep_the_smaller_id() {
+        let mut survey = BusSurvey::default();
+        survey.launch_status("udpm://a", host_launch(40, 1, "robot", true));
+        // Ours is larger: we adopt theirs; theirs is larger: they adopt ours.
+        assert!(matches!(
+            join_across_hosts(&survey, &me(50)),
+            Join::Adopt { stack_id: 40, .. }
+        ));
+        assert_eq!(join_across_hosts(&survey, &me(30)), Join::Own);
+    }
+
+    #[test]
+    fn one_launcher_per_host_and_a_given_id_is_never_traded() {
+        let mut survey = BusSurvey::default();
+        survey.launch_status("udpm://a", host_launch(90, 1, "station", false));
+        let Join::Refuse(r) = join_across_hosts(&survey, &me(50)) else {
+            panic!("a second launcher of host station was not refused");
+        };
+        assert!(r[0].contains("already runs this launch"), "{r:?}");
+        let mut survey = BusSurvey::default();
+        survey.launch_status("udpm://a", host_launch(90, 1, "robot", false));
+        let given = HostLaunch {
+            given: true,
+            ..me(50)
+        };
+        let Join::Refuse(r) = join_across_hosts(&survey, &given) else {
+            panic!("a given stack id was traded");
+        };
+        assert!(r[0].contains("--stack-id gives 50"), "{r:?}");
+        // Given the running stack's own id: joined as its own.
+        let given = HostLaunch {
+            given: true,
+            ..me(90)
+        };
+        assert_eq!(join_across_hosts(&survey, &given), Join::Own);
     }
 }

@@ -69,6 +69,31 @@ pub enum StopReason {
     LauncherFailed {
         error: String,
     },
+    /// A required process of another host ended (its launcher's LAUNCH_STATUS says how).
+    RemoteDied {
+        name: String,
+        host: String,
+        exit_code: i32,
+        error: String,
+    },
+    /// Required processes of another host not heard for longer than `remote_timeout`.
+    RemoteLost {
+        host: String,
+        names: Vec<String>,
+        seconds: f64,
+    },
+    /// Processes of another host never heard Running within `remote_start_timeout`.
+    RemoteNotHeard {
+        host: String,
+        names: Vec<String>,
+        timeout: f64,
+    },
+    /// Another host's launcher stopped its part of the run, for a reason this one did not
+    /// see itself.
+    RemoteStopped {
+        host: String,
+        reason: String,
+    },
 }
 
 /// "exit code 3" or "killed by SIGKILL" for a LAUNCH_STATUS-style code (128 + n after signal n).
@@ -98,7 +123,11 @@ impl StopReason {
             | StopReason::ProcessDied { .. }
             | StopReason::NotReady { .. }
             | StopReason::NotStarted { .. }
-            | StopReason::LauncherFailed { .. } => exit_codes::FAILURE,
+            | StopReason::LauncherFailed { .. }
+            | StopReason::RemoteDied { .. }
+            | StopReason::RemoteLost { .. }
+            | StopReason::RemoteNotHeard { .. }
+            | StopReason::RemoteStopped { .. } => exit_codes::FAILURE,
             StopReason::Operator { .. } => exit_codes::OPERATOR_STOP,
             StopReason::Signal { signal } => 128 + signal,
         }
@@ -162,6 +191,40 @@ impl StopReason {
             }
             StopReason::AllExited => "every process exited".to_string(),
             StopReason::LauncherFailed { error } => format!("the launcher failed: {error}"),
+            StopReason::RemoteDied {
+                name,
+                host,
+                exit_code,
+                error,
+            } => {
+                let mut s = format!(
+                    "required process {name} on host {host} died ({})",
+                    describe_exit(*exit_code)
+                );
+                if !error.is_empty() {
+                    let _ = write!(s, ": {error}");
+                }
+                s
+            }
+            StopReason::RemoteLost {
+                host,
+                names,
+                seconds,
+            } => format!(
+                "lost {} on host {host}: not heard for {seconds:.1} s (remote_timeout)",
+                names.join(", ")
+            ),
+            StopReason::RemoteNotHeard {
+                host,
+                names,
+                timeout,
+            } => format!(
+                "{} on host {host} not heard Running within remote_start_timeout of {timeout} s",
+                names.join(", ")
+            ),
+            StopReason::RemoteStopped { host, reason } => {
+                format!("the launcher of host {host} stopped: {reason}")
+            }
         }
     }
 }
@@ -388,9 +451,16 @@ pub fn render(s: &Summary) -> String {
         .max()
         .unwrap_or(0)
         .max(7);
+    let state_width = s
+        .processes
+        .iter()
+        .map(|p| p.state.chars().count())
+        .max()
+        .unwrap_or(0)
+        .max(11);
     let _ = writeln!(
         out,
-        "  {:<width$}  {:<11} {:>5} {:>8}  {:<8}  last error",
+        "  {:<width$}  {:<state_width$} {:>5} {:>8}  {:<8}  last error",
         "process", "state", "exit", "restarts", "required"
     );
     for p in &s.processes {
@@ -399,7 +469,7 @@ pub fn render(s: &Summary) -> String {
             .map_or_else(|| "-".to_string(), |c| c.to_string());
         let _ = writeln!(
             out,
-            "  {:<width$}  {:<11} {:>5} {:>8}  {:<8}  {}",
+            "  {:<width$}  {:<state_width$} {:>5} {:>8}  {:<8}  {}",
             p.name,
             p.state,
             exit,

@@ -24,6 +24,20 @@ fn invalid(url: &str, reason: impl Into<String>) -> Error {
     }
 }
 
+/// The multicast TTL of a `udpm://` URL (liblcm's default 0 when it names none: the messages
+/// never leave the host); `None` for any other provider. Read from a URL [`check_url`] accepts.
+pub fn multicast_ttl(url: &str) -> Option<u32> {
+    let rest = url.strip_prefix("udpm://")?;
+    let ttl = rest
+        .split_once('?')
+        .map(|(_, q)| q)
+        .into_iter()
+        .flat_map(|q| q.split('&'))
+        .find_map(|pair| pair.strip_prefix("ttl="))
+        .and_then(|v| v.parse().ok());
+    Some(ttl.unwrap_or(0))
+}
+
 /// Checks the form of `url` (provider, network, options); opens nothing.
 pub fn check_url(url: &str) -> Result<(), Error> {
     if url.is_empty() {
@@ -248,5 +262,18 @@ mod tests {
         }
         let e = check_url("garbage://%%%").unwrap_err().to_string();
         assert!(e.contains("garbage://%%%"), "{e}");
+    }
+
+    #[test]
+    fn the_ttl_of_a_multicast_url() {
+        assert_eq!(multicast_ttl("udpm://239.255.76.67:7667?ttl=1"), Some(1));
+        assert_eq!(
+            multicast_ttl("udpm://239.255.76.67:7667?recv_buf_size=4096&ttl=3"),
+            Some(3)
+        );
+        assert_eq!(multicast_ttl("udpm://239.255.76.67:7667"), Some(0));
+        assert_eq!(multicast_ttl("udpm://"), Some(0));
+        assert_eq!(multicast_ttl("memq://"), None);
+        assert_eq!(multicast_ttl("tcpq://127.0.0.1:7700"), None);
     }
 }

@@ -69,8 +69,22 @@ fn fallback_random() -> i64 {
     ((x ^ (x >> 31)) & i64::MAX as u64) as i64
 }
 
-/// This host's name (gethostname), "" if it has none.
+/// The host name a launcher gives its processes in a launch across hosts (the launch file's
+/// name for the host, which two machines' `gethostname` may not tell apart, or which a
+/// network namespace shares with its machine).
+pub const HOST_ENV: &str = "DUALARM_HOST";
+
+/// This process's host as MODULE_STATUS and LAUNCH_STATUS carry it: `$DUALARM_HOST` when a
+/// launcher across hosts set it, else [`machine_name`].
 pub fn host_name() -> String {
+    match std::env::var(HOST_ENV) {
+        Ok(h) if !h.is_empty() => h,
+        _ => machine_name(),
+    }
+}
+
+/// This machine's name (gethostname), "" if it has none.
+pub fn machine_name() -> String {
     let mut buf = [0u8; 256];
     // SAFETY: `buf` is a live, writable buffer of `buf.len()` bytes for the call.
     let rc = unsafe { libc::gethostname(buf.as_mut_ptr().cast(), buf.len()) };

@@ -32,6 +32,21 @@ pub struct LaunchFile {
     pub processes: Vec<ProcessEntry>,
     #[serde(default)]
     pub exit_when: Vec<ExitCondition>,
+    /// A launch across computers: the hosts' names. Every process names its `host`, each host
+    /// starts its own with `dualarm launch FILE --host NAME`, and `lcm_url` (a `udpm://` URL
+    /// with `ttl` ≥ 1) is the bus they share. Empty: every process on this machine.
+    #[serde(default)]
+    pub hosts: Vec<String>,
+    /// s: a process of another host not heard (MODULE_STATUS, or its launcher's LAUNCH_STATUS
+    /// for a plain program) for this long is lost: a required one ends the run (exit 1).
+    /// Only with `hosts`; default [`DEFAULT_REMOTE_TIMEOUT`].
+    #[serde(default)]
+    pub remote_timeout: Option<f64>,
+    /// s: how long a launcher waits to hear every other host's processes Running for the first
+    /// time (the other side may be started later by hand). Only with `hosts`; default
+    /// [`DEFAULT_REMOTE_START_TIMEOUT`].
+    #[serde(default)]
+    pub remote_start_timeout: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -140,6 +155,9 @@ pub struct ProcessEntry {
     /// that must not wait behind other work; unset: the normal scheduler.
     #[serde(default)]
     pub rt_priority: Option<i32>,
+    /// The host that runs it (one of the file's `hosts`; required when the file names hosts).
+    #[serde(default)]
+    pub host: Option<String>,
 }
 
 fn yes() -> bool {
@@ -153,6 +171,15 @@ pub const DEFAULT_STOP_TIMEOUT: Duration = Duration::from_secs(5);
 pub const TIMEOUT_RANGE: SecondsRange = SecondsRange::positive(3600.0);
 /// `exit_when: [Duration(s), SimTime(s)]`: (0, 10^6 s] (11.6 days).
 pub const TIME_LIMIT_RANGE: SecondsRange = SecondsRange::positive(1e6);
+/// Every module publishes MODULE_STATUS at 1 Hz: a remote process not heard for
+/// [`MISSING_AFTER`] is reported missing, and lost after `remote_timeout`.
+pub const DEFAULT_REMOTE_TIMEOUT: Duration = Duration::from_secs(5);
+/// Longer than [`MISSING_AFTER`] (two status periods and a margin), at most an hour.
+pub const REMOTE_TIMEOUT_RANGE: SecondsRange = SecondsRange::positive(3600.0);
+/// A remote process silent this long is reported missing (a partition, or its host down):
+/// two missed 1 Hz statuses and half a period of jitter.
+pub const MISSING_AFTER: Duration = Duration::from_millis(2500);
+pub const DEFAULT_REMOTE_START_TIMEOUT: Duration = Duration::from_secs(120);
 
 /// A process with every setting resolved.
 #[derive(Debug, Clone)]
@@ -175,6 +202,8 @@ pub struct Process {
     pub restart: Restart,
     pub required: bool,
     pub rt_priority: Option<i32>,
+    /// Its host in a launch across hosts (`None`: one host).
+    pub host: Option<String>,
 }
 
 /// A validated launch file.
@@ -195,11 +224,59 @@ pub struct Launch {
     /// Topological order, stable with respect to the file order.
     pub start_order: Vec<usize>,
     pub exit_when: Vec<ExitCondition>,
+    /// The hosts of a launch across computers (empty: one host).
+    pub hosts: Vec<String>,
+    pub remote_timeout: Duration,
+    pub remote_start_timeout: Duration,
+    /// The host this launcher runs ([`Launch::select_host`]); `None`: every process is local.
+    pub here: Option<String>,
 }
 
 impl Launch {
     pub fn index_of(&self, name: &str) -> Option<usize> {
         self.processes.iter().position(|p| p.name == name)
+    }
+
+    /// Whether this launcher starts process `i` (the others are another host's: watched on
+    /// the bus, never spawned).
+    pub fn is_local(&self, i: usize) -> bool {
+        self.here.is_none() || self.processes[i].host == self.here
+    }
+
+    /// Indices of the processes of other hosts.
+    pub fn remote_processes(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.processes.len()).filter(|&i| !self.is_local(i))
+    }
+
+    /// The host this launcher runs in a launch across hosts: `--host NAME`, else this
+    /// machine's name if the file names it. A one-host file takes no `--host`.
+    pub fn select_host(&mut self, flag: Option<&str>, machine: &str) -> Result<(), String> {
+        let listed = || self.hosts.join(", ");
+        match flag {
+            None if self.hosts.is_empty() => Ok(()),
+            Some(h) if self.hosts.is_empty() => Err(format!(
+                "--host {h}: {} names no hosts (its processes all run on this machine)",
+                self.path.display()
+            )),
+            Some(h) if !self.hosts.iter().any(|x| x == h) => Err(format!(
+                "--host {h}: not a host of {} ({})",
+                self.path.display(),
+                listed()
+            )),
+            None if !self.hosts.iter().any(|x| x == machine) => Err(format!(
+                "{} runs on hosts {}: give --host NAME (this machine is `{machine}`)",
+                self.path.display(),
+                listed()
+            )),
+            Some(h) => {
+                self.here = Some(h.to_string());
+                Ok(())
+            }
+            None => {
+                self.here = Some(machine.to_string());
+                Ok(())
+            }
+        }
     }
 
     pub fn has_condition(&self, pred: impl Fn(&ExitCondition) -> bool) -> bool {
@@ -318,6 +395,7 @@ fn validate(
     v.check(!file.processes.is_empty(), "processes", || {
         "a launch needs at least one process".into()
     });
+    let (remote_timeout, remote_start_timeout) = validate_hosts(&file, &mut v);
 
     let mut processes = Vec::with_capacity(file.processes.len());
     for (i, p) in file.processes.iter().enumerate() {
@@ -451,6 +529,7 @@ fn validate(
             restart,
             required: p.required.or(d.required).unwrap_or(true),
             rt_priority: p.rt_priority,
+            host: p.host.clone(),
         });
     }
 
@@ -514,7 +593,120 @@ fn validate(
         processes,
         start_order,
         exit_when: file.exit_when,
+        hosts: file.hosts,
+        remote_timeout,
+        remote_start_timeout,
+        here: None,
     })
+}
+
+/// `hosts`, each process's `host`, the shared URL and the remote timeouts of a launch across
+/// hosts (docs/architecture.md#across-hosts).
+fn validate_hosts(file: &LaunchFile, v: &mut Validator<'_>) -> (Duration, Duration) {
+    let seconds = |v: &mut Validator<'_>, key: &str, value: Option<f64>, default: Duration| {
+        if value.is_some() && file.hosts.is_empty() {
+            v.error(
+                key,
+                "only in a launch across hosts (one that names `hosts`)",
+            );
+        }
+        value
+            .and_then(|s| v.seconds(key, s, REMOTE_TIMEOUT_RANGE))
+            .unwrap_or(default)
+    };
+    let remote_timeout = seconds(
+        v,
+        "remote_timeout",
+        file.remote_timeout,
+        DEFAULT_REMOTE_TIMEOUT,
+    );
+    if remote_timeout <= MISSING_AFTER {
+        v.error(
+            "remote_timeout",
+            format!(
+                "{} s: must be longer than {} s (a process is missing after two 1 Hz \
+                 statuses not heard, and lost only later)",
+                remote_timeout.as_secs_f64(),
+                MISSING_AFTER.as_secs_f64()
+            ),
+        );
+    }
+    let remote_start_timeout = seconds(
+        v,
+        "remote_start_timeout",
+        file.remote_start_timeout,
+        DEFAULT_REMOTE_START_TIMEOUT,
+    );
+    for (i, h) in file.hosts.iter().enumerate() {
+        if !valid_name(h) {
+            v.error(
+                format!("hosts[{i}]"),
+                format!("`{h}` must be non-empty [A-Za-z0-9_-]+"),
+            );
+        }
+        if let Some(j) = file.hosts[..i].iter().position(|o| o == h) {
+            v.error(format!("hosts[{i}]"), format!("`{h}` repeats hosts[{j}]"));
+        }
+        if !file.processes.iter().any(|p| p.host.as_ref() == Some(h)) {
+            v.error(format!("hosts[{i}]"), format!("no process runs on `{h}`"));
+        }
+    }
+    for (i, p) in file.processes.iter().enumerate() {
+        let key = format!("processes[{i}].host");
+        match (&p.host, file.hosts.is_empty()) {
+            (Some(h), true) => v.error(
+                key,
+                format!("`{h}`: a process names a host only in a file that lists its `hosts`"),
+            ),
+            (Some(h), false) if !file.hosts.contains(h) => v.error(
+                key,
+                format!("unknown host `{h}` (hosts: {})", file.hosts.join(", ")),
+            ),
+            (None, false) => v.error(
+                format!("processes[{i}]"),
+                format!(
+                    "process `{}` needs `host` (one of {}): the file runs across hosts",
+                    p.name,
+                    file.hosts.join(", ")
+                ),
+            ),
+            _ => {}
+        }
+    }
+    if !file.hosts.is_empty() {
+        match file.lcm_url.as_deref() {
+            None => v.error(
+                "hosts",
+                "a launch across hosts names the bus they share: `lcm_url` (udpm://GROUP:PORT?ttl=1)",
+            ),
+            Some(url) if lcm::check_url(url).is_ok() => match lcm::url::multicast_ttl(url) {
+                None => v.error(
+                    "lcm_url",
+                    format!("`{url}`: a launch across hosts shares a udpm:// (multicast) URL"),
+                ),
+                Some(0) => v.error(
+                    "lcm_url",
+                    format!(
+                        "`{url}`: ttl 0 never leaves this machine; a launch across hosts \
+                         needs ttl=1 or more"
+                    ),
+                ),
+                Some(_) => {}
+            },
+            Some(_) => {}
+        }
+        for (channel, url) in &file.lcm_routes {
+            if lcm::url::multicast_ttl(url.trim()) == Some(0) {
+                v.error(
+                    format!("lcm_routes.{channel}"),
+                    format!(
+                        "`{url}`: ttl 0 never leaves this machine (the file runs across hosts)"
+                    ),
+                );
+            }
+        }
+    }
+    (remote_timeout, remote_start_timeout)
 }
 
 /// Kahn's algorithm taking the lowest file index among the ready processes each step, so

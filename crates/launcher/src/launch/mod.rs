@@ -11,6 +11,7 @@
 
 pub mod check;
 pub mod file;
+pub mod remote;
 pub mod runner;
 pub mod signals;
 pub mod spawn;
@@ -53,6 +54,8 @@ pub struct LaunchOptions {
     pub stack: StackChoice,
     /// `--set PROCESS.KEY.PATH=VALUE`, in the order given.
     pub sets: Vec<String>,
+    /// `--host NAME`: the host of a launch across hosts this launcher runs.
+    pub host: Option<String>,
 }
 
 /// Each `--set` as the override of one file ([`dualarm_config::overrides`]): the process
@@ -105,6 +108,19 @@ fn lcm_url(opts: &LaunchOptions, launch: &Launch) -> Result<String, String> {
     match (&opts.lcm_url, &launch.lcm_url) {
         // The file's own is checked with the file (located at its key).
         (None, Some(u)) => Ok(u.clone()),
+        // Across hosts the bus must leave the machine (the file's URL is checked so too).
+        (Some(u), _) if !launch.hosts.is_empty() && lcm::url::multicast_ttl(u) != Some(0) => {
+            match lcm::url::multicast_ttl(u) {
+                Some(_) => Ok(u.clone()),
+                None => Err(format!(
+                    "--lcm-url {u}: a launch across hosts shares a udpm:// (multicast) URL"
+                )),
+            }
+        }
+        (Some(u), _) if !launch.hosts.is_empty() => Err(format!(
+            "--lcm-url {u}: ttl 0 never leaves this machine; a launch across hosts needs ttl=1 \
+             or more"
+        )),
         (flag, _) => crate::control::resolve_url(flag.as_deref()),
     }
 }
@@ -153,7 +169,7 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
     if let Some(e) = &flag_error {
         eprintln!("error: {e}");
     }
-    let launch = match file::load(&opts.file, &BinarySearch::from_env()) {
+    let mut launch = match file::load(&opts.file, &BinarySearch::from_env()) {
         Ok(l) => l,
         Err(errors) => {
             for e in &errors {
@@ -163,6 +179,15 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         }
     };
     if flag_error.is_some() {
+        return Ok(exit_codes::INVALID);
+    }
+    // `--check` validates the whole file on any host; `--host` there only marks its part.
+    let check_anywhere = opts.check && opts.host.is_none();
+    if !check_anywhere
+        && let Err(e) =
+            launch.select_host(opts.host.as_deref(), &module_kit::identity::machine_name())
+    {
+        eprintln!("error: {e}");
         return Ok(exit_codes::INVALID);
     }
     let (lcm_url, routes) = match (lcm_url(opts, &launch), routes(&launch)) {
@@ -190,12 +215,13 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
             return Ok(exit_codes::INVALID);
         }
     };
-    let env = RunEnv {
+    let mut env = RunEnv {
         lcm_url,
         mode: mode(opts, &launch),
         routes,
         stack_id,
         overrides,
+        host: launch.here.clone(),
     };
     if opts.check {
         return check_only(&launch, &env);
@@ -216,7 +242,8 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         );
         return Ok(128 + sig);
     }
-    if let Some(code) = refuse_another_stack(&env)? {
+    let given = !matches!(opts.stack, StackChoice::Random);
+    if let Some(code) = refuse_another_stack(&launch, &mut env, given)? {
         return Ok(code);
     }
     if let Some(sig) = signals.stop_signal() {
@@ -285,32 +312,80 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
 
 /// One bus, one stack: another live stack on the launch's URL or a routed one refuses the
 /// launch (exit 5), naming it. No override: two stacks on one bus command each other's arms.
-fn refuse_another_stack(env: &RunEnv) -> anyhow::Result<Option<i32>> {
+/// A launcher across hosts joins the stack of its launch's other hosts instead
+/// ([`crate::stack::join_across_hosts`]): `env.stack_id` becomes that stack's.
+fn refuse_another_stack(
+    launch: &Launch,
+    env: &mut RunEnv,
+    given: bool,
+) -> anyhow::Result<Option<i32>> {
     let mut urls = vec![env.lcm_url.as_str()];
     for url in env.routes.urls() {
         if !urls.contains(&url) {
             urls.push(url);
         }
     }
-    let heard = survey::survey(&urls, survey::SURVEY_WINDOW)?;
-    let others = heard.live_others(env.stack_id);
-    if others.is_empty() {
-        return Ok(None);
-    }
-    for other in &others {
+    let Some(here) = launch.here.as_deref() else {
+        let heard = survey::survey(&urls, survey::SURVEY_WINDOW, None)?;
+        let others = heard.live_others(env.stack_id);
+        if others.is_empty() {
+            return Ok(None);
+        }
+        for other in &others {
+            eprintln!(
+                "error: another stack is live on the bus: {}",
+                other.describe()
+            );
+        }
+        let ids: Vec<String> = others.iter().map(|o| o.stack_id.to_string()).collect();
         eprintln!(
-            "error: another stack is live on the bus: {}",
-            other.describe()
+            "error: one bus, one stack: nothing was started; stop {} first (`dualarm stop \
+             --stack-id {}`) or launch on another --lcm-url",
+            if others.len() == 1 { "it" } else { "them" },
+            ids.join("`, `dualarm stop --stack-id ")
         );
+        return Ok(Some(exit_codes::ANOTHER_STACK));
+    };
+    let digest = crate::stack::launch_digest(launch.text.as_bytes());
+    let identity = module_kit::identity::Identity::new(Some(env.stack_id));
+    let claim = lcmtypes::dualarm::LaunchStatus {
+        stack_id: env.stack_id,
+        launch_name: launch.name.clone(),
+        launch_path: launch.path.display().to_string(),
+        launch_digest: digest.clone(),
+        host: here.to_string(),
+        pid: std::process::id() as i32,
+        instance: identity.instance,
+        state: lcmtypes::dualarm::LaunchStatus::STATE_STARTING,
+        ..Default::default()
+    };
+    let heard = survey::survey(&urls, survey::SURVEY_WINDOW, Some(&claim))?;
+    let me = crate::stack::HostLaunch {
+        launch_name: &launch.name,
+        launch_digest: &digest,
+        host: here,
+        candidate: env.stack_id,
+        given,
+    };
+    match crate::stack::join_across_hosts(&heard, &me) {
+        crate::stack::Join::Own => Ok(None),
+        crate::stack::Join::Adopt { stack_id, hosts } => {
+            eprintln!(
+                "[dualarm] joining stack {stack_id} of {} (running on {})",
+                launch.name,
+                hosts.join(", ")
+            );
+            env.stack_id = stack_id;
+            Ok(None)
+        }
+        crate::stack::Join::Refuse(reasons) => {
+            for r in &reasons {
+                eprintln!("error: {r}");
+            }
+            eprintln!("error: nothing was started on host {here}");
+            Ok(Some(exit_codes::ANOTHER_STACK))
+        }
     }
-    let ids: Vec<String> = others.iter().map(|o| o.stack_id.to_string()).collect();
-    eprintln!(
-        "error: one bus, one stack: nothing was started; stop {} first (`dualarm stop \
-         --stack-id {}`) or launch on another --lcm-url",
-        if others.len() == 1 { "it" } else { "them" },
-        ids.join("`, `dualarm stop --stack-id ")
-    );
-    Ok(Some(exit_codes::ANOTHER_STACK))
 }
 
 fn check_only(launch: &Launch, env: &RunEnv) -> anyhow::Result<i32> {
@@ -334,6 +409,21 @@ fn check_only(launch: &Launch, env: &RunEnv) -> anyhow::Result<i32> {
         env.lcm_url,
         env.mode.as_str()
     );
+    if !launch.hosts.is_empty() {
+        let here = match &launch.here {
+            Some(h) => format!("; this launcher: host {h}, starts {} of them", {
+                (0..launch.processes.len())
+                    .filter(|&i| launch.is_local(i))
+                    .count()
+            }),
+            None => String::new(),
+        };
+        println!(
+            "  across hosts {} (remote_timeout {} s){here}",
+            launch.hosts.join(", "),
+            launch.remote_timeout.as_secs_f64()
+        );
+    }
     for (i, p) in launch.processes.iter().enumerate() {
         let after: Vec<&str> = p
             .after
@@ -341,8 +431,11 @@ fn check_only(launch: &Launch, env: &RunEnv) -> anyhow::Result<i32> {
             .map(|&d| launch.processes[d].name.as_str())
             .collect();
         println!(
-            "  {:<16} {}{}{}",
+            "  {:<16} {}{}{}{}",
             p.name,
+            p.host
+                .as_ref()
+                .map_or_else(String::new, |h| format!("@{h} ")),
             p.binary.display(),
             if after.is_empty() {
                 String::new()

@@ -135,6 +135,12 @@ impl<'a> Runner<'a> {
             }
             None => None,
         };
+        // Across hosts the launcher is its launch host, as its children are (DUALARM_HOST).
+        let mut identity = module_kit::identity::Identity::new(Some(setup.env.stack_id));
+        if let Some(h) = &launch.here {
+            identity.host = h.clone();
+        }
+        bus.borrow_mut().own_launcher = identity.instance;
         let launch_config = LaunchConfig {
             utime: 0,
             stack_id: setup.env.stack_id,
@@ -143,12 +149,12 @@ impl<'a> Runner<'a> {
             launch_digest: crate::stack::launch_digest(launch.text.as_bytes()),
             launch_text: launch.text.clone(),
             lcm_url: setup.env.lcm_url.clone(),
+            host: identity.host.clone(),
             num_files: setup.files.len() as i32,
             files: setup.files.clone(),
         };
         let (reader_tx, reader_rx) = crossbeam_channel::unbounded();
         let t0 = Instant::now();
-        let identity = module_kit::identity::Identity::new(Some(setup.env.stack_id));
         Ok(Runner {
             identity,
             launch,
@@ -441,12 +447,15 @@ impl<'a> Runner<'a> {
         processes: &[ProcessView],
         stop_reason: String,
     ) -> LaunchStatus {
+        // Its own host's processes (the others' launchers publish theirs).
         let processes: Vec<ProcessStatus> = self
             .launch
             .processes
             .iter()
             .zip(processes)
-            .map(|(spec, p)| ProcessStatus {
+            .enumerate()
+            .filter(|(i, _)| self.launch.is_local(*i))
+            .map(|(_, (spec, p))| ProcessStatus {
                 name: spec.name.clone(),
                 binary: spec.binary_name.clone(),
                 pid: p.pid,
@@ -552,6 +561,11 @@ impl<'a> Runner<'a> {
                 }
             }
             None => line.push_str(" | no PLANNER_STATUS yet"),
+        }
+        let remote = self.supervisor.remote_progress();
+        if !remote.is_empty() {
+            line.push_str(" | ");
+            line.push_str(&remote);
         }
         drop(bus);
         console.progress(&line);

@@ -30,12 +30,15 @@ pub struct RunEnv {
     pub stack_id: i64,
     /// `--set` overrides of config values (`DUALARM_CONFIG_SET`); empty: none.
     pub overrides: Vec<Override>,
+    /// The launch host this launcher runs in a launch across hosts (`DUALARM_HOST`: the
+    /// children's MODULE_STATUS `host`); `None`: one host, the machine's name.
+    pub host: Option<String>,
 }
 
 /// The command for `p`: `--config <path> --lcm-url <url> --name <name> --mode <mode>
 /// --stack-id <id>`, then its `args` (a plain program gets only its `args`).
 /// `LCM_DEFAULT_URL`, `DUALARM_MODE`, `DUALARM_STACK_ID` (and `DUALARM_CONFIG_SET` with
-/// `--set` overrides) are set, the rest of the
+/// `--set` overrides, `DUALARM_HOST` in a launch across hosts) are set, the rest of the
 /// environment (`RUST_LOG`, ...) is inherited, then `env`.
 pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
     let mut cmd = Command::new(&p.binary);
@@ -59,6 +62,10 @@ pub fn command(p: &Process, run: &RunEnv, check_config: bool) -> Command {
     } else {
         cmd.env(OVERRIDES_ENV, overrides::encode(&run.overrides));
     }
+    match &run.host {
+        Some(h) => cmd.env(module_kit::identity::HOST_ENV, h),
+        None => cmd.env_remove(module_kit::identity::HOST_ENV),
+    };
     if run.routes.is_empty() {
         cmd.env_remove(ROUTES_ENV);
     } else {

@@ -31,6 +31,7 @@ use std::time::{Duration, Instant};
 use lcmtypes::dualarm::{LaunchStatus, ProcessStatus, StackControl};
 
 use crate::launch::file::{ExitCondition, Launch, Restart};
+use crate::launch::remote::{Finding, RemoteWatch};
 use crate::monitor::BusStats;
 use crate::summary::{Clock, ProcessOutcome, StopReason, describe_exit, signal_name};
 
@@ -42,6 +43,10 @@ pub const KILL_WAIT: Duration = Duration::from_secs(2);
 /// operator's STACK_CONTROL stop that the launcher has not read yet (a module at a real-time
 /// priority can receive the stop, stop and exit before the launcher's receive thread runs).
 pub const CLEAN_EXIT_GRACE: Duration = Duration::from_millis(100);
+/// When another host's launcher stops its part of the run, this launcher waits this long for
+/// the same reason of its own (the goal, an operator's stop: both hear them) before it stops
+/// for that launcher's.
+pub const REMOTE_GRACE: Duration = Duration::from_millis(500);
 
 /// What happened, as the shell saw it.
 #[derive(Debug, Clone)]
@@ -141,6 +146,9 @@ enum Life {
         at: Instant,
     },
     Ended(End),
+    /// Another host's (a launch across hosts): never spawned here, watched on the bus
+    /// ([`RemoteWatch`]).
+    Remote,
 }
 
 impl Life {
@@ -161,7 +169,7 @@ impl Life {
     /// The LAUNCH_STATUS state.
     fn status_code(self) -> i8 {
         match self {
-            Life::Pending => ProcessStatus::STATE_PENDING,
+            Life::Pending | Life::Remote => ProcessStatus::STATE_PENDING,
             Life::Spawning | Life::Starting { .. } => ProcessStatus::STATE_STARTING,
             Life::Running { .. } => ProcessStatus::STATE_RUNNING,
             Life::Stopping { .. } => ProcessStatus::STATE_STOPPING,
@@ -182,6 +190,7 @@ impl Life {
             Life::Ended(End::Exited) => "Exited",
             Life::Ended(End::Failed | End::StopFailed) => "Failed",
             Life::Ended(End::Killed | End::Abandoned) => "Killed",
+            Life::Remote => "remote",
         }
     }
 }
@@ -240,6 +249,13 @@ pub struct Supervisor<'a> {
     phase: Phase,
     /// (name, pid) of MODULE_STATUS publishers this launcher did not start, warned once.
     foreign: BTreeSet<(String, i32)>,
+    /// The other hosts' processes (a launch across hosts; empty otherwise).
+    remote: RemoteWatch,
+    /// Another host's launcher stopped: this run stops too at this time, unless it has a
+    /// reason of its own by then.
+    remote_stop: Option<(Instant, StopReason)>,
+    /// The time of the last step (for the summary's view of the remote processes).
+    last_now: Instant,
     /// The current step's output.
     actions: Vec<Action>,
 }
@@ -249,8 +265,13 @@ impl<'a> Supervisor<'a> {
         let procs = launch
             .processes
             .iter()
-            .map(|_| Proc {
-                life: Life::Pending,
+            .enumerate()
+            .map(|(i, _)| Proc {
+                life: if launch.is_local(i) {
+                    Life::Pending
+                } else {
+                    Life::Remote
+                },
                 restarts: 0,
                 exit_code: None,
                 last_error: String::new(),
@@ -265,6 +286,9 @@ impl<'a> Supervisor<'a> {
             all_running_at: None,
             phase: Phase::Run,
             foreign: BTreeSet::new(),
+            remote: RemoteWatch::new(launch),
+            remote_stop: None,
+            last_now: t0,
             actions: Vec::new(),
         }
     }
@@ -272,6 +296,7 @@ impl<'a> Supervisor<'a> {
     /// Applies `event` at `now`, then every decision that is due: readiness, the clean-exit
     /// grace, ready timeouts, starts and restarts, `exit_when`, the stop sequence.
     pub fn step(&mut self, now: Instant, event: Event, bus: &BusStats) -> Vec<Action> {
+        self.last_now = now;
         match event {
             Event::Tick => {}
             Event::Signal(sig) => self.on_signal(sig),
@@ -299,6 +324,9 @@ impl<'a> Supervisor<'a> {
                 } => at(d),
                 _ => {}
             }
+        }
+        if let Some((t, _)) = &self.remote_stop {
+            at(*t);
         }
         match &self.phase {
             Phase::Grace { until, .. } => at(*until),
@@ -360,12 +388,31 @@ impl<'a> Supervisor<'a> {
         self.procs[i].restarts
     }
 
-    /// Processes Running now (the progress line).
+    /// Processes Running now (the progress line): this host's, and the other hosts' heard
+    /// Running and not silent.
     pub fn running(&self) -> usize {
+        let remote = self
+            .launch
+            .remote_processes()
+            .filter(|&i| {
+                self.remote.running(i)
+                    && !self.remote.ended(i)
+                    && self
+                        .remote
+                        .silent(i, self.last_now)
+                        .is_some_and(|s| s <= crate::launch::file::MISSING_AFTER)
+            })
+            .count();
         self.procs
             .iter()
             .filter(|p| matches!(p.life, Life::Running { .. }))
             .count()
+            + remote
+    }
+
+    /// The other hosts as the progress line shows them ("" for a launch on one host).
+    pub fn remote_progress(&self) -> String {
+        self.remote.progress(self.launch, self.last_now)
     }
 
     /// The stop reason for the summary (every process exited on its own when none was given).
@@ -379,9 +426,14 @@ impl<'a> Supervisor<'a> {
             .processes
             .iter()
             .zip(&self.procs)
-            .map(|(spec, p)| ProcessOutcome {
+            .enumerate()
+            .map(|(i, (spec, p))| ProcessOutcome {
                 name: spec.name.clone(),
-                state: p.life.label().to_string(),
+                state: if p.life == Life::Remote {
+                    self.remote.label(self.launch, i, self.last_now)
+                } else {
+                    p.life.label().to_string()
+                },
                 exit_code: p.exit_code,
                 restarts: p.restarts,
                 required: spec.required,
@@ -647,6 +699,7 @@ impl<'a> Supervisor<'a> {
             return;
         }
         self.warn_foreign(bus);
+        self.watch_remote(now, bus);
         self.update_readiness(now, bus);
         self.judge_grace(now);
         self.check_ready_timeouts(now);
@@ -672,7 +725,10 @@ impl<'a> Supervisor<'a> {
     fn warn_foreign(&mut self, bus: &BusStats) {
         for i in 0..self.procs.len() {
             let name = self.name(i);
+            let host = self.launch.processes[i].host.as_deref();
             if let Some(seen) = bus.modules.get(name)
+                && self.launch.is_local(i)
+                && host.is_none_or(|h| h == seen.status.host)
                 && seen.status.pid != 0
                 && !self.procs[i].pids.contains(&seen.status.pid)
                 && self.foreign.insert((name.to_string(), seen.status.pid))
@@ -710,6 +766,128 @@ impl<'a> Supervisor<'a> {
                     ),
                 );
             }
+        }
+    }
+
+    /// The other hosts' processes: heard Running, silent (a partition, a host down), back,
+    /// ended; their launchers stopping. A required one that failed ends the run at once, one
+    /// silent for longer than `remote_timeout` ends it, and so does another launcher's stop
+    /// ([`REMOTE_GRACE`] later, unless this launcher has its own reason by then).
+    fn watch_remote(&mut self, now: Instant, bus: &BusStats) {
+        let launch = self.launch;
+        if launch.here.is_none() {
+            return;
+        }
+        let host = |i: usize| launch.processes[i].host.clone().unwrap_or_default();
+        for finding in self.remote.observe(launch, now, bus) {
+            match finding {
+                Finding::Running(i) => self.log(
+                    Level::Info,
+                    format!("{} on host {} Running", self.name(i), host(i)),
+                ),
+                Finding::Missing {
+                    host,
+                    names,
+                    launcher,
+                    silent,
+                } => {
+                    let mut what = names.join(", ");
+                    if launcher {
+                        if !what.is_empty() {
+                            what.push_str(" and ");
+                        }
+                        what.push_str("its launcher");
+                    }
+                    self.log(
+                        Level::Warn,
+                        format!(
+                            "host {host}: {what} not heard for {silent:.1} s (network partition \
+                             or host down?); lost after remote_timeout {} s",
+                            launch.remote_timeout.as_secs_f64()
+                        ),
+                    );
+                }
+                Finding::Back {
+                    host,
+                    names,
+                    silent,
+                } => self.log(
+                    Level::Info,
+                    format!(
+                        "host {host}: {} heard again after {silent:.1} s",
+                        names.join(", ")
+                    ),
+                ),
+                Finding::Ended(i, end) => {
+                    let spec = &launch.processes[i];
+                    let how = describe_exit(end.exit_code);
+                    if end.failed && spec.required {
+                        self.log(
+                            Level::Error,
+                            format!(
+                                "required process {} on host {} died ({how})",
+                                spec.name,
+                                host(i)
+                            ),
+                        );
+                        self.begin_stop(StopReason::RemoteDied {
+                            name: spec.name.clone(),
+                            host: host(i),
+                            exit_code: end.exit_code,
+                            error: end.error,
+                        });
+                    } else {
+                        self.log(
+                            Level::Info,
+                            format!("{} on host {} exited ({how})", spec.name, host(i)),
+                        );
+                    }
+                }
+                Finding::Stopping { host, reason } => {
+                    self.log(
+                        Level::Info,
+                        format!("the launcher of host {host} is stopping: {reason}"),
+                    );
+                    if self.remote_stop.is_none() {
+                        self.remote_stop = Some((
+                            now + REMOTE_GRACE,
+                            StopReason::RemoteStopped { host, reason },
+                        ));
+                    }
+                }
+            }
+        }
+        if !self.running_phase() {
+            return;
+        }
+        if let Some((at, reason)) = &self.remote_stop
+            && now >= *at
+        {
+            let reason = reason.clone();
+            self.log(Level::Error, reason.describe());
+            self.begin_stop(reason);
+            return;
+        }
+        if let Some((host, names, seconds)) = self.remote.lost(launch, now) {
+            let reason = StopReason::RemoteLost {
+                host,
+                names,
+                seconds,
+            };
+            self.log(Level::Error, reason.describe());
+            self.begin_stop(reason);
+            return;
+        }
+        if now.saturating_duration_since(self.t0) > launch.remote_start_timeout
+            && let Some((host, names)) = self.remote.not_heard(launch).into_iter().next()
+        {
+            let reason = StopReason::RemoteNotHeard {
+                host,
+                names,
+                timeout: launch.remote_start_timeout.as_secs_f64(),
+            };
+            self.log(Level::Error, reason.describe());
+            self.begin_stop(reason);
         }
     }
 
@@ -756,7 +934,7 @@ impl<'a> Supervisor<'a> {
             let spec = &launch.processes[i];
             match self.procs[i].life {
                 Life::Pending => {
-                    if let Some(&d) = spec.after.iter().find(|&&d| self.procs[d].life.ended()) {
+                    if let Some(&d) = spec.after.iter().find(|&&d| self.dep_ended(d)) {
                         let why = format!("{} it waits for exited", launch.processes[d].name);
                         let p = &mut self.procs[i];
                         p.life = Life::Ended(End::Failed);
@@ -771,11 +949,7 @@ impl<'a> Supervisor<'a> {
                         }
                         continue;
                     }
-                    if spec
-                        .after
-                        .iter()
-                        .all(|&d| matches!(self.procs[d].life, Life::Running { .. }))
-                    {
+                    if spec.after.iter().all(|&d| self.dep_running(d)) {
                         self.spawn(i);
                         return;
                     }
@@ -790,6 +964,22 @@ impl<'a> Supervisor<'a> {
         }
     }
 
+    /// Process `d` (of this host or another) is Running, for those that start after it.
+    fn dep_running(&self, d: usize) -> bool {
+        match self.procs[d].life {
+            Life::Running { .. } => true,
+            Life::Remote => self.remote.running(d) && !self.remote.ended(d),
+            _ => false,
+        }
+    }
+
+    fn dep_ended(&self, d: usize) -> bool {
+        match self.procs[d].life {
+            Life::Remote => self.remote.ended(d),
+            life => life.ended(),
+        }
+    }
+
     fn spawn(&mut self, i: usize) {
         self.procs[i].life = Life::Spawning;
         self.actions.push(Action::Spawn(i));
@@ -799,12 +989,16 @@ impl<'a> Supervisor<'a> {
         if !self.running_phase() || self.all_running_at.is_some() {
             return;
         }
-        let busy = self.procs.iter().any(|p| {
-            matches!(
-                p.life,
-                Life::Pending | Life::Spawning | Life::Starting { .. } | Life::Restarting { .. }
-            )
-        });
+        let busy = !self.remote.all_heard()
+            || self.procs.iter().any(|p| {
+                matches!(
+                    p.life,
+                    Life::Pending
+                        | Life::Spawning
+                        | Life::Starting { .. }
+                        | Life::Restarting { .. }
+                )
+            });
         if !busy {
             self.all_running_at = Some(now);
             let running = self.running();
@@ -834,11 +1028,24 @@ impl<'a> Supervisor<'a> {
                 .processes
                 .iter()
                 .zip(&self.procs)
-                .flat_map(|(spec, p)| {
-                    p.pids.iter().filter_map(|&pid| {
+                .enumerate()
+                .flat_map(|(i, (spec, p))| {
+                    let (pids, who) = if p.life == Life::Remote {
+                        (
+                            self.remote.pids(i),
+                            format!(
+                                "{} on host {}",
+                                spec.name,
+                                spec.host.as_deref().unwrap_or("")
+                            ),
+                        )
+                    } else {
+                        (p.pids.as_slice(), spec.name.clone())
+                    };
+                    pids.iter().filter_map(move |&pid| {
                         bus.faulted
                             .get(&(spec.name.clone(), pid))
-                            .map(|(at, error)| (*at, spec.name.clone(), error.clone()))
+                            .map(|(at, error)| (*at, who.clone(), error.clone()))
                     })
                 })
                 .min_by_key(|(at, _, _)| *at)
@@ -884,7 +1091,12 @@ impl<'a> Supervisor<'a> {
     }
 
     fn check_nothing_left(&mut self) {
-        if self.running_phase() && self.procs.iter().all(|p| p.life.ended()) {
+        if self.running_phase()
+            && self
+                .procs
+                .iter()
+                .all(|p| p.life.ended() || p.life == Life::Remote)
+        {
             self.begin_stop(StopReason::AllExited);
         }
     }

@@ -16,8 +16,18 @@ use crate::stack::BusSurvey;
 /// A launcher and every module publish their status at 1 Hz: 1.2 s hears each at least once.
 pub const SURVEY_WINDOW: Duration = Duration::from_millis(1200);
 
-/// Listens on every URL for `window`; what was heard.
-pub fn survey(urls: &[&str], window: Duration) -> anyhow::Result<BusSurvey> {
+/// How often a launcher across hosts repeats its claim while it listens.
+pub const CLAIM_PERIOD: Duration = Duration::from_millis(200);
+
+/// Listens on every URL for `window`; what was heard. With `claim` (a launcher across hosts,
+/// [`crate::stack::join_across_hosts`]) it also publishes that LAUNCH_STATUS on the first URL
+/// every [`CLAIM_PERIOD`], so that a launcher of another host listening at the same time
+/// hears it.
+pub fn survey(
+    urls: &[&str],
+    window: Duration,
+    claim: Option<&LaunchStatus>,
+) -> anyhow::Result<BusSurvey> {
     let heard = Rc::new(RefCell::new(BusSurvey::default()));
     let mut instances = Vec::new();
     for &url in urls {
@@ -33,11 +43,27 @@ pub fn survey(urls: &[&str], window: Duration) -> anyhow::Result<BusSurvey> {
         instances.push((lcm, [launch, module]));
     }
     let deadline = Instant::now() + window;
+    let mut next_claim = Instant::now();
     loop {
-        let now = Instant::now();
+        let mut now = Instant::now();
         if now >= deadline {
             break;
         }
+        if let (Some(c), Some((lcm, _))) = (claim, instances.first())
+            && now >= next_claim
+        {
+            let mut c = c.clone();
+            c.utime = module_kit::wall_utime();
+            lcm.publish(channels::LAUNCH_STATUS, &c)
+                .context("publishing the launcher's claim (LAUNCH_STATUS)")?;
+            next_claim = now + CLAIM_PERIOD;
+            now = Instant::now();
+        }
+        let until = if claim.is_some() {
+            deadline.min(next_claim)
+        } else {
+            deadline
+        };
         let mut fds: Vec<libc::pollfd> = instances
             .iter()
             .map(|(lcm, _)| libc::pollfd {
@@ -46,7 +72,10 @@ pub fn survey(urls: &[&str], window: Duration) -> anyhow::Result<BusSurvey> {
                 revents: 0,
             })
             .collect();
-        let ms = (deadline - now).as_millis().clamp(1, i32::MAX as u128) as i32;
+        let ms = until
+            .saturating_duration_since(now)
+            .as_millis()
+            .clamp(1, i32::MAX as u128) as i32;
         // SAFETY: `fds` is a live array of `fds.len()` pollfd structs.
         let rc = unsafe { libc::poll(fds.as_mut_ptr(), fds.len() as libc::nfds_t, ms) };
         if rc < 0 {

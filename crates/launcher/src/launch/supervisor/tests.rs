@@ -33,6 +33,7 @@ fn module(name: &str) -> Process {
         restart: Restart::Never,
         required: true,
         rt_priority: None,
+        host: None,
     }
 }
 
@@ -80,6 +81,10 @@ impl Rig {
             processes,
             start_order,
             exit_when,
+            hosts: Vec::new(),
+            remote_timeout: crate::launch::file::DEFAULT_REMOTE_TIMEOUT,
+            remote_start_timeout: crate::launch::file::DEFAULT_REMOTE_START_TIMEOUT,
+            here: None,
         }));
         let t0 = Instant::now();
         Rig {
