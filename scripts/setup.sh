@@ -5,7 +5,7 @@
 set -euo pipefail
 
 PACKAGES=(liblcm-dev liblcm-bin liblcm-java libglib2.0-dev libclang-dev pkg-config
-          default-jdk-headless python3 fontconfig fonts-dejavu-core iproute2 procps)
+          default-jdk-headless python3 fontconfig fonts-dejavu-core iproute2 nftables procps)
 
 as_root() {
     if [ "$(id -u)" -eq 0 ]; then "$@"

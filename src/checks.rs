@@ -369,3 +369,78 @@ pub fn link_distance(run: &RunLog, scenario: &Scenario) -> LinkDistance {
     }
     out
 }
+
+/// What one run showed ([`assert_properties`]).
+pub struct Properties {
+    pub goal_time: f64,
+    pub formation: Formation,
+    pub clearances: (f64, f64),
+    pub limits: JointLimits,
+}
+
+/// Panics unless the recorded run `name` kept every property of a thesis run: every message
+/// decodes, the formation error inside its prescribed bound at every state (more than 1,000),
+/// the goals reached within the goal tolerance, no collision, the joint limits kept (more than
+/// 1,000 commands and statuses). Prints what it found.
+pub fn assert_properties(run: &RunLog, name: &str) -> Properties {
+    assert_eq!(
+        run.decode_errors, 0,
+        "{name}: every recorded message decodes"
+    );
+    let scenario = run.scenario().expect("scenario from LAUNCH_CONFIG");
+
+    let formation = formation(run, &scenario);
+    assert!(
+        formation.samples > 1000,
+        "{name}: {} states",
+        formation.samples
+    );
+    assert!(
+        formation.violation.is_none(),
+        "{name}: formation error left its prescribed bound: {}",
+        formation.violation.as_deref().unwrap_or("")
+    );
+
+    let tolerance = scenario.spec.planner.options.goal_tolerance;
+    let goal_time = goal_time(run, &scenario, tolerance).unwrap_or_else(|| {
+        panic!("{name}: the end-effectors never came within {tolerance} m of their goals")
+    });
+
+    let clearances = clearances(run, &scenario);
+    assert!(
+        clearances.0 > 0.0 && clearances.1 > 0.0,
+        "{name}: collision: clearances {clearances:?}"
+    );
+
+    let limits = joint_limits(run, &scenario);
+    assert!(
+        limits.commands > 1000 && limits.statuses > 1000,
+        "{name}: {} commands, {} statuses",
+        limits.commands,
+        limits.statuses
+    );
+    assert!(
+        limits.violations.is_empty(),
+        "{name}: joint limits violated: {:#?}",
+        limits.violations
+    );
+
+    eprintln!(
+        "{name}: goals within {tolerance} m at t = {goal_time:.3} s; formation min margin {:.4} at t = {:.3} s, \
+         below 1 mm from {:?} s; clearances agent-agent {:.4} m, agent-obstacle {:.4} m; \
+         joint speed up to {:.0} % of its limit; closest joint to a limit {:.2} deg",
+        formation.min_margin,
+        formation.min_margin_at.0,
+        formation.below_1mm_from,
+        clearances.0,
+        clearances.1,
+        100.0 * limits.max_speed_ratio,
+        limits.min_position_margin.to_degrees(),
+    );
+    Properties {
+        goal_time,
+        formation,
+        clearances,
+        limits,
+    }
+}

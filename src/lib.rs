@@ -8,10 +8,12 @@
 //! differ between launches cleared); [`checks`] verifies the thesis's properties from the recorded
 //! messages themselves (formation error inside the prescribed bounds at every step, goals
 //! reached, clearances, joint limits), independently of what the planner reported;
-//! [`listen`] is the test's own listener on a run's URL, waiting on events it hears.
+//! [`listen`] is the test's own listener on a run's URL, waiting on events it hears; [`netns`]
+//! makes two "hosts" of network namespaces for the launches across hosts.
 
 pub mod checks;
 pub mod compare;
 pub mod listen;
 pub mod log;
+pub mod netns;
 pub mod run;

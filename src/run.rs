@@ -106,12 +106,30 @@ impl Running {
     /// relative paths stays there for the test to read (its output goes to `dir/stdout` and
     /// `dir/stderr`).
     pub fn spawn_in(dir: &Path, args: &[&str]) -> Running {
+        Running::spawn_wrapped(dir, &[], args)
+    }
+
+    /// [`Running::spawn_in`] with `dualarm` run by a wrapper that execs it (`ip netns exec
+    /// NS`, [`crate::netns`]): the pid is still dualarm's.
+    pub fn spawn_wrapped(dir: &Path, wrapper: &[&str], args: &[&str]) -> Running {
         let started = Instant::now();
         let (out_path, err_path) = (dir.join("stdout"), dir.join("stderr"));
+        let dualarm = binary("dualarm");
+        let (program, mut all): (&std::ffi::OsStr, Vec<&std::ffi::OsStr>) = match wrapper {
+            [] => (dualarm.as_os_str(), Vec::new()),
+            [first, rest @ ..] => (
+                first.as_ref(),
+                rest.iter()
+                    .map(|a| a.as_ref())
+                    .chain([dualarm.as_os_str()])
+                    .collect(),
+            ),
+        };
+        all.extend(args.iter().map(|a| std::ffi::OsStr::new(*a)));
         let child = {
             use std::os::unix::process::CommandExt;
-            Command::new(binary("dualarm"))
-                .args(args)
+            Command::new(program)
+                .args(all)
                 .current_dir(dir)
                 .stdin(Stdio::null())
                 .stdout(std::fs::File::create(&out_path).expect("stdout file"))
@@ -127,6 +145,30 @@ impl Running {
             err_path,
             _dir: None,
         }
+    }
+
+    /// What it wrote so far (stdout, then stderr).
+    pub fn output_so_far(&self) -> String {
+        format!(
+            "{}{}",
+            std::fs::read_to_string(&self.out_path).unwrap_or_default(),
+            std::fs::read_to_string(&self.err_path).unwrap_or_default()
+        )
+    }
+
+    /// Waits until its output contains `text` (true), or `within` passed or it exited.
+    pub fn wait_for_output(&mut self, text: &str, within: Duration) -> bool {
+        let end = Instant::now() + within;
+        while Instant::now() < end {
+            if self.output_so_far().contains(text) {
+                return true;
+            }
+            if !self.running() {
+                return self.output_so_far().contains(text);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        false
     }
 
     /// Its process id (also its process group's).

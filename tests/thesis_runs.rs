@@ -7,16 +7,8 @@ use dualarm_stack::checks;
 use dualarm_stack::log::RunLog;
 use dualarm_stack::run::{dualarm, repo_root, unique_lcm_url};
 
-/// What one run showed.
-struct Outcome {
-    goal_time: f64,
-    formation: checks::Formation,
-    clearances: (f64, f64),
-    limits: checks::JointLimits,
-}
-
 /// Launches `launch/<name>.ron` in lockstep, records it, and checks every property.
-fn run_and_check(name: &str, deadline: Duration) -> Outcome {
+fn run_and_check(name: &str, deadline: Duration) -> checks::Properties {
     let dir = tempfile::tempdir().unwrap();
     let log_path = dir.path().join(format!("{name}.lcmlog"));
     let launch = repo_root().join("launch").join(format!("{name}.ron"));
@@ -41,69 +33,10 @@ fn run_and_check(name: &str, deadline: Duration) -> Outcome {
         "{name}: the launch must end by reaching the goal\n{}",
         finished.output()
     );
-
     let run = RunLog::read(&log_path).unwrap();
-    assert_eq!(
-        run.decode_errors, 0,
-        "{name}: every recorded message decodes"
-    );
-    let scenario = run.scenario().expect("scenario from LAUNCH_CONFIG");
-
-    let formation = checks::formation(&run, &scenario);
-    assert!(
-        formation.samples > 1000,
-        "{name}: {} states",
-        formation.samples
-    );
-    assert!(
-        formation.violation.is_none(),
-        "{name}: formation error left its prescribed bound: {}",
-        formation.violation.as_deref().unwrap_or("")
-    );
-
-    let tolerance = scenario.spec.planner.options.goal_tolerance;
-    let goal_time = checks::goal_time(&run, &scenario, tolerance).unwrap_or_else(|| {
-        panic!("{name}: the end-effectors never came within {tolerance} m of their goals")
-    });
-
-    let clearances = checks::clearances(&run, &scenario);
-    assert!(
-        clearances.0 > 0.0 && clearances.1 > 0.0,
-        "{name}: collision: clearances {clearances:?}"
-    );
-
-    let limits = checks::joint_limits(&run, &scenario);
-    assert!(
-        limits.commands > 1000 && limits.statuses > 1000,
-        "{name}: {} commands, {} statuses",
-        limits.commands,
-        limits.statuses
-    );
-    assert!(
-        limits.violations.is_empty(),
-        "{name}: joint limits violated: {:#?}",
-        limits.violations
-    );
-
-    eprintln!(
-        "{name}: goals within {tolerance} m at t = {goal_time:.3} s; formation min margin {:.4} at t = {:.3} s, \
-         below 1 mm from {:?} s; clearances agent-agent {:.4} m, agent-obstacle {:.4} m; \
-         joint speed up to {:.0} % of its limit; closest joint to a limit {:.2} deg; wall {:.1} s",
-        formation.min_margin,
-        formation.min_margin_at.0,
-        formation.below_1mm_from,
-        clearances.0,
-        clearances.1,
-        100.0 * limits.max_speed_ratio,
-        limits.min_position_margin.to_degrees(),
-        finished.elapsed.as_secs_f64(),
-    );
-    Outcome {
-        goal_time,
-        formation,
-        clearances,
-        limits,
-    }
+    let o = checks::assert_properties(&run, name);
+    eprintln!("{name}: wall {:.1} s", finished.elapsed.as_secs_f64());
+    o
 }
 
 #[test]

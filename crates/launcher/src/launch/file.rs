@@ -1063,4 +1063,118 @@ mod tests {
         assert_eq!(l.processes[0].binary, dir.path().join("mod"));
         assert!(l.processes[0].config.is_none());
     }
+
+    fn across(hosts: &str, url: &str, extra: &str, a_host: &str) -> String {
+        format!(
+            "(name: \"t\", {url} {hosts} {extra} processes: [\n\
+             (name: \"a\", binary: \"mod\", config: \"c.ron\"{a_host}),\n\
+             (name: \"b\", binary: \"mod\", config: \"c.ron\", host: \"station\"),\n])"
+        )
+    }
+
+    fn errors_of(text: &str) -> Vec<String> {
+        let (dir, path) = setup(text);
+        load(&path, &search_in(dir.path()))
+            .map(|_| Vec::new())
+            .unwrap_or_else(|errs| errs.iter().map(|e| e.to_string()).collect())
+    }
+
+    #[test]
+    fn a_launch_across_hosts_names_a_host_for_every_process_and_a_bus_that_leaves_the_machine() {
+        let url = "lcm_url: \"udpm://239.255.76.67:7667?ttl=1\",";
+        let hosts = "hosts: [\"robot\", \"station\"],";
+        let good = across(hosts, url, "remote_timeout: 4.0,", ", host: \"robot\"");
+        let (dir, path) = setup(&good);
+        let mut l = load(&path, &search_in(dir.path())).unwrap();
+        assert_eq!(l.hosts, ["robot", "station"]);
+        assert_eq!(l.remote_timeout, Duration::from_secs(4));
+        assert_eq!(l.remote_start_timeout, DEFAULT_REMOTE_START_TIMEOUT);
+        // --host picks this launcher's part; the machine's name when it is listed.
+        l.select_host(Some("station"), "vm").unwrap();
+        assert!(!l.is_local(0) && l.is_local(1));
+        assert_eq!(l.remote_processes().collect::<Vec<_>>(), vec![0]);
+        l.select_host(None, "robot").unwrap();
+        assert!(l.is_local(0) && !l.is_local(1));
+        for (flag, machine, want) in [
+            (Some("lab"), "vm", "not a host of"),
+            (None, "vm", "give --host NAME (this machine is `vm`)"),
+        ] {
+            let e = l.select_host(flag, machine).unwrap_err();
+            assert!(e.contains(want), "{e}");
+        }
+        for (text, want) in [
+            (across(hosts, url, "", ""), "process `a` needs `host`"),
+            (
+                across(hosts, url, "", ", host: \"lab\""),
+                "unknown host `lab`",
+            ),
+            (
+                across(hosts, "", "", ", host: \"robot\""),
+                "names the bus they share: `lcm_url`",
+            ),
+            (
+                across(
+                    hosts,
+                    "lcm_url: \"udpm://239.255.76.67:7667?ttl=0\",",
+                    "",
+                    ", host: \"robot\"",
+                ),
+                "ttl 0 never leaves this machine",
+            ),
+            (
+                across(
+                    hosts,
+                    "lcm_url: \"udpm://239.255.76.67:7667\",",
+                    "",
+                    ", host: \"robot\"",
+                ),
+                "ttl 0 never leaves this machine",
+            ),
+            (
+                across(hosts, "lcm_url: \"memq://\",", "", ", host: \"robot\""),
+                "shares a udpm:// (multicast) URL",
+            ),
+            (
+                across(hosts, url, "remote_timeout: 2.0,", ", host: \"robot\""),
+                "key `remote_timeout`: 2 s: must be longer than 2.5 s",
+            ),
+            (
+                across(hosts, url, "remote_timeout: inf,", ", host: \"robot\""),
+                "key `remote_timeout`",
+            ),
+            (
+                across(
+                    "hosts: [\"robot\", \"station\", \"spare\"],",
+                    url,
+                    "",
+                    ", host: \"robot\"",
+                ),
+                "no process runs on `spare`",
+            ),
+            (
+                across("", url, "", ", host: \"robot\""),
+                "a process names a host only in a file that lists its `hosts`",
+            ),
+            (
+                across("", url, "remote_timeout: 5.0,", "").replace(", host: \"station\"", ""),
+                "key `remote_timeout`: only in a launch across hosts",
+            ),
+        ] {
+            let errs = errors_of(&text);
+            assert!(
+                errs.iter().any(|e| e.contains(want)),
+                "want {want:?}: {errs:?}\n{text}"
+            );
+        }
+        // A one-host file takes no --host.
+        let (dir, path) = setup(&format!("(name: \"t\", processes: [\n{}])", entry("a", "")));
+        let mut l = load(&path, &search_in(dir.path())).unwrap();
+        l.select_host(None, "vm").unwrap();
+        assert!(l.is_local(0));
+        assert!(
+            l.select_host(Some("robot"), "vm")
+                .unwrap_err()
+                .contains("names no hosts")
+        );
+    }
 }

@@ -18,7 +18,7 @@ use crate::monitor::BusStats;
 pub struct RemoteEnd {
     /// 128 + n after signal n; 0 when only its MODULE_STATUS Stopped was heard.
     pub exit_code: i32,
-    /// Its launcher says Failed (or it exited non-zero).
+    /// Its launcher says Failed (died while its run went on, or did not stop cleanly).
     pub failed: bool,
     pub error: String,
 }
@@ -131,27 +131,28 @@ impl RemoteWatch {
         by_host
     }
 
-    /// The required processes of one host silent for longer than `remote_timeout`, with
-    /// the longest silence (the first host with any).
+    /// The first host with a required process silent for longer than `remote_timeout`: its
+    /// processes silent then (every one missing, so a partition names them all, not only the
+    /// first to time out), and the longest silence.
     pub fn lost(&self, launch: &Launch, now: Instant) -> Option<(String, Vec<String>, f64)> {
-        let mut by_host: BTreeMap<&str, (Vec<String>, f64)> = BTreeMap::new();
-        for (&i, p) in &self.procs {
-            let spec = &launch.processes[i];
-            if p.ended.is_some() || !spec.required {
-                continue;
-            }
-            if let Some(silent) = self.silent(i, now)
-                && silent > launch.remote_timeout
-            {
-                let e = by_host.entry(host_of(launch, i)).or_default();
-                e.0.push(spec.name.clone());
-                e.1 = e.1.max(silent.as_secs_f64());
+        let silent_over = |i: usize, limit: Duration| {
+            self.procs[&i].ended.is_none() && self.silent(i, now).is_some_and(|s| s > limit)
+        };
+        let host = self
+            .procs
+            .keys()
+            .copied()
+            .find(|&i| launch.processes[i].required && silent_over(i, launch.remote_timeout))
+            .map(|i| host_of(launch, i))?;
+        let mut names = Vec::new();
+        let mut longest: f64 = 0.0;
+        for &i in self.procs.keys() {
+            if host_of(launch, i) == host && silent_over(i, MISSING_AFTER) {
+                names.push(launch.processes[i].name.clone());
+                longest = longest.max(self.silent(i, now).map_or(0.0, |s| s.as_secs_f64()));
             }
         }
-        by_host
-            .into_iter()
-            .next()
-            .map(|(h, (names, s))| (h.to_string(), names, s))
+        Some((host.to_string(), names, longest))
     }
 
     /// The summary's state column for process `i`.
@@ -257,7 +258,9 @@ impl RemoteWatch {
                     {
                         Some(RemoteEnd {
                             exit_code: e.exit_code,
-                            failed: e.state == ProcessStatus::STATE_FAILED || e.exit_code != 0,
+                            // Its launcher's judgement: ended by the stop signal it was
+                            // sent (143) is Exited there, not Failed.
+                            failed: e.state == ProcessStatus::STATE_FAILED,
                             error: e.last_error.clone(),
                         })
                     }

@@ -931,3 +931,202 @@ fn an_abort_stops_every_process_by_signal_without_waiting_for_the_bus() {
     r.exit(1, 128 + libc::SIGTERM);
     assert!(finished(&r.exit(0, 128 + libc::SIGTERM)));
 }
+
+// --- a launch across hosts: this launcher is `robot`, process 1 runs on `station` ---
+
+/// Module `arm` (robot) after `planner` (station); this launcher is the robot's.
+fn across_hosts() -> Rig {
+    let on = |p: Process, host: &str| Process {
+        host: Some(host.into()),
+        ..p
+    };
+    let mut rig = Rig::new(
+        vec![
+            on(after(module("arm"), &[1]), "robot"),
+            on(module("planner"), "station"),
+        ],
+        vec![],
+    );
+    let launch: &'static mut Launch = Box::leak(Box::new(rig.sup.launch.clone()));
+    launch.hosts = vec!["robot".into(), "station".into()];
+    launch.here = Some("robot".into());
+    rig.sup = Supervisor::new(launch, rig.t0);
+    rig
+}
+
+impl Rig {
+    /// A MODULE_STATUS of `name` from `host` received now.
+    fn remote_status(&mut self, name: &str, host: &str, pid: i32, state: i8) {
+        let s = ModuleStatus {
+            name: name.into(),
+            host: host.into(),
+            pid,
+            state,
+            ..Default::default()
+        };
+        self.bus
+            .observe("MODULE_STATUS", &s.encode().unwrap(), self.now);
+    }
+
+    /// The station launcher's LAUNCH_STATUS with its planner in `state`.
+    fn station_launcher(&mut self, state: i8, planner: i8, exit_code: i32) {
+        let l = LaunchStatus {
+            host: "station".into(),
+            instance: 77,
+            state,
+            num_processes: 1,
+            processes: vec![ProcessStatus {
+                name: "planner".into(),
+                state: planner,
+                exit_code,
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        self.bus
+            .observe("LAUNCH_STATUS", &l.encode().unwrap(), self.now);
+    }
+}
+
+#[test]
+fn a_process_after_a_remote_one_starts_once_that_one_is_heard_running_on_its_host() {
+    let mut rig = across_hosts();
+    assert!(spawns(&rig.tick()).is_empty(), "nothing to start yet");
+    // The same name from another host, or not Running: not it.
+    rig.remote_status("planner", "robot", 500, RUNNING);
+    rig.remote_status("planner", "lab", 500, RUNNING);
+    assert!(spawns(&rig.tick()).is_empty());
+    rig.remote_status("planner", "station", 500, ModuleStatus::STATE_STARTING);
+    assert!(spawns(&rig.tick()).is_empty());
+    rig.remote_status("planner", "station", 500, RUNNING);
+    assert_eq!(spawns(&rig.tick()), vec![0]);
+    rig.ready(0);
+    assert_eq!(rig.sup.status_state(), LaunchStatus::STATE_RUNNING);
+    assert_eq!(rig.outcome(1).state, "Running @station");
+    // Never spawned here, never in the stop sequence.
+    rig.stop_control("");
+    let actions = rig.at(10_000).tick();
+    assert!(
+        signals(&actions).iter().all(|(i, _)| *i == 0),
+        "{actions:?}"
+    );
+}
+
+#[test]
+fn a_silent_remote_process_is_missing_then_lost_after_remote_timeout() {
+    let mut rig = across_hosts();
+    rig.remote_status("planner", "station", 500, RUNNING);
+    rig.tick();
+    rig.ready(0);
+    // Heard at 1 Hz: fine.
+    for s in 1..=3 {
+        rig.at(s * 1000)
+            .remote_status("planner", "station", 500, RUNNING);
+        assert!(
+            rig.tick()
+                .iter()
+                .all(|a| !matches!(a, Action::Log(Level::Warn, _)))
+        );
+    }
+    // Silent from 3 s: missing after 2.5 s, named with its host.
+    let warned = rig.at(5_600).tick();
+    assert!(
+        warned
+            .iter()
+            .any(|a| matches!(a, Action::Log(Level::Warn, t)
+            if t.contains("host station: planner not heard"))),
+        "{warned:?}"
+    );
+    assert!(rig.reason().is_none());
+    // Back before remote_timeout: said so, the run goes on.
+    rig.at(6_000)
+        .remote_status("planner", "station", 500, RUNNING);
+    let back = rig.tick();
+    assert!(
+        back.iter().any(|a| matches!(a, Action::Log(Level::Info, t)
+        if t.contains("planner heard again after 3.0 s"))),
+        "{back:?}"
+    );
+    // Silent for longer than remote_timeout (5 s): lost, the run ends (exit 1).
+    rig.at(11_001).tick();
+    match rig.reason() {
+        Some(r @ StopReason::RemoteLost { .. }) => {
+            assert_eq!(r.exit_code(), 1);
+            assert!(
+                r.describe().contains("lost planner on host station"),
+                "{}",
+                r.describe()
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn a_remote_process_that_died_ends_the_run_and_another_launchers_stop_follows_after_a_grace() {
+    let mut rig = across_hosts();
+    rig.remote_status("planner", "station", 500, RUNNING);
+    rig.tick();
+    rig.ready(0);
+    rig.at(500).station_launcher(
+        LaunchStatus::STATE_STOPPING,
+        ProcessStatus::STATE_FAILED,
+        137,
+    );
+    rig.tick();
+    assert_eq!(
+        rig.reason().map(|r| r.describe()),
+        Some("required process planner on host station died (killed by SIGKILL)".into())
+    );
+
+    // The station stops for a reason of its own (exit 0 there): this side follows 0.5 s later.
+    let mut rig = across_hosts();
+    rig.remote_status("planner", "station", 500, RUNNING);
+    rig.tick();
+    rig.ready(0);
+    rig.at(1_000).station_launcher(
+        LaunchStatus::STATE_STOPPING,
+        ProcessStatus::STATE_EXITED,
+        143,
+    );
+    rig.tick();
+    assert!(
+        rig.reason().is_none(),
+        "waits for a reason of its own first"
+    );
+    rig.at(1_400).tick();
+    assert!(rig.reason().is_none());
+    rig.at(1_501).tick();
+    assert!(matches!(
+        rig.reason(),
+        Some(StopReason::RemoteStopped { ref host, .. }) if host == "station"
+    ));
+
+    // Its own reason within the grace wins (the goal, heard by both).
+    let mut rig = across_hosts();
+    let launch: &'static mut Launch = Box::leak(Box::new(rig.sup.launch.clone()));
+    launch.exit_when = vec![ExitCondition::GoalReached];
+    rig.sup = Supervisor::new(launch, rig.t0);
+    rig.remote_status("planner", "station", 500, RUNNING);
+    rig.tick();
+    rig.ready(0);
+    rig.at(1_000)
+        .station_launcher(LaunchStatus::STATE_STOPPING, ProcessStatus::STATE_EXITED, 0);
+    rig.tick();
+    rig.at(1_100).planner(12.0, true, None);
+    rig.tick();
+    assert!(matches!(rig.reason(), Some(StopReason::GoalReached { .. })));
+}
+
+#[test]
+fn a_remote_process_never_heard_ends_the_run_at_remote_start_timeout() {
+    let mut rig = across_hosts();
+    rig.tick();
+    rig.at(119_000).tick();
+    assert!(rig.reason().is_none());
+    rig.at(120_001).tick();
+    assert!(matches!(
+        rig.reason(),
+        Some(StopReason::RemoteNotHeard { ref names, .. }) if names == &["planner".to_string()]
+    ));
+}
