@@ -1,17 +1,21 @@
 //! `dualarm foxglove`: the live bridge. An LCM thread listens on the launch URL and on every
 //! `lcm_routes` URL of the launch (learnt from LAUNCH_CONFIG, and `$DUALARM_LCM_ROUTES`'s, as
-//! the recorder listens) and
-//! hands each message to a bounded queue without waiting: when the publisher falls behind,
-//! messages are dropped and counted, the stack is never slowed. The publisher keeps the newest
-//! message of every channel of the stack and, `rate` times a second, sends those and the
-//! scene to the Foxglove WebSocket server (whose per-client queue drops in turn for a slow
-//! viewer).
+//! the recorder listens), takes what liblcm queued every [`DRAIN_PERIOD`] (not a wake-up per
+//! message) and hands each message's bytes to the bounded [`Newest`] store without waiting
+//! on anything but a copy: the stack is never slowed, what does not fit is dropped and
+//! counted. The publisher, `rate` times a second, takes the newest message of every channel
+//! and decodes and JSON-encodes only those of channels a viewer subscribed to; the scene
+//! (`/tf`, `/scene`, `/formation`) is built then too, only while a viewer subscribes to one of
+//! them, from the newest EE_STATE and the arm statuses it answered. The Foxglove WebSocket
+//! server's per-client queue drops in turn for a slow viewer.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeSet, HashMap};
+use std::os::fd::AsRawFd;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context as _, anyhow};
-use crossbeam_channel::{Receiver, RecvTimeoutError, Sender, TrySendError};
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use dualarm_bus_tools::dynamic::Types;
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{Context, SinkId, WebSocketServer};
@@ -20,12 +24,9 @@ use lcmtypes::dualarm::{ArmStatus, EeState, LaunchConfig, PlannerStatus, Resolut
 use lcmtypes::{Message, header};
 use module_kit::channels;
 
+use crate::newest::{Batch, Counts, Newest, StatusHistory};
 use crate::scene::{SceneBuilder, SceneModel, run_scenario};
 use crate::topics::Topics;
-
-/// Messages between the LCM thread and the publisher (a second of a lockstep run's traffic
-/// at most; more is dropped).
-pub const QUEUE: usize = 16_384;
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -68,20 +69,21 @@ pub fn observe(builder: &mut SceneBuilder, data: &[u8]) {
     }
 }
 
-struct Received {
-    channel: String,
-    data: Vec<u8>,
-}
-
 /// Counts of the bridge, printed when it ends.
 #[derive(Debug, Clone, Default)]
 pub struct BridgeReport {
-    pub received: u64,
-    pub dropped: u64,
-    pub other_stacks: u64,
+    /// The hand-over's counts (messages heard, replaced before sent, other stacks, …).
+    pub heard: Counts,
+    /// Newest messages not decoded at a tick because no viewer subscribed to their channel.
+    pub unsubscribed: u64,
+    /// Newest messages that did not decode at a tick.
     pub undecodable: u64,
     pub published: u64,
     pub scenes: u64,
+    /// Decodes of stack messages (channels sent, and the scene's inputs).
+    pub decoded: u64,
+    /// CPU time of the bridge process (every thread), s.
+    pub cpu_s: f64,
 }
 
 /// The URLs of a launch's `lcm_routes` (none when its text does not parse).
@@ -94,21 +96,24 @@ fn routed_urls(config: &LaunchConfig) -> Vec<String> {
     .unwrap_or_default()
 }
 
-/// Listens until `stop` is dropped or sent to; learns routed URLs from LAUNCH_CONFIG.
+/// How often the LCM thread takes what liblcm's receive thread queued: batches instead of a
+/// wake-up per message (liblcm queues up to 2000 messages, some 0.1 s of a lockstep run).
+pub const DRAIN_PERIOD: Duration = Duration::from_millis(10);
+
+/// Listens until `stop` is dropped or sent to, handing every message to `store`; learns
+/// routed URLs from LAUNCH_CONFIG.
 fn listen(
     url: Option<String>,
     stack_id: Option<i64>,
-    queue: Sender<Received>,
-    dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+    store: Arc<Mutex<Newest>>,
     ready: Sender<anyhow::Result<()>>,
     stop: Receiver<()>,
 ) -> anyhow::Result<()> {
-    use std::sync::atomic::Ordering;
     let (urls_tx, urls_rx) = crossbeam_channel::unbounded::<String>();
     let open = |u: Option<&str>| -> anyhow::Result<(Lcm, lcm::Subscription)> {
         let lcm =
             Lcm::new(u).with_context(|| format!("LCM on {}", u.unwrap_or("the default URL")))?;
-        let (q, d, urls) = (queue.clone(), dropped.clone(), urls_tx.clone());
+        let (store, urls) = (store.clone(), urls_tx.clone());
         let sub = lcm.subscribe_raw(".*", move |m| {
             if m.channel == channels::LAUNCH_CONFIG
                 && let Ok(c) = LaunchConfig::decode(m.data)
@@ -118,13 +123,7 @@ fn listen(
                     let _ = urls.send(u);
                 }
             }
-            let r = Received {
-                channel: m.channel.to_string(),
-                data: m.data.to_vec(),
-            };
-            if let Err(TrySendError::Full(_)) = q.try_send(r) {
-                d.fetch_add(1, Ordering::Relaxed);
-            }
+            lock(&store).offer(m.channel, m.data);
         })?;
         sub.set_queue_capacity(0)?;
         Ok((lcm, sub))
@@ -151,15 +150,11 @@ fn listen(
         }
     }
     let _ = ready.send(Ok(()));
-    let mut pollfds = Vec::new();
     loop {
-        match stop.try_recv() {
-            Err(crossbeam_channel::TryRecvError::Empty) => {}
+        match stop.recv_timeout(DRAIN_PERIOD) {
+            Err(RecvTimeoutError::Timeout) => {}
             _ => return Ok(()),
         }
-        let fds: Vec<i32> = instances.iter().map(|(l, _)| l.fileno()).collect();
-        module_kit::signals::readable(fds.iter().copied(), &mut pollfds);
-        let _ = module_kit::signals::ppoll(&mut pollfds, Duration::from_millis(50));
         for (l, _) in &instances {
             l.drain()?;
         }
@@ -174,13 +169,30 @@ fn listen(
     }
 }
 
+/// The store, also after a thread panicked holding it (its contents stay consistent: each
+/// operation completes or does not start).
+fn lock(store: &Mutex<Newest>) -> std::sync::MutexGuard<'_, Newest> {
+    store.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// `dualarm foxglove`: runs the bridge and prints its counts (exit 0).
 pub fn command(opts: &Options) -> anyhow::Result<i32> {
     let r = run(opts)?;
+    let h = &r.heard;
     eprintln!(
-        "foxglove: {} messages heard, {} dropped (publisher behind), {} of other stacks, {} \
-         undecodable; {} sent, {} scenes",
-        r.received, r.dropped, r.other_stacks, r.undecodable, r.published, r.scenes
+        "foxglove: {} messages heard ({} replaced by a newer one before a tick, {} of other \
+         stacks, {} undecodable, {} dropped: too many channels); {} sent, {} scenes, {} not \
+         decoded (no viewer subscribed), {} decodes; {:.3} s CPU",
+        h.received,
+        h.replaced,
+        h.other_stacks,
+        h.undecodable + r.undecodable,
+        h.dropped,
+        r.published,
+        r.scenes,
+        r.unsubscribed,
+        r.decoded,
+        r.cpu_s
     );
     Ok(0)
 }
@@ -197,10 +209,127 @@ impl ServerListener for Subscriptions {
     }
 }
 
-/// The stack being shown and its scene.
-struct Shown {
-    stack_id: i64,
+/// CPU time of this process so far (every thread), s.
+fn process_cpu_s() -> f64 {
+    let mut usage = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage writes a rusage into the valid, zeroed buffer.
+    let usage = unsafe {
+        if libc::getrusage(libc::RUSAGE_SELF, usage.as_mut_ptr()) != 0 {
+            return f64::NAN;
+        }
+        usage.assume_init()
+    };
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
+    s(usage.ru_utime) + s(usage.ru_stime)
+}
+
+/// The publisher's side: the stack shown (by the store's generation), its scene, the raw
+/// newest message of every channel (for a viewer that subscribes later) and the recent arm
+/// statuses.
+struct Publisher {
+    generation: Option<u64>,
     builder: Option<SceneBuilder>,
+    /// The scene of this generation could not be made (warned once).
+    no_scene: bool,
+    latest: HashMap<String, Vec<u8>>,
+    history: StatusHistory,
+}
+
+impl Publisher {
+    /// One output tick: what arrived since the last one goes to the subscribed viewers
+    /// (decoded and encoded only then), and the scene if a viewer shows it.
+    fn tick(
+        &mut self,
+        batch: Batch,
+        types: &'static Types,
+        topics: &mut Topics,
+        report: &mut BridgeReport,
+    ) -> anyhow::Result<()> {
+        if self.generation != Some(batch.generation) {
+            self.generation = Some(batch.generation);
+            self.builder = None;
+            self.no_scene = false;
+            self.latest.clear();
+            self.history.clear();
+        }
+        self.history.absorb(batch.statuses);
+        let mut ee = None;
+        let mut planner = None;
+        let mut resolution = None;
+        for (channel, data) in batch.channels {
+            let fingerprint = header::fingerprint(&data);
+            if channel == channels::LAUNCH_CONFIG
+                && self.builder.is_none()
+                && !self.no_scene
+                && let Ok(config) = LaunchConfig::decode(&data)
+            {
+                match run_scenario(&config) {
+                    Ok(s) => self.builder = Some(SceneBuilder::new(SceneModel::new(&s))),
+                    Err(e) => {
+                        eprintln!(
+                            "foxglove: warning: stack {}: no scene: {e:#}",
+                            config.stack_id
+                        );
+                        self.no_scene = true;
+                    }
+                }
+            }
+            let Ok(type_index) = types.type_of(&data) else {
+                report.undecodable += 1;
+                continue;
+            };
+            if topics.advertise(&channel, type_index)? {
+                // Advertised now, sent at the next tick (or when a viewer subscribes): a
+                // viewer has time to subscribe.
+            } else if topics.subscribed(&channel) {
+                match types.decode(&data) {
+                    Ok(d) => {
+                        report.decoded += 1;
+                        topics.log_stack(&channel, &d, None)?;
+                        report.published += 1;
+                    }
+                    Err(_) => report.undecodable += 1,
+                }
+            } else {
+                report.unsubscribed += 1;
+            }
+            match fingerprint {
+                Some(EeState::FINGERPRINT) => ee = Some(data.clone()),
+                Some(PlannerStatus::FINGERPRINT) => planner = Some(data.clone()),
+                Some(ResolutionStatus::FINGERPRINT) => resolution = Some(data.clone()),
+                _ => {}
+            }
+            self.latest.insert(channel, data);
+        }
+        let Some(builder) = self.builder.as_mut().filter(|_| topics.scene_subscribed()) else {
+            return Ok(());
+        };
+        // The scene's inputs, decoded only now: the newest of each, and the arm statuses the
+        // newest EE_STATE answered.
+        let mut decoded = 0;
+        if let Some(m) = ee.and_then(|d| EeState::decode(&d).ok()) {
+            decoded += 1;
+            builder.observe_ee_state(m);
+        }
+        if let Some(m) = planner.and_then(|d| PlannerStatus::decode(&d).ok()) {
+            decoded += 1;
+            builder.observe_planner_status(m);
+        }
+        if let Some(m) = resolution.and_then(|d| ResolutionStatus::decode(&d).ok()) {
+            decoded += 1;
+            builder.observe_resolution_status(m);
+        }
+        for status in self.history.answered(&builder.answered_seqs()) {
+            decoded += 1;
+            builder.observe_arm_status(status);
+        }
+        report.decoded += decoded;
+        if let Some(scene) = builder.scene() {
+            topics.log_scene(&scene, None)?;
+            report.scenes += 1;
+        }
+        Ok(())
+    }
 }
 
 /// Runs the bridge until SIGINT/SIGTERM (or `duration`).
@@ -225,7 +354,7 @@ pub fn run(opts: &Options) -> anyhow::Result<BridgeReport> {
     let server = WebSocketServer::new()
         .name("dualarm")
         .context(&ctx)
-        .listener(std::sync::Arc::new(Subscriptions(subscribed_tx)))
+        .listener(Arc::new(Subscriptions(subscribed_tx)))
         .bind(opts.host.clone(), opts.port)
         .start_blocking()
         .with_context(|| {
@@ -241,15 +370,14 @@ pub fn run(opts: &Options) -> anyhow::Result<BridgeReport> {
         opts.lcm_url.as_deref().unwrap_or("the default LCM URL")
     );
     let mut topics = Topics::new(&ctx, types)?;
-    let (queue_tx, queue_rx) = crossbeam_channel::bounded(QUEUE);
-    let dropped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let store = Arc::new(Mutex::new(Newest::new(opts.stack_id)));
     let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
     let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
     let listener = {
-        let (url, stack, dropped) = (opts.lcm_url.clone(), opts.stack_id, dropped.clone());
+        let (url, stack, store) = (opts.lcm_url.clone(), opts.stack_id, store.clone());
         std::thread::Builder::new()
             .name("foxglove-lcm".into())
-            .spawn(move || listen(url, stack, queue_tx, dropped, ready_tx, stop_rx))?
+            .spawn(move || listen(url, stack, store, ready_tx, stop_rx))?
     };
     ready_rx
         .recv_timeout(Duration::from_secs(10))
@@ -258,118 +386,41 @@ pub fn run(opts: &Options) -> anyhow::Result<BridgeReport> {
     let started = Instant::now();
     let mut next = started + period;
     let mut report = BridgeReport::default();
-    let mut shown: Option<Shown> = opts.stack_id.map(|stack_id| Shown {
-        stack_id,
+    let mut publisher = Publisher {
+        generation: None,
         builder: None,
-    });
-    // The newest message of every channel since the last send, and of the stack's run.
-    let mut newest: BTreeMap<String, Vec<u8>> = BTreeMap::new();
-    let mut latest: HashMap<String, Vec<u8>> = HashMap::new();
-    let mut latest_stack = None;
+        no_scene: false,
+        latest: HashMap::new(),
+        history: StatusHistory::default(),
+    };
+    let mut pollfds = Vec::new();
     while signals.read().is_none() && duration.is_none_or(|d| started.elapsed() < d) {
-        match queue_rx.recv_timeout(next.saturating_duration_since(Instant::now())) {
-            Ok(m) => {
-                report.received += 1;
-                if let Some(channel) =
-                    handle(m, &mut shown, &mut newest, &mut report, opts.stack_id)
-                    && let Ok(t) = types.type_of(&newest[&channel])
-                {
-                    // Advertised now, sent at the next tick: a viewer has time to subscribe.
-                    topics.advertise(&channel, t)?;
-                }
-            }
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => break,
+        module_kit::signals::readable([signals.as_raw_fd()], &mut pollfds);
+        module_kit::signals::ppoll(&mut pollfds, next.saturating_duration_since(Instant::now()))?;
+        if Instant::now() < next {
+            continue;
         }
-        if Instant::now() >= next {
-            next += period;
-            if Instant::now() > next {
-                next = Instant::now() + period;
-            }
-            for (topic, sink) in subscribed_rx.try_iter() {
-                if let Some(d) = latest.get(&topic).and_then(|data| types.decode(data).ok()) {
-                    topics.log_stack_to(&topic, &d, None, sink)?;
-                }
-            }
-            if shown
-                .as_ref()
-                .is_none_or(|s| latest_stack != Some(s.stack_id))
-            {
-                latest.clear();
-                latest_stack = shown.as_ref().map(|s| s.stack_id);
-            }
-            for (channel, data) in std::mem::take(&mut newest) {
-                match types.decode(&data) {
-                    Ok(d) => {
-                        topics.log_stack(&channel, &d, None)?;
-                        report.published += 1;
-                    }
-                    Err(_) => report.undecodable += 1,
-                }
-                latest.insert(channel, data);
-            }
-            if let Some(scene) = shown
-                .as_ref()
-                .and_then(|s| s.builder.as_ref())
-                .and_then(SceneBuilder::scene)
-            {
-                topics.log_scene(&scene, None)?;
-                report.scenes += 1;
+        next += period;
+        if Instant::now() > next {
+            next = Instant::now() + period;
+        }
+        let batch = lock(&store).take();
+        for (topic, sink) in subscribed_rx.try_iter() {
+            let latest = publisher
+                .latest
+                .get(&topic)
+                .or_else(|| batch.channels.get(&topic));
+            if let Some(d) = latest.and_then(|data| types.decode(data).ok()) {
+                report.decoded += 1;
+                topics.log_stack_to(&topic, &d, None, sink)?;
             }
         }
+        publisher.tick(batch, types, &mut topics, &mut report)?;
     }
     drop(stop_tx);
     let _ = listener.join();
     server.stop().wait_blocking();
-    report.dropped = dropped.load(std::sync::atomic::Ordering::Relaxed);
+    report.heard = lock(&store).counts().clone();
+    report.cpu_s = process_cpu_s();
     Ok(report)
-}
-
-/// One message from the bus: a LAUNCH_CONFIG may start showing a new stack; the shown
-/// stack's messages are kept (newest per channel) and feed the scene. Returns the channel of
-/// a kept message.
-fn handle(
-    m: Received,
-    shown: &mut Option<Shown>,
-    newest: &mut BTreeMap<String, Vec<u8>>,
-    report: &mut BridgeReport,
-    fixed_stack: Option<i64>,
-) -> Option<String> {
-    let Some(stack) = header::stack_id(&m.data) else {
-        report.undecodable += 1;
-        return None;
-    };
-    if m.channel == channels::LAUNCH_CONFIG
-        && fixed_stack.is_none_or(|s| s == stack)
-        && let Ok(config) = LaunchConfig::decode(&m.data)
-    {
-        let new_stack = shown.as_ref().is_none_or(|s| s.stack_id != stack);
-        let needs_scene = shown.as_ref().is_none_or(|s| s.builder.is_none());
-        if new_stack || needs_scene {
-            let builder = run_scenario(&config).map(|s| SceneBuilder::new(SceneModel::new(&s)));
-            let builder = match builder {
-                Ok(b) => Some(b),
-                Err(e) => {
-                    eprintln!("foxglove: warning: stack {stack}: no scene: {e:#}");
-                    None
-                }
-            };
-            if new_stack {
-                newest.clear();
-            }
-            *shown = Some(Shown {
-                stack_id: stack,
-                builder,
-            });
-        }
-    }
-    let Some(s) = shown.as_mut().filter(|s| s.stack_id == stack) else {
-        report.other_stacks += 1;
-        return None;
-    };
-    if let Some(b) = &mut s.builder {
-        observe(b, &m.data);
-    }
-    newest.insert(m.channel.clone(), m.data);
-    Some(m.channel)
 }

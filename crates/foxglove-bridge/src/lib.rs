@@ -7,11 +7,14 @@
 //! frame transforms of every joint, the links, agents, obstacles, workspace, goals and the
 //! plot-ready formation topic out), shared by both outputs; [`topics`] holds the Foxglove
 //! channels of one context (a stack channel's JSON channel on first sight, the scene's
-//! channels); [`bridge`] is the live bridge (an LCM thread that never blocks on the viewer, a
-//! bounded queue, a decimating publisher); [`mcap`] is the export.
+//! channels); [`newest`] is the pure hand-over of the live bridge (the raw newest message per
+//! channel and the recent arm statuses, bounded); [`bridge`] is the live bridge (an LCM thread
+//! that never blocks on the viewer, a decimating publisher that decodes only what a viewer
+//! subscribed to); [`mcap`] is the export.
 
 pub mod bridge;
 pub mod json;
 pub mod mcap;
+pub mod newest;
 pub mod scene;
 pub mod topics;

@@ -310,6 +310,16 @@ impl SceneBuilder {
         self.resolution = Some(status);
     }
 
+    /// (arm name, arm_seq) of each arm of the newest EE_STATE: the statuses to draw.
+    pub fn answered_seqs(&self) -> Vec<(String, i64)> {
+        self.ee.as_ref().map_or_else(Vec::new, |ee| {
+            ee.arms
+                .iter()
+                .map(|a| (a.arm_name.clone(), a.arm_seq))
+                .collect()
+        })
+    }
+
     /// Forgets the run's messages (a new launch, an operator reset keeps them: seqs go on).
     pub fn clear(&mut self) {
         self.statuses.iter_mut().for_each(VecDeque::clear);

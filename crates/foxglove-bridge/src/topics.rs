@@ -76,9 +76,24 @@ impl Topics {
     }
 
     /// Makes the channel of a stack channel (advertised to viewers) before its first message
-    /// is sent, so a viewer can subscribe in time.
-    pub fn advertise(&mut self, channel: &str, type_index: usize) -> anyhow::Result<()> {
-        self.topic(channel, type_index).map(|_| ())
+    /// is sent, so a viewer can subscribe in time. Returns whether it was made now.
+    pub fn advertise(&mut self, channel: &str, type_index: usize) -> anyhow::Result<bool> {
+        let new = !self.stack.contains_key(channel);
+        self.topic(channel, type_index)?;
+        Ok(new)
+    }
+
+    /// Whether a sink (a viewer, an MCAP writer) subscribes to the stack channel: else its
+    /// messages need no decoding.
+    pub fn subscribed(&self, channel: &str) -> bool {
+        self.stack
+            .get(channel)
+            .is_some_and(|t| t.channel.has_sinks())
+    }
+
+    /// Whether a sink subscribes to one of the scene's channels: else no scene is built.
+    pub fn scene_subscribed(&self) -> bool {
+        self.transforms.has_sinks() || self.scene.has_sinks() || self.formation.has_sinks()
     }
 
     fn topic(&mut self, channel: &str, type_index: usize) -> anyhow::Result<&StackTopic> {
