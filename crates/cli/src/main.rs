@@ -427,6 +427,10 @@ struct BenchArgs {
     /// runs, medians compared) instead of stack against relay; the latency benchmark is not run.
     #[arg(long, conflicts_with_all = ["soak", "only"])]
     with_foxglove: bool,
+    /// With --with-foxglove: also beside the bridge with a viewer connected (the bench's own
+    /// WebSocket client, subscribed to every channel): the bridge then decodes and sends.
+    #[arg(long, requires = "with_foxglove")]
+    foxglove_viewer: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -468,6 +472,7 @@ fn bench_command(a: BenchArgs) -> anyhow::Result<i32> {
             window: a.soak_window,
         }),
         with_foxglove: a.with_foxglove,
+        foxglove_viewer: a.foxglove_viewer,
     })
 }
 

@@ -25,6 +25,13 @@
 //! in progress through the launcher's own SIGTERM, then the bench exits 128 + the signal; if
 //! the bench dies, its parent-death signal stops the launcher.
 //!
+//! - Foxglove (`--with-foxglove`, instead of the relay): lockstep throughput of the stack
+//!   alone against beside `dualarm foxglove` (and, `--foxglove-viewer`, beside it with a
+//!   viewer: [`Viewer`], a minimal client of the Foxglove WebSocket protocol in a thread of the
+//!   bench, subscribed to every channel), in turn on the same transport with the order
+//!   rotated per run; medians compared, and the bridge's CPU time over each window (from
+//!   /proc). The machine's load average is printed at the start and the end.
+//!
 //! Transports (`--transport`): everything on `--lcm-url`, or each link of the pipeline on a
 //! port of its own ([`per_link_routes`], passed as `DUALARM_LCM_ROUTES`), or both in turn.
 
@@ -81,6 +88,8 @@ pub struct BenchOptions {
     /// Throughput of the stack alone against the stack beside `dualarm foxglove`, alternating
     /// (instead of stack against relay).
     pub with_foxglove: bool,
+    /// `with_foxglove`, and also beside the bridge with a viewer subscribed to every channel.
+    pub foxglove_viewer: bool,
 }
 
 /// `--soak`, `--soak-window`.
@@ -106,6 +115,11 @@ pub struct Measured {
     /// Per process of the graph: its busy time per wake-up (MODULE_STATUS `busy_p50_ns`,
     /// `busy_p99_ns`), from its last status.
     pub busy: Vec<Busy>,
+    /// s of the throughput window (sim-arm's uptime between the two statuses).
+    pub window_s: f64,
+    /// CPU time (user + system, every thread) of a process beside the run over about the
+    /// throughput window, s (`--with-foxglove`: the bridge's).
+    pub beside_cpu_s: Option<f64>,
 }
 
 /// One process's own time per wake-up (module_kit measures it).
@@ -541,6 +555,19 @@ fn measure(
     latency: bool,
     routed: bool,
 ) -> anyhow::Result<Measured> {
+    measure_beside(opts, signals, file, latency, routed, None)
+}
+
+/// [`measure`], and the CPU time the process `beside` (not the run's) spent in the
+/// throughput window ([`Measured::beside_cpu_s`]).
+fn measure_beside(
+    opts: &BenchOptions,
+    signals: &SignalFd,
+    file: &Path,
+    latency: bool,
+    routed: bool,
+    beside: Option<u32>,
+) -> anyhow::Result<Measured> {
     let (bus, mut launcher, output) = start(opts, signals, file, routed, &[])?;
     let mut m = Measured::default();
     // The bench does not listen while it measures: on one URL its socket would wake it for
@@ -561,6 +588,7 @@ fn measure(
             |_, d| d.last().is_some_and(|(at, _)| *at >= from),
         )?;
         let first = bus.driver.borrow().last().map(|d| d.1.clone());
+        let cpu_before = beside.map(process_cpu_s);
         drop(bus);
         pause(&mut launcher, seconds("--seconds", opts.seconds)?)?;
         let bus = Bus::new(&opts.lcm_url)?;
@@ -571,6 +599,13 @@ fn measure(
             |_, d| !d.is_empty(),
         )?;
         let last = bus.driver.borrow().last().map(|d| d.1.clone());
+        if let (Some(pid), Some(Some(before))) = (beside, cpu_before) {
+            m.beside_cpu_s = process_cpu_s(pid).map(|after| after - before);
+        }
+        m.window_s = first
+            .as_ref()
+            .zip(last.as_ref())
+            .map_or(0.0, |(a, b)| b.uptime - a.uptime);
         m.ticks_per_s = first
             .zip(last)
             .and_then(|(a, b)| ticks_per_second(&a, &b))
@@ -684,15 +719,58 @@ fn throughput(opts: &BenchOptions, signals: &SignalFd) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// CPU time (user + system) of process `pid` so far, every thread, s (`None`: gone).
+fn process_cpu_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command name (in parentheses, may hold spaces): state is field 3, utime 14,
+    // stime 15.
+    let fields: Vec<&str> = stat
+        .get(stat.rfind(')')? + 1..)?
+        .split_whitespace()
+        .collect();
+    let ticks = |k: usize| fields.get(k - 3)?.parse::<f64>().ok();
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some((ticks(14)? + ticks(15)?) / hz)
+}
+
 /// `dualarm foxglove` beside a run: stopped (SIGTERM, then waited for) when dropped.
-struct Bridge(std::process::Child);
+struct Bridge {
+    child: Child,
+    port: u16,
+    output: PathBuf,
+}
 
 impl Drop for Bridge {
     fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_some() {
+            return;
+        }
         // SAFETY: signalling the child this bench started (and has not reaped yet).
-        unsafe { libc::kill(self.0.id() as i32, libc::SIGTERM) };
-        let _ = self.0.wait();
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let _ = self.child.wait();
     }
+}
+
+impl Bridge {
+    /// Stops the bridge and returns its last line (its counts), if it printed one.
+    fn stop(mut self) -> Option<String> {
+        // SAFETY: signalling the child this bench started (and has not reaped yet).
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let _ = self.child.wait();
+        let text = std::fs::read_to_string(&self.output).ok()?;
+        text.lines()
+            .rev()
+            .find(|l| l.starts_with("foxglove: ") && l.contains("messages heard"))
+            .map(str::to_string)
+    }
+}
+
+/// The port in the bridge's "serving ws://HOST:PORT" line.
+fn served_port(output: &str) -> Option<u16> {
+    let rest = &output[output.find("serving ws://")? + "serving ws://".len()..];
+    let address = rest.split_whitespace().next()?;
+    address.rsplit_once(':')?.1.parse().ok()
 }
 
 fn start_bridge(opts: &BenchOptions, routed: bool) -> anyhow::Result<Bridge> {
@@ -715,47 +793,412 @@ fn start_bridge(opts: &BenchOptions, routed: bool) -> anyhow::Result<Bridge> {
         .stdout(out.try_clone()?)
         .stderr(out);
     set_routes(&mut command, &opts.lcm_url, routed)?;
-    let bridge = Bridge(command.spawn().context("starting dualarm foxglove")?);
-    // Listening before the launch publishes its LAUNCH_CONFIG.
-    std::thread::sleep(Duration::from_millis(500));
-    Ok(bridge)
+    let mut bridge = Bridge {
+        child: command.spawn().context("starting dualarm foxglove")?,
+        port: 0,
+        output,
+    };
+    // Serving (and listening) before the launch publishes its LAUNCH_CONFIG.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let text = std::fs::read_to_string(&bridge.output).unwrap_or_default();
+        if let Some(port) = served_port(&text) {
+            bridge.port = port;
+            return Ok(bridge);
+        }
+        if let Some(status) = bridge.child.try_wait()? {
+            bail!(
+                "dualarm foxglove exited ({status}) before serving (see {})",
+                bridge.output.display()
+            );
+        }
+        if Instant::now() >= deadline {
+            bail!(
+                "dualarm foxglove did not serve within 20 s (see {})",
+                bridge.output.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
-/// `--with-foxglove`: the stack alone and beside the bridge, alternating, medians compared.
+/// A WebSocket frame of the server (RFC 6455: server frames are not masked).
+#[derive(Debug, PartialEq)]
+struct Frame<'a> {
+    fin: bool,
+    opcode: u8,
+    payload: &'a [u8],
+}
+
+/// The first complete frame in `buf` and the bytes it takes (`None`: incomplete).
+fn parse_frame(buf: &[u8]) -> Option<(Frame<'_>, usize)> {
+    let (&b0, &b1) = (buf.first()?, buf.get(1)?);
+    let masked = b1 & 0x80 != 0;
+    let (len, mut at) = match b1 & 0x7f {
+        126 => (
+            u16::from_be_bytes(buf.get(2..4)?.try_into().ok()?) as u64,
+            4,
+        ),
+        127 => (u64::from_be_bytes(buf.get(2..10)?.try_into().ok()?), 10),
+        n => (n as u64, 2),
+    };
+    let mask: Option<[u8; 4]> = if masked {
+        let m = buf.get(at..at + 4)?.try_into().ok()?;
+        at += 4;
+        Some(m)
+    } else {
+        None
+    };
+    // A masked server frame is a protocol error; its payload is not needed here (counted
+    // only), so it is taken as it is.
+    let _ = mask;
+    let end = at.checked_add(usize::try_from(len).ok()?)?;
+    let payload = buf.get(at..end)?;
+    Some((
+        Frame {
+            fin: b0 & 0x80 != 0,
+            opcode: b0 & 0x0f,
+            payload,
+        },
+        end,
+    ))
+}
+
+/// A client frame (RFC 6455: masked), final.
+fn client_frame(opcode: u8, payload: &[u8], mask: [u8; 4]) -> Vec<u8> {
+    let mut f = vec![0x80 | opcode];
+    match payload.len() {
+        n if n < 126 => f.push(0x80 | n as u8),
+        n if n <= u16::MAX as usize => {
+            f.push(0x80 | 126);
+            f.extend_from_slice(&(n as u16).to_be_bytes());
+        }
+        n => {
+            f.push(0x80 | 127);
+            f.extend_from_slice(&(n as u64).to_be_bytes());
+        }
+    }
+    f.extend_from_slice(&mask);
+    f.extend(payload.iter().enumerate().map(|(i, b)| b ^ mask[i % 4]));
+    f
+}
+
+/// The channel ids of a Foxglove `advertise` message (each channel object's `"id":N`; a
+/// schema's own text is a JSON string, its quotes escaped, so it holds no `"id":`).
+fn advertised_ids(text: &str) -> Vec<u64> {
+    if !text.contains("\"op\":\"advertise\"") {
+        return Vec::new();
+    }
+    text.match_indices("\"id\":")
+        .filter_map(|(at, key)| {
+            let digits: String = text[at + key.len()..]
+                .chars()
+                .skip_while(|c| c.is_whitespace())
+                .take_while(char::is_ascii_digit)
+                .collect();
+            digits.parse().ok()
+        })
+        .collect()
+}
+
+/// What the viewer received.
+#[derive(Debug, Clone, Default)]
+struct ViewerStats {
+    channels: usize,
+    messages: u64,
+    bytes: u64,
+    /// CPU time of the viewer's thread, s, and how long it was connected.
+    cpu_s: f64,
+    connected_s: f64,
+}
+
+/// A minimal Foxglove WebSocket viewer (`foxglove.websocket.v1`, as the Foxglove app speaks
+/// it): subscribes to every channel advertised and reads every message until stopped, in a
+/// thread of the bench.
+struct Viewer {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: std::thread::JoinHandle<anyhow::Result<ViewerStats>>,
+}
+
+/// Subscriptions wait this long after an advertisement: the SDK's server drops a subscription
+/// that comes back faster than it records the channel as advertised (see
+/// tests/foxglove-client/check.mjs).
+const SUBSCRIBE_DELAY: Duration = Duration::from_millis(100);
+
+fn thread_cpu_s() -> f64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the valid timespec.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    t.tv_sec as f64 + t.tv_nsec as f64 / 1e9
+}
+
+impl Viewer {
+    fn connect(port: u16) -> anyhow::Result<Viewer> {
+        use std::io::{Read, Write};
+        let mut stream = std::net::TcpStream::connect(("127.0.0.1", port))
+            .with_context(|| format!("connecting the viewer to ws://127.0.0.1:{port}"))?;
+        stream.set_read_timeout(Some(Duration::from_secs(10)))?;
+        write!(
+            stream,
+            "GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n\
+             Connection: Upgrade\r\nSec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n\
+             Sec-WebSocket-Version: 13\r\n\
+             Sec-WebSocket-Protocol: foxglove.websocket.v1, foxglove.sdk.v1\r\n\r\n"
+        )?;
+        let mut head = Vec::new();
+        let mut byte = [0u8];
+        while !head.ends_with(b"\r\n\r\n") {
+            stream
+                .read_exact(&mut byte)
+                .context("the bridge's WebSocket handshake")?;
+            head.push(byte[0]);
+        }
+        let head = String::from_utf8_lossy(&head);
+        if !head.starts_with("HTTP/1.1 101") {
+            bail!("the bridge refused the viewer: {}", head.trim());
+        }
+        stream.set_read_timeout(Some(Duration::from_millis(20)))?;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stopped = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("bench-viewer".into())
+            .spawn(move || -> anyhow::Result<ViewerStats> {
+                let started = Instant::now();
+                let mask = module_kit::identity::random_id().to_be_bytes()[..4]
+                    .try_into()
+                    .unwrap_or([1, 2, 3, 4]);
+                let mut stats = ViewerStats::default();
+                let mut buf: Vec<u8> = Vec::new();
+                let mut chunk = vec![0u8; 1 << 16];
+                let mut pending: Vec<(Instant, u64)> = Vec::new();
+                while !stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                    match stream.read(&mut chunk) {
+                        Ok(0) => break,
+                        Ok(n) => buf.extend_from_slice(&chunk[..n]),
+                        Err(e)
+                            if matches!(
+                                e.kind(),
+                                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                            ) => {}
+                        Err(e) => return Err(e.into()),
+                    }
+                    let mut used = 0;
+                    while let Some((frame, n)) = parse_frame(&buf[used..]) {
+                        used += n;
+                        match frame.opcode {
+                            // Text: the protocol's JSON (advertisements).
+                            0x1 => {
+                                let text = String::from_utf8_lossy(frame.payload);
+                                let due = Instant::now() + SUBSCRIBE_DELAY;
+                                pending
+                                    .extend(advertised_ids(&text).into_iter().map(|id| (due, id)));
+                            }
+                            // Binary: a message (opcode 1 of the protocol) and the rest.
+                            0x2 | 0x0 => {
+                                stats.messages += u64::from(frame.payload.first() == Some(&1));
+                                stats.bytes += frame.payload.len() as u64;
+                            }
+                            0x8 => return Ok(stats),
+                            0x9 => stream.write_all(&client_frame(0xA, frame.payload, mask))?,
+                            _ => {}
+                        }
+                    }
+                    buf.drain(..used);
+                    let now = Instant::now();
+                    let due: Vec<u64> = pending
+                        .iter()
+                        .filter(|(at, _)| *at <= now)
+                        .map(|(_, id)| *id)
+                        .collect();
+                    if !due.is_empty() {
+                        pending.retain(|(at, _)| *at > now);
+                        let subscriptions: Vec<String> = due
+                            .iter()
+                            .map(|id| format!("{{\"id\":{id},\"channelId\":{id}}}"))
+                            .collect();
+                        let text = format!(
+                            "{{\"op\":\"subscribe\",\"subscriptions\":[{}]}}",
+                            subscriptions.join(",")
+                        );
+                        stream.write_all(&client_frame(0x1, text.as_bytes(), mask))?;
+                        stats.channels += due.len();
+                    }
+                }
+                stats.cpu_s = thread_cpu_s();
+                stats.connected_s = started.elapsed().as_secs_f64();
+                Ok(stats)
+            })?;
+        Ok(Viewer { stop, thread })
+    }
+
+    fn stop(self) -> anyhow::Result<ViewerStats> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread
+            .join()
+            .map_err(|_| anyhow::anyhow!("the viewer thread panicked"))?
+    }
+}
+
+/// What runs beside the stack in a `--with-foxglove` run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Beside {
+    Nothing,
+    Bridge,
+    /// The bridge with [`Viewer`] connected.
+    Viewed,
+}
+
+impl Beside {
+    fn name(self) -> &'static str {
+        match self {
+            Beside::Nothing => "alone",
+            Beside::Bridge => "bridge",
+            Beside::Viewed => "bridge+viewer",
+        }
+    }
+}
+
+/// The variants of run `run` (from 1): each in turn, the order rotated by one per run so
+/// that none always runs first (a drift of the machine's load falls on each alike).
+fn rotation<T: Copy>(variants: &[T], run: usize) -> Vec<T> {
+    let k = (run.saturating_sub(1)) % variants.len().max(1);
+    variants[k..]
+        .iter()
+        .chain(&variants[..k])
+        .copied()
+        .collect()
+}
+
+/// The machine's load averages (1, 5, 15 min) and CPU count, for the report.
+fn machine_line() -> String {
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    let load: Vec<&str> = load.split_whitespace().take(3).collect();
+    let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!("{cpus} CPUs, load average {}", load.join(" "))
+}
+
+/// One `--with-foxglove` run: the stack with `beside`.
+fn measure_with(
+    opts: &BenchOptions,
+    signals: &SignalFd,
+    stack_file: &Path,
+    routed: bool,
+    beside: Beside,
+) -> anyhow::Result<(Measured, Option<String>, Option<ViewerStats>)> {
+    if beside == Beside::Nothing {
+        return Ok((
+            measure(opts, signals, stack_file, false, routed)?,
+            None,
+            None,
+        ));
+    }
+    let bridge = start_bridge(opts, routed)?;
+    let viewer = match beside {
+        Beside::Viewed => Some(Viewer::connect(bridge.port)?),
+        _ => None,
+    };
+    let m = measure_beside(
+        opts,
+        signals,
+        stack_file,
+        false,
+        routed,
+        Some(bridge.child.id()),
+    )?;
+    let viewed = viewer.map(Viewer::stop).transpose()?;
+    Ok((m, bridge.stop(), viewed))
+}
+
+/// `--with-foxglove`: the stack alone, beside the bridge, and (`--foxglove-viewer`) beside
+/// the bridge with a viewer, in turn on the same transport; medians compared.
 fn throughput_with_foxglove(
     opts: &BenchOptions,
     signals: &SignalFd,
     stack_file: &Path,
 ) -> anyhow::Result<()> {
-    println!("  run  transport   stack ticks/s   with foxglove   with/alone");
+    let variants: Vec<Beside> = if opts.foxglove_viewer {
+        vec![Beside::Nothing, Beside::Bridge, Beside::Viewed]
+    } else {
+        vec![Beside::Nothing, Beside::Bridge]
+    };
+    let names: Vec<&str> = variants.iter().map(|v| v.name()).collect();
+    println!(
+        "  beside the stack, in turn on the same transport (order rotated per run): {}; \
+         alone = the stack only, bridge = `dualarm foxglove` listening (no viewer), \
+         bridge+viewer = the bridge with a viewer subscribed to every channel (the bench's \
+         WebSocket client)",
+        names.join(", ")
+    );
+    println!("  machine at the start: {}", machine_line());
+    println!(
+        "  run  transport   beside          ticks/s   bridge CPU in the window (share of one CPU)"
+    );
     let n = opts.transports.len();
-    let (mut alone, mut with) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    let mut ticks = vec![vec![Vec::new(); variants.len()]; n];
+    let mut cpu = vec![vec![Vec::new(); variants.len()]; n];
     for run in 1..=opts.runs {
         for (k, &routed) in opts.transports.iter().enumerate() {
-            let a = measure(opts, signals, stack_file, false, routed)?;
-            let w = {
-                let _bridge = start_bridge(opts, routed)?;
-                measure(opts, signals, stack_file, false, routed)?
-            };
-            println!(
-                "  {run:>3}  {:<9}   {:>13.0}   {:>13.0}   {:>10.3}",
-                transport_name(routed),
-                a.ticks_per_s,
-                w.ticks_per_s,
-                w.ticks_per_s / a.ticks_per_s
-            );
-            alone[k].push(a.ticks_per_s);
-            with[k].push(w.ticks_per_s);
+            for beside in rotation(&variants, run) {
+                let v = variants.iter().position(|x| *x == beside).unwrap_or(0);
+                let (m, bridge_line, viewed) =
+                    measure_with(opts, signals, stack_file, routed, beside)?;
+                let cpu_text = match m.beside_cpu_s {
+                    Some(c) if m.window_s > 0.0 => {
+                        cpu[k][v].push(c / m.window_s);
+                        format!(
+                            "{c:.2} s of {:.1} s ({:.1} %)",
+                            m.window_s,
+                            100.0 * c / m.window_s
+                        )
+                    }
+                    _ => String::new(),
+                };
+                println!(
+                    "  {run:>3}  {:<9}   {:<13}   {:>7.0}   {cpu_text}",
+                    transport_name(routed),
+                    beside.name(),
+                    m.ticks_per_s,
+                );
+                if let Some(s) = viewed {
+                    println!(
+                        "                                          viewer: {} channels, {} \
+                         messages ({:.0}/s), {:.1} MB, its CPU {:.1} %",
+                        s.channels,
+                        s.messages,
+                        s.messages as f64 / s.connected_s.max(1e-9),
+                        s.bytes as f64 / 1e6,
+                        100.0 * s.cpu_s / s.connected_s.max(1e-9)
+                    );
+                }
+                if let Some(line) = bridge_line {
+                    println!("                                          {line}");
+                }
+                ticks[k][v].push(m.ticks_per_s);
+            }
         }
     }
+    println!("  machine at the end: {}", machine_line());
     for (k, &routed) in opts.transports.iter().enumerate() {
-        let (ma, mw) = (median(&mut alone[k]), median(&mut with[k]));
+        let alone = median(&mut ticks[k][0]);
         println!(
-            "  med  {:<9}   {ma:>13.0}   {mw:>13.0}   {:>10.3}   (cost of the bridge {:.1} %; goal <= 5 %)",
+            "  med  {:<9}   {:<13}   {alone:>7.0}",
             transport_name(routed),
-            mw / ma,
-            100.0 * (1.0 - mw / ma)
+            Beside::Nothing.name()
         );
+        for (v, beside) in variants.iter().enumerate().skip(1) {
+            let with = median(&mut ticks[k][v]);
+            println!(
+                "  med  {:<9}   {:<13}   {with:>7.0}   bridge CPU {:.1} % of one CPU; cost of \
+                 the bridge {:.1} % of the ticks/s alone (goal <= 5 %)",
+                transport_name(routed),
+                beside.name(),
+                100.0 * median(&mut cpu[k][v]),
+                100.0 * (1.0 - with / alone)
+            );
+        }
     }
     Ok(())
 }
@@ -814,6 +1257,7 @@ fn latency(opts: &BenchOptions, signals: &SignalFd) -> anyhow::Result<()> {
         max_us: med(runs, |m| m.max_us as f64) as i64,
         lost: med(runs, |m| m.lost as f64) as i64,
         busy: median_busy(runs),
+        ..Measured::default()
     };
     for (k, &routed) in opts.transports.iter().enumerate() {
         let (ms, mr) = (median_of(&stack[k]), median_of(&relay[k]));
@@ -1091,6 +1535,67 @@ mod tests {
             ticks_per_second(&ModuleStatus::default(), &status(1, 2.0)),
             None
         );
+    }
+
+    #[test]
+    fn a_viewer_reads_server_frames_and_masks_its_own() {
+        // Unmasked server frames of the three length forms, and an incomplete one.
+        let short = [0x81, 0x02, b'h', b'i'];
+        let (f, n) = parse_frame(&short).unwrap();
+        assert_eq!((f.fin, f.opcode, f.payload, n), (true, 1, &b"hi"[..], 4));
+        let mut mid = vec![0x82, 126, 0x01, 0x00];
+        mid.extend(std::iter::repeat_n(7u8, 256));
+        let (f, n) = parse_frame(&mid).unwrap();
+        assert_eq!((f.opcode, f.payload.len(), n), (2, 256, 260));
+        assert!(parse_frame(&mid[..200]).is_none());
+        let mut long = vec![0x02, 127];
+        long.extend_from_slice(&70_000u64.to_be_bytes());
+        long.extend(std::iter::repeat_n(1u8, 70_000));
+        let (f, n) = parse_frame(&long).unwrap();
+        assert_eq!((f.fin, f.payload.len(), n), (false, 70_000, 70_010));
+        assert!(parse_frame(&[0x81]).is_none());
+        // A client frame: masked, and unmasks to the payload.
+        let mask = [0x11, 0x22, 0x33, 0x44];
+        let payload: Vec<u8> = (0..300u16).map(|i| i as u8).collect();
+        let f = client_frame(0x1, &payload, mask);
+        assert_eq!((f[0], f[1]), (0x81, 0x80 | 126));
+        assert_eq!(u16::from_be_bytes([f[2], f[3]]), 300);
+        assert_eq!(&f[4..8], &mask);
+        let unmasked: Vec<u8> = f[8..]
+            .iter()
+            .enumerate()
+            .map(|(i, b)| b ^ mask[i % 4])
+            .collect();
+        assert_eq!(unmasked, payload);
+        assert_eq!(client_frame(0xA, b"", mask)[..2], [0x8A, 0x80]);
+    }
+
+    #[test]
+    fn the_viewer_subscribes_to_the_advertised_channels_only() {
+        let advertise = r#"{"op":"advertise","channels":[{"id":3,"topic":"EE_STATE","encoding":"json","schemaName":"dualarm.ee_state_t","schema":"{\"id\":99,\"type\":\"object\"}","schemaEncoding":"jsonschema"},{"id":12,"topic":"/tf","encoding":"protobuf","schemaName":"foxglove.FrameTransforms","schema":"CgVmb28=","schemaEncoding":"protobuf"}]}"#;
+        assert_eq!(advertised_ids(advertise), vec![3, 12]);
+        assert!(advertised_ids(r#"{"op":"unadvertise","channelIds":[3]}"#).is_empty());
+        assert!(advertised_ids(r#"{"op":"serverInfo","name":"dualarm"}"#).is_empty());
+    }
+
+    #[test]
+    fn runs_rotate_the_order_and_the_bridge_port_is_read_from_its_line() {
+        let v = [1, 2, 3];
+        assert_eq!(rotation(&v, 1), vec![1, 2, 3]);
+        assert_eq!(rotation(&v, 2), vec![2, 3, 1]);
+        assert_eq!(rotation(&v, 4), vec![1, 2, 3]);
+        assert_eq!(rotation(&[1, 2], 2), vec![2, 1]);
+        assert_eq!(
+            served_port(
+                "foxglove: serving ws://127.0.0.1:40123 (connect Foxglove to it); listening on x"
+            ),
+            Some(40123)
+        );
+        assert_eq!(served_port("foxglove: starting"), None);
+        // This process's own CPU time, as the bench reads the bridge's.
+        let me = process_cpu_s(std::process::id()).unwrap();
+        assert!(me.is_finite() && me >= 0.0);
+        assert_eq!(process_cpu_s(u32::MAX), None);
     }
 
     #[test]
