@@ -261,7 +261,8 @@ enum Command {
         rate: f64,
     },
     /// A live Foxglove bridge: every stack channel as JSON with its schema, and the 3-D scene
-    /// of both arms, on a Foxglove WebSocket server (open ws://HOST:PORT in Foxglove).
+    /// of both arms, on a Foxglove WebSocket server (open ws://HOST:PORT in Foxglove). It
+    /// runs at nice +10 (the stack goes first) and decodes only what a viewer subscribed to.
     Foxglove {
         /// The WebSocket port.
         #[arg(long, default_value_t = 8765)]

@@ -7,7 +7,8 @@
 //! and decodes and JSON-encodes only those of channels a viewer subscribed to; the scene
 //! (`/tf`, `/scene`, `/formation`) is built then too, only while a viewer subscribes to one of
 //! them, from the newest EE_STATE and the arm statuses it answered. The Foxglove WebSocket
-//! server's per-client queue drops in turn for a slow viewer.
+//! server's per-client queue drops in turn for a slow viewer. The whole bridge runs at a
+//! lower priority ([`NICENESS`]) than the stack.
 
 use std::collections::{BTreeSet, HashMap};
 use std::os::fd::AsRawFd;
@@ -95,6 +96,10 @@ fn routed_urls(config: &LaunchConfig) -> Vec<String> {
     .map(|f| f.lcm_routes.into_values().collect())
     .unwrap_or_default()
 }
+
+/// The bridge runs this much nicer than it was started, so that on a busy machine the
+/// scheduler prefers the stack's processes: a viewer waits, the stack does not.
+pub const NICENESS: i32 = 10;
 
 /// How often the LCM thread takes what liblcm's receive thread queued: batches instead of a
 /// wake-up per message (liblcm queues up to 2000 messages, some 0.1 s of a lockstep run).
@@ -340,7 +345,20 @@ pub fn run(opts: &Options) -> anyhow::Result<BridgeReport> {
             opts.rate
         ));
     }
-    // Before any thread (the server's, liblcm's): they inherit the blocked mask.
+    // Before any thread (the server's, liblcm's): they inherit the blocked mask and the
+    // niceness (Linux's is per thread).
+    // SAFETY: errno is this thread's; nice() only changes this thread's scheduling weight
+    // and returns -1 with errno set on failure (-1 is also a valid niceness: errno tells).
+    let failed = unsafe {
+        *libc::__errno_location() = 0;
+        libc::nice(NICENESS) == -1 && *libc::__errno_location() != 0
+    };
+    if failed {
+        eprintln!(
+            "foxglove: warning: could not lower the bridge's priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
     let signals =
         module_kit::signals::SignalFd::install(&[libc::SIGINT, libc::SIGTERM, libc::SIGHUP])?;
     let duration = match opts.seconds {
