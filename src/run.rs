@@ -297,7 +297,8 @@ pub fn recorded_log(dir: &Path) -> PathBuf {
 }
 
 /// `dualarm launch FILE --lcm-url URL --record DIR/run.lcmlog --quiet --log-dir DIR EXTRA...`
-/// started in `dir` (what the run writes to relative paths, its candump log say, stays there).
+/// started in `dir` (its run folder, with arm-io's candump log, and what the run writes to
+/// relative paths stay there).
 pub fn launch_recorded(dir: &Path, launch: &Path, url: &str, extra: &[&str]) -> Running {
     let log = recorded_log(dir);
     let mut args = vec![
@@ -315,15 +316,25 @@ pub fn launch_recorded(dir: &Path, launch: &Path, url: &str, extra: &[&str]) -> 
     Running::spawn_in(dir, &args)
 }
 
-/// The summary (`summary.txt`) of the one run folder under `dir`.
-pub fn summary_in(dir: &Path) -> String {
-    let path = std::fs::read_dir(dir)
+/// The one run folder under `dir` (the folder with `summary.txt`).
+pub fn run_folder_in(dir: &Path) -> PathBuf {
+    std::fs::read_dir(dir)
         .expect("the log folder")
         .filter_map(|e| e.ok())
-        .map(|e| e.path().join("summary.txt"))
-        .find(|p| p.exists())
-        .unwrap_or_else(|| panic!("no run folder with summary.txt in {}", dir.display()));
-    std::fs::read_to_string(path).expect("summary.txt")
+        .map(|e| e.path())
+        .find(|p| p.join("summary.txt").exists())
+        .unwrap_or_else(|| panic!("no run folder with summary.txt in {}", dir.display()))
+}
+
+/// The summary (`summary.txt`) of the one run folder under `dir`.
+pub fn summary_in(dir: &Path) -> String {
+    std::fs::read_to_string(run_folder_in(dir).join("summary.txt")).expect("summary.txt")
+}
+
+/// arm-io's candump log of the one run under `dir`: `arm-io.candump` in its run folder, where
+/// arm-io writes it when launched without `--candump FILE`.
+pub fn candump_in(dir: &Path) -> PathBuf {
+    run_folder_in(dir).join("arm-io.candump")
 }
 
 /// An operator command (`stop`, `hold`, `resume`, `reset`) to the stack `stack_id` on `url`; it

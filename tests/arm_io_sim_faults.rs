@@ -21,14 +21,13 @@ use dualarm_stack::checks;
 use dualarm_stack::listen::Listener;
 use dualarm_stack::log::{CanLine, RunLog, read_candump};
 use dualarm_stack::run::{
-    DerivedLaunch, Finished, launch_recorded, operator, summary_in, unique_lcm_url,
+    DerivedLaunch, Finished, candump_in, launch_recorded, operator, summary_in, unique_lcm_url,
 };
 use lcmtypes::dualarm::{ArmStatus, LaunchStatus, ModuleStatus, ProcessStatus};
 
 const BUSES: [&str; 2] = ["can0", "can1"];
 /// The longest FSTEP (1.5 periods at 100 Hz, docs/arm-io-can.md#stop-bound), s.
 const D_MAX: f64 = 0.015;
-const CANDUMP: &str = "runs/robot-sim-bus.candump";
 
 /// One injected fault: the `--sim-fault` value, its time (s of arm-io's clock: simulated time in
 /// lockstep) and what arm-io must give as its cause.
@@ -252,7 +251,7 @@ fn each_simulated_fault_during_a_run_halts_the_chain_and_ends_the_launch_naming_
             );
         }
 
-        let log = read_candump(dir.path().join(CANDUMP)).unwrap();
+        let log = read_candump(candump_in(dir.path())).unwrap();
         let at_us = (fault.at * 1e6) as u64;
         for iface in BUSES {
             let lines = bus(&log, iface);
@@ -319,7 +318,7 @@ fn a_simulated_fault_at_0_s_fails_the_start_up_with_every_module_halted() {
             "{what}: no arm status before a start-up succeeded"
         );
 
-        let log = read_candump(dir.path().join(CANDUMP)).unwrap();
+        let log = read_candump(candump_in(dir.path())).unwrap();
         for iface in BUSES {
             let lines = bus(&log, iface);
             let what = format!("{what}: {iface}");
@@ -453,7 +452,7 @@ fn after_each_simulated_fault_nothing_moves_until_dualarm_reset_and_the_run_reac
 
     // The bus: each fault's halts on both buses, no motion frame until the reset's start-up
     // (its first request identifies the arm again), which holds the joints until commanded.
-    let log = read_candump(dir.path().join(CANDUMP)).unwrap();
+    let log = read_candump(candump_in(dir.path())).unwrap();
     for iface in BUSES {
         let lines = bus(&log, iface);
         let mut from = 0;

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use dualarm_stack::listen::{Heard, Listener};
 use dualarm_stack::log::{CanLine, RunLog, read_candump};
-use dualarm_stack::run::{DerivedLaunch, launch_recorded, operator, unique_lcm_url};
+use dualarm_stack::run::{DerivedLaunch, candump_in, launch_recorded, operator, unique_lcm_url};
 use lcmtypes::dualarm::ArmStatus;
 
 /// The longest step: 1.5 periods at 100 Hz.
@@ -282,7 +282,7 @@ fn stop_bound(steps: &str) {
 
     let run = RunLog::read(dir.path().join("run.lcmlog")).unwrap();
     let scenario = run.scenario().unwrap();
-    let log = read_candump(dir.path().join("runs/robot-sim-bus.candump")).unwrap();
+    let log = read_candump(candump_in(dir.path())).unwrap();
     let mut report = Vec::new();
     for arm in scenario.robot.arms() {
         let key = arm.name().to_lowercase();

@@ -11,13 +11,15 @@ use std::time::Duration;
 
 use dualarm_stack::checks;
 use dualarm_stack::log::{CanLine, RunLog, read_candump};
-use dualarm_stack::run::{DerivedLaunch, dualarm, launch_recorded, repo_root, unique_lcm_url};
+use dualarm_stack::run::{
+    DerivedLaunch, candump_in, dualarm, launch_recorded, repo_root, unique_lcm_url,
+};
 use lcmtypes::dualarm::ArmStatus;
 
 const ACTUATED: [u8; 2] = [2, 4];
 const BRAKED: [u8; 5] = [1, 3, 5, 6, 7];
 
-/// Launches `launch/robot-sim-bus.ron` in `dir` (its candump log lands in `dir/runs/`).
+/// Launches `launch/robot-sim-bus.ron` in `dir` (its run folder, with the candump log, too).
 fn launch(dir: &Path, extra: &[&str], deadline: Duration) -> dualarm_stack::run::Finished {
     launch_file(
         &repo_root().join("launch/robot-sim-bus.ron"),
@@ -385,7 +387,7 @@ fn goal_run(dir: &Path, finished: &dualarm_stack::run::Finished, ack: Ack) -> Go
     );
 
     // The bus: only the spec's frames, one command per module per cycle, a cycle per status.
-    let log = read_candump(dir.join("runs/robot-sim-bus.candump")).unwrap();
+    let log = read_candump(candump_in(dir)).unwrap();
     let on = |iface: &str| -> Vec<&CanLine> { log.iter().filter(|l| l.iface == iface).collect() };
     assert_eq!(
         on("can0").len() + on("can1").len(),
@@ -479,7 +481,7 @@ fn robot_stack_on_the_simulated_bus_runs_in_real_time() {
     let limits = checks::joint_limits(&run, &scenario);
     assert!(limits.violations.is_empty(), "{:#?}", limits.violations);
     // Real time stamps the candump log with the wall clock; the run ended with every module halted.
-    let log = read_candump(dir.path().join("runs/robot-sim-bus.candump")).unwrap();
+    let log = read_candump(candump_in(dir.path())).unwrap();
     for iface in ["can0", "can1"] {
         let lines: Vec<&CanLine> = log.iter().filter(|l| l.iface == iface).collect();
         assert!(

@@ -16,6 +16,17 @@ use crate::runtime::{Outcome, Runtime, fault_before_start};
 use crate::signals::{self, SignalFd, signal_name};
 use crate::{Module, MonotonicClock, NoTools};
 
+/// The run folder `dualarm launch` gives every process it starts (an absolute path): where a
+/// process writes the files of its run beside its log (arm-io's candump log).
+pub const RUN_DIR_ENV: &str = "DUALARM_RUN_DIR";
+
+/// [`RUN_DIR_ENV`]: `None` when the process was not started by `dualarm launch`.
+pub fn run_dir() -> Option<PathBuf> {
+    std::env::var_os(RUN_DIR_ENV)
+        .filter(|d| !d.is_empty())
+        .map(PathBuf::from)
+}
+
 /// The flags every module takes (docs/architecture.md#module-contract).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct CommonArgs {

@@ -9,7 +9,7 @@
 //! initial joints from the scenario.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use dualarm_config::{Angle, ConfigError, FileSet, LoadedFile, Scenario};
@@ -169,7 +169,8 @@ pub struct Args {
     /// in this process (lockstep with simulated time, or real time with --mode realtime).
     #[arg(long, value_enum, default_value = "socketcan")]
     pub bus: BusKind,
-    /// Logs every CAN frame sent and received, candump -l format.
+    /// Logs every CAN frame sent and received, candump -l format, to FILE (relative to the
+    /// working folder) [default under `dualarm launch`: <run folder>/<name>.candump; else none].
     #[arg(long, value_name = "FILE")]
     pub candump: Option<PathBuf>,
     /// Before the run, move slowly to the scenario's initial joints, after a confirmation on
@@ -184,6 +185,16 @@ pub struct Args {
     pub approach_only: bool,
     #[command(flatten)]
     pub sim: SimArgs,
+}
+
+impl Args {
+    /// Where the candump log goes: `--candump FILE` as given, else `<run_dir>/<name>.candump`
+    /// when the launcher gave a run folder (`DUALARM_RUN_DIR`), else nowhere.
+    pub fn candump_path(&self, run_dir: Option<&Path>, name: &str) -> Option<PathBuf> {
+        self.candump
+            .clone()
+            .or_else(|| run_dir.map(|d| d.join(format!("{name}.candump"))))
+    }
 }
 
 /// The simulated chain's flags (`--bus sim`), shared by the process and `probe`.
@@ -830,5 +841,25 @@ mod tests {
         assert_eq!(exact_period_us(100.0), Some(10_000));
         assert_eq!(exact_period_us(5000.0), Some(200));
         assert_eq!(exact_period_us(3000.0), None);
+    }
+
+    #[test]
+    fn the_candump_goes_to_the_run_folder_unless_a_file_is_given() {
+        let run = Path::new("/runs/20261221-020000-robot");
+        let mut args = Args::default();
+        assert_eq!(args.candump_path(None, "arm-io"), None);
+        assert_eq!(
+            args.candump_path(Some(run), "arm-io"),
+            Some(run.join("arm-io.candump"))
+        );
+        args.candump = Some(PathBuf::from("bus.candump"));
+        assert_eq!(
+            args.candump_path(Some(run), "arm-io"),
+            Some(PathBuf::from("bus.candump"))
+        );
+        assert_eq!(
+            args.candump_path(None, "arm-io"),
+            Some(PathBuf::from("bus.candump"))
+        );
     }
 }

@@ -84,7 +84,7 @@ pub struct Started {
 }
 
 /// Spawns `p` in its own process group with `PR_SET_PDEATHSIG = SIGTERM` and its output
-/// going to the console and to `log` (appended). Must be called from the launcher's main
+/// going to the console and to `log` (appended), `DUALARM_RUN_DIR` the log's folder. Must be called from the launcher's main
 /// thread: the parent-death signal fires when the *thread* that forked exits.
 pub fn spawn(
     p: &Process,
@@ -94,6 +94,10 @@ pub fn spawn(
     reader_done: Sender<i32>,
 ) -> std::io::Result<Started> {
     let mut cmd = command(p, run, false);
+    // The run folder is the log's: a process writes its own run's files there (arm-io's candump).
+    if let Some(dir) = log.parent().and_then(|d| std::path::absolute(d).ok()) {
+        cmd.env(module_kit::process::RUN_DIR_ENV, dir);
+    }
     cmd.stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .process_group(0);

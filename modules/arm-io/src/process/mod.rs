@@ -599,10 +599,13 @@ impl Module for ArmIo {
     /// Opens the buses and begins the start-up; the run (Running) begins when it is done.
     fn start(&mut self, ctx: &mut Context<Msg>) -> anyhow::Result<()> {
         ctx.defer_ready();
+        let candump = self
+            .args
+            .candump_path(module_kit::process::run_dir().as_deref(), ctx.name());
         self.arms.open(
             &self.setups,
             self.args.bus,
-            self.args.candump.as_deref(),
+            candump.as_deref(),
             &self.args.sim,
         )?;
         let fds: Vec<RawFd> = self.arms.fds().collect();
