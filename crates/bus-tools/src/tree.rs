@@ -7,12 +7,15 @@
 //! Text (`to_text`): one `name: value` line per field, nested structs indented, arrays of
 //! numbers on one line (`position: [0.1, 0.2, 0.3]`, a matrix as `[[..], [..]]`), arrays of
 //! structs as `- ` items; booleans `true`/`false`, numbers at full precision, texts quoted
-//! when they would not read back plainly. JSON (`to_json`): the same tree, non-finite numbers
-//! as `null` (JSON has none).
+//! when they would not read back plainly; a flags member ([`flags`]) with the names of its set
+//! bits as a comment (`flags: 96  # GOAL_REACHED|HELD`). JSON (`to_json`): the same tree,
+//! non-finite numbers as `null` (JSON has none), a flags member followed by its names
+//! (`"flags": 96, "flag_names": "GOAL_REACHED|HELD"`, named as `dualarm export` names them).
 
 use lcmgen::{Member, MemberType, Struct};
 
 use crate::dynamic::{Decoded, Scalar, Types};
+use crate::flags;
 
 /// One step of a field's path.
 #[derive(Debug, Clone, Copy)]
@@ -69,6 +72,11 @@ pub enum Value {
     Array(Vec<Value>),
     /// Members in declaration order.
     Struct(Vec<(String, Value)>),
+    /// A flags member's bits and the names of those set (`|`-joined, [`flags::flag_names`]).
+    Flags {
+        bits: i64,
+        names: String,
+    },
 }
 
 impl Value {
@@ -80,9 +88,9 @@ impl Value {
         }
     }
 
-    fn insert(&mut self, path: &[Step<'_>], leaf: &Scalar) {
+    fn insert(&mut self, path: &[Step<'_>], leaf: &Value) {
         let Some((first, rest)) = path.split_first() else {
-            *self = Value::Scalar(leaf.clone());
+            *self = leaf.clone();
             return;
         };
         match (first, self) {
@@ -140,7 +148,21 @@ impl Value {
 pub fn tree(types: &Types, decoded: &Decoded) -> Value {
     let mut root = Value::Struct(Vec::new());
     for f in &decoded.fields {
-        root.insert(&steps(types, decoded.type_index, &f.key), &f.value);
+        let path = steps(types, decoded.type_index, &f.key);
+        let bits = match (path.last(), &f.value) {
+            (Some(Step::Member { owner, member }), Scalar::Int(v)) => {
+                flags::flag_bits(types, owner, member).map(|named| (*v, named))
+            }
+            _ => None,
+        };
+        let leaf = match bits {
+            Some((bits, named)) => Value::Flags {
+                bits,
+                names: flags::flag_names(bits, &named),
+            },
+            None => Value::Scalar(f.value.clone()),
+        };
+        root.insert(&path, &leaf);
     }
     root.fill(types, &types.schema().structs()[decoded.type_index]);
     root
@@ -305,7 +327,7 @@ fn scalar_text(s: &Scalar) -> String {
 /// Whether an array prints on one line: numbers, texts and arrays of them.
 fn compact(v: &Value) -> bool {
     match v {
-        Value::Scalar(_) => true,
+        Value::Scalar(_) | Value::Flags { .. } => true,
         Value::Array(items) => items.iter().all(compact),
         Value::Struct(_) => false,
     }
@@ -314,11 +336,20 @@ fn compact(v: &Value) -> bool {
 fn inline(v: &Value) -> String {
     match v {
         Value::Scalar(s) => scalar_text(s),
+        Value::Flags { bits, .. } => bits.to_string(),
         Value::Array(items) => {
             let parts: Vec<String> = items.iter().map(inline).collect();
             format!("[{}]", parts.join(", "))
         }
         Value::Struct(_) => String::new(),
+    }
+}
+
+/// The end of a line that shows `v`: the names of a flags value's set bits as a comment.
+fn line_end(v: &Value) -> String {
+    match v {
+        Value::Flags { names, .. } if !names.is_empty() => format!("  # {names}\n"),
+        _ => "\n".to_string(),
     }
 }
 
@@ -330,7 +361,7 @@ fn write_struct(fields: &[(String, Value)], indent: usize, first_prefix: &str, o
             " ".repeat(indent)
         };
         match value {
-            v if compact(v) => out.push_str(&format!("{pad}{name}: {}\n", inline(v))),
+            v if compact(v) => out.push_str(&format!("{pad}{name}: {}{}", inline(v), line_end(v))),
             Value::Struct(inner) => {
                 out.push_str(&format!("{pad}{name}:\n"));
                 write_struct(inner, indent + 2, &" ".repeat(indent + 2), out);
@@ -339,7 +370,7 @@ fn write_struct(fields: &[(String, Value)], indent: usize, first_prefix: &str, o
                 out.push_str(&format!("{pad}{name}:\n"));
                 write_items(items, indent + 2, out);
             }
-            Value::Scalar(_) => {}
+            Value::Scalar(_) | Value::Flags { .. } => {}
         }
     }
 }
@@ -355,7 +386,7 @@ fn write_items(items: &[Value], indent: usize, out: &mut String) {
                 out.push_str(&format!("{dash}\n"));
                 write_items(inner, indent + 2, out);
             }
-            Value::Scalar(_) => {}
+            Value::Scalar(_) | Value::Flags { .. } => {}
         }
     }
 }
@@ -368,10 +399,16 @@ pub fn to_text(value: &Value) -> String {
         Value::Array(items) if !compact(value) => write_items(items, 0, &mut out),
         v => {
             out.push_str(&inline(v));
-            out.push('\n');
+            out.push_str(&line_end(v));
         }
     }
     out
+}
+
+/// The member beside a flags member that holds its names: `flags` → `flag_names`,
+/// `arm_flags` → `arm_flag_names` (the names `dualarm export` gives the columns).
+pub fn names_member(flags_member: &str) -> String {
+    format!("{}_names", flags_member.trim_end_matches('s'))
 }
 
 /// The JSON of a message or of a selected part.
@@ -387,13 +424,18 @@ pub fn to_json(value: &Value) -> serde_json::Value {
         }
         Value::Scalar(Scalar::Bool(v)) => J::Bool(*v),
         Value::Scalar(Scalar::Str(s)) => J::String(s.clone()),
+        Value::Flags { bits, .. } => J::from(*bits),
         Value::Array(items) => J::Array(items.iter().map(to_json).collect()),
-        Value::Struct(fields) => J::Object(
-            fields
-                .iter()
-                .map(|(n, v)| (n.clone(), to_json(v)))
-                .collect(),
-        ),
+        Value::Struct(fields) => {
+            let mut object = serde_json::Map::new();
+            for (n, v) in fields {
+                object.insert(n.clone(), to_json(v));
+                if let Value::Flags { names, .. } = v {
+                    object.insert(names_member(n), J::String(names.clone()));
+                }
+            }
+            J::Object(object)
+        }
     }
 }
 
@@ -499,6 +541,47 @@ mod tests {
         assert_eq!(back, j);
         let nan = to_json(&Value::Scalar(Scalar::F64(f64::NAN)));
         assert_eq!(nan, serde_json::Value::Null);
+    }
+
+    #[test]
+    fn flags_show_the_names_of_their_set_bits() {
+        use lcmtypes::dualarm::PlannerStatus;
+        let status = PlannerStatus {
+            flags: PlannerStatus::FLAG_GOAL_REACHED | PlannerStatus::FLAG_HELD,
+            ..Default::default()
+        };
+        let t = tree_of(&status);
+        let text = to_text(&t);
+        assert!(
+            text.lines().any(|l| l == "flags: 96  # GOAL_REACHED|HELD"),
+            "{text}"
+        );
+        let j = to_json(&t);
+        assert_eq!(j["flags"], 96);
+        assert_eq!(j["flag_names"], "GOAL_REACHED|HELD");
+        // A selected flags member alone: the bits, the names as a comment in text.
+        let path = parse_field_path("flags").unwrap();
+        let picked = select(&t, &path, "flags").unwrap();
+        assert_eq!(to_text(picked), "96  # GOAL_REACHED|HELD\n");
+        assert_eq!(to_json(picked), serde_json::json!(96));
+        // No bit set: no comment, empty names.
+        let t = tree_of(&PlannerStatus::default());
+        assert!(to_text(&t).lines().any(|l| l == "flags: 0"));
+        assert_eq!(to_json(&t)["flag_names"], "");
+        // A nested struct's flags named after another struct's constants (arm_status_t).
+        let mut state = state();
+        state.arms[1].arm_flags = 16 | 1024;
+        let t = tree_of(&state);
+        let text = to_text(&t);
+        assert!(text.lines().any(|l| l == "    arm_flags: 0"), "{text}");
+        assert!(
+            text.lines()
+                .any(|l| l == "    arm_flags: 1040  # FAULT|BIT10"),
+            "{text}"
+        );
+        assert_eq!(to_json(&t)["arms"][1]["arm_flag_names"], "FAULT|BIT10");
+        // Not flags: an integer stays a plain number.
+        assert!(!text.contains("seq: -4  #"), "{text}");
     }
 
     #[test]

@@ -3,8 +3,8 @@
 //! lcm-spy finds a message's type by its fingerprint among the classes on its classpath. The
 //! Java classes of `lcmtypes/*.lcm` (embedded in this binary at build time) are generated with
 //! `lcm-gen -j`, compiled against the installed `lcm.jar` and packed into
-//! `dualarm-types.jar`, cached under the target folder (`target/dualarm-spy/<hash>/`, the hash
-//! of the `.lcm` texts, so an edited `.lcm` file gets a new jar). Then `lcm.spy.Spy` is started
+//! `dualarm-types.jar`, cached as [`CACHE_LOCATION`] says ([`cache_root`]; the hash of the
+//! `.lcm` texts names the folder, so an edited `.lcm` file gets a new jar). Then `lcm.spy.Spy` is started
 //! directly (Debian's `lcm-spy` script passes `-Xincgc`, which JDK 17 rejects), with
 //! `jchart2d.jar` on the classpath when it is installed (the field viewer's charts).
 //!
@@ -90,19 +90,41 @@ fn hash_sources(check_source: &str, lcm_sources: &[(&str, &str)]) -> u64 {
     fnv1a(&parts)
 }
 
-/// `target/dualarm-spy` when this binary runs from a cargo target folder (marked by its
-/// CACHEDIR.TAG), else `$XDG_CACHE_HOME/dualarm/spy` or `~/.cache/dualarm/spy`.
+/// Where the jar is cached, as the help text and the README say it ([`cache_root_for`]).
+pub const CACHE_LOCATION: &str = "\
+the jar is cached as <cache>/<hash of the .lcm texts>/dualarm-types.jar (an edited .lcm file
+gets a new one), <cache> being target/dualarm-spy when dualarm runs from a cargo target
+folder (target/release/dualarm), else $XDG_CACHE_HOME/dualarm/spy, else
+~/.cache/dualarm/spy (an installed dualarm); --classpath prints the jar's path.";
+
+/// The cache folder of this binary ([`cache_root_for`] with its path and environment).
 pub fn cache_root() -> PathBuf {
-    if let Ok(exe) = std::env::current_exe() {
+    cache_root_for(
+        std::env::current_exe().ok().as_deref(),
+        std::env::var_os("XDG_CACHE_HOME").filter(|d| !d.is_empty()),
+        std::env::var_os("HOME").filter(|d| !d.is_empty()),
+    )
+}
+
+/// `<target>/dualarm-spy` when `exe` lies in a cargo target folder (marked by its
+/// CACHEDIR.TAG, at most three levels up: `target/release/dualarm`), else
+/// `$XDG_CACHE_HOME/dualarm/spy`, else `$HOME/.cache/dualarm/spy` (the temporary folder
+/// without either).
+pub fn cache_root_for(
+    exe: Option<&Path>,
+    xdg_cache_home: Option<std::ffi::OsString>,
+    home: Option<std::ffi::OsString>,
+) -> PathBuf {
+    if let Some(exe) = exe {
         for dir in exe.ancestors().skip(1).take(3) {
             if dir.join("CACHEDIR.TAG").is_file() {
                 return dir.join("dualarm-spy");
             }
         }
     }
-    let base = std::env::var_os("XDG_CACHE_HOME")
+    let base = xdg_cache_home
         .map(PathBuf::from)
-        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache")))
+        .or_else(|| home.map(|h| PathBuf::from(h).join(".cache")))
         .unwrap_or_else(std::env::temp_dir);
     base.join("dualarm").join("spy")
 }
@@ -474,6 +496,46 @@ mod tests {
         );
         assert_eq!(parse_result(&line).unwrap().older_format, Some(name));
         assert!(parse_result("LISTENING x").is_none());
+    }
+
+    #[test]
+    fn the_cache_is_the_target_folders_else_the_users_as_the_docs_say() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("target");
+        std::fs::create_dir_all(target.join("release")).unwrap();
+        std::fs::write(
+            target.join("CACHEDIR.TAG"),
+            "Signature: 8a477f597d28d172789f06886806bc55",
+        )
+        .unwrap();
+        let exe = target.join("release/dualarm");
+        let (xdg, home) = (Some("/x/cache".into()), Some("/home/u".into()));
+        assert_eq!(
+            cache_root_for(Some(&exe), xdg.clone(), home.clone()),
+            target.join("dualarm-spy")
+        );
+        let installed = dir.path().join("bin/dualarm");
+        assert_eq!(
+            cache_root_for(Some(&installed), xdg, home.clone()),
+            Path::new("/x/cache/dualarm/spy")
+        );
+        assert_eq!(
+            cache_root_for(Some(&installed), None, home),
+            Path::new("/home/u/.cache/dualarm/spy")
+        );
+        // The README says the same as the help text.
+        let readme =
+            std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../README.md"))
+                .unwrap();
+        let flat = |t: &str| t.split_whitespace().collect::<Vec<_>>().join(" ");
+        for part in [
+            "target/dualarm-spy",
+            "$XDG_CACHE_HOME/dualarm/spy",
+            "~/.cache/dualarm/spy",
+        ] {
+            assert!(CACHE_LOCATION.contains(part), "{part}");
+            assert!(flat(&readme).contains(part), "README: {part}");
+        }
     }
 
     #[test]
