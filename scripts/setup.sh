@@ -35,6 +35,10 @@ if ! ip route show table all 224.0.0.0/4 2>/dev/null | grep -q "dev lo"; then
     as_root ip route add 224.0.0.0/4 dev lo
 fi
 
+# The recorder (dualarm launch --record) asks for an 8 MiB socket receive buffer, which the
+# kernel caps at net.core.rmem_max: raised when it can be, said when not.
+"$(dirname "$0")/rmem-max.sh"
+
 if ! cargo nextest --version >/dev/null 2>&1; then
     echo "setup: installing cargo-nextest" >&2
     cargo install --locked cargo-nextest >/dev/null
