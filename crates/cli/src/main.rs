@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use clap::{Args, Parser, Subcommand, ValueEnum};
+use clap::{Args, CommandFactory, Parser, Subcommand, ValueEnum};
 use dualarm_bus_tools::{demo, spy, topic};
 use dualarm_launcher::control::{self, Command as ControlCommand, ControlOptions};
 use dualarm_launcher::launch::{self, LaunchOptions};
@@ -84,6 +84,12 @@ enum Command {
         /// Record every channel to this LCM log (readable by lcm-logplayer).
         #[arg(long, value_name = "FILE.lcmlog")]
         record: Option<PathBuf>,
+        /// With --record: only the channels whose whole name this regex matches, plus
+        /// LAUNCH_CONFIG, LAUNCH_STATUS, MODULE_STATUS and STACK_CONTROL (always recorded:
+        /// replay, summary and export need them).
+        #[arg(long, value_name = "REGEX", requires = "record",
+              value_parser = dualarm_launcher::record::ChannelFilter::parse)]
+        channels: Option<dualarm_launcher::record::ChannelFilter>,
         /// No progress line and no child output on the terminal (still in the run's logs).
         #[arg(long, short)]
         quiet: bool,
@@ -139,7 +145,7 @@ enum Command {
         lcm_url: Option<String>,
     },
     /// lcm-spy with the stack's types on its classpath (or --check: headless decode report).
-    #[command(long_about = SPY_HELP)]
+    #[command(long_about = spy_help())]
     Spy {
         /// LCM URL [default: $LCM_DEFAULT_URL, else liblcm's default].
         #[arg(long, value_name = "URL")]
@@ -284,18 +290,48 @@ enum Command {
         #[arg(long, value_name = "S")]
         seconds: Option<f64>,
     },
+    /// Shell completions for dualarm on stdout, e.g. `dualarm completions bash >
+    /// ~/.local/share/bash-completion/completions/dualarm`, `dualarm completions zsh >
+    /// ~/.zfunc/_dualarm`, `dualarm completions fish > ~/.config/fish/completions/dualarm.fish`.
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: CompletionShell,
+    },
 }
 
-const SPY_HELP: &str = "\
+#[derive(Clone, Copy, ValueEnum)]
+enum CompletionShell {
+    Bash,
+    Zsh,
+    Fish,
+}
+
+/// The completion script of `shell` for every subcommand and flag of `dualarm`.
+fn completions(shell: CompletionShell, out: &mut dyn std::io::Write) {
+    let shell = match shell {
+        CompletionShell::Bash => clap_complete::Shell::Bash,
+        CompletionShell::Zsh => clap_complete::Shell::Zsh,
+        CompletionShell::Fish => clap_complete::Shell::Fish,
+    };
+    clap_complete::generate(shell, &mut Cli::command(), "dualarm", out);
+}
+
+/// `dualarm spy --help`: the cache's location from the code that chooses it.
+fn spy_help() -> String {
+    format!(
+        "\
 Generates the Java classes of lcmtypes/*.lcm with lcm-gen, compiles them against
-/usr/share/java/lcm.jar, caches the jar under the target folder (target/dualarm-spy/<hash>,
-rebuilt when an .lcm file changes) and starts lcm.spy.Spy with it on the classpath (plus
-/usr/share/java/jchart2d.jar when installed, for the field viewer's charts).
+/usr/share/java/lcm.jar and starts lcm.spy.Spy with them on the classpath (plus
+/usr/share/java/jchart2d.jar when installed, for the field viewer's charts); {}
 
 --check does the same headless: it decodes every message heard for --seconds with the class
 lcm-spy's LCMTypeDatabase finds for its fingerprint and prints, per channel, the type, the
 message count and the undecodable count. Exit 0 when every message decoded, 1 otherwise or
-when nothing was heard.";
+when nothing was heard.",
+        spy::CACHE_LOCATION
+    )
+}
 
 const REPLAY_HELP: &str = "\
 Runs the planner's and joint-resolution's module code (in process, memq://, manual clock)
@@ -564,6 +600,7 @@ fn main() -> std::process::ExitCode {
             lcm_url,
             mode,
             record,
+            channels,
             quiet,
             log_dir,
             stack_id,
@@ -579,6 +616,7 @@ fn main() -> std::process::ExitCode {
                 Mode::Realtime => RunMode::Realtime,
             }),
             record,
+            record_channels: channels,
             quiet,
             log_dir,
             stack: match (stack_id, stack_id_from) {
@@ -689,6 +727,10 @@ fn main() -> std::process::ExitCode {
             stack_id,
             seconds,
         }),
+        Command::Completions { shell } => {
+            completions(shell, &mut std::io::stdout().lock());
+            Ok(0)
+        }
     };
     match result {
         Ok(code) => std::process::ExitCode::from(code.clamp(0, 255) as u8),
@@ -696,5 +738,55 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {e:#}");
             std::process::ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn script(shell: CompletionShell) -> String {
+        let mut out = Vec::new();
+        completions(shell, &mut out);
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn completions_name_every_subcommand_and_flag() {
+        let cli = Cli::command();
+        let names: Vec<&str> = cli.get_subcommands().map(|c| c.get_name()).collect();
+        assert!(
+            names.contains(&"launch") && names.contains(&"completions"),
+            "{names:?}"
+        );
+        let bash = script(CompletionShell::Bash);
+        assert!(bash.contains("complete -F _dualarm"), "{bash}");
+        let fish = script(CompletionShell::Fish);
+        let zsh = script(CompletionShell::Zsh);
+        assert!(zsh.starts_with("#compdef dualarm"), "{zsh}");
+        for name in &names {
+            // bash's case arm for the subcommand, fish's and zsh's entries for it.
+            assert!(bash.contains(&format!("dualarm,{name})")), "bash: {name}");
+            assert!(fish.contains(&format!("-a \"{name}\"")), "fish: {name}");
+            assert!(zsh.contains(&format!("'{name}:")), "zsh: {name}");
+        }
+        for flag in [
+            "--record",
+            "--channels",
+            "--watch",
+            "--stack-id",
+            "--lcm-url",
+        ] {
+            assert!(bash.contains(flag), "bash: {flag}");
+        }
+    }
+
+    #[test]
+    fn the_spy_help_says_where_the_jar_is_cached() {
+        let mut cli = Cli::command();
+        let spy = cli.find_subcommand_mut("spy").unwrap();
+        let help = spy.render_long_help().to_string();
+        let flat = |t: &str| t.split_whitespace().collect::<Vec<_>>().join(" ");
+        assert!(flat(&help).contains(&flat(spy::CACHE_LOCATION)), "{help}");
     }
 }

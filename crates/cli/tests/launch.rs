@@ -1208,6 +1208,133 @@ fn goal_reached_ends_the_run_with_its_time_and_the_run_statistics() {
     );
 }
 
+/// `dualarm status --watch` until its output has `want` (at most `within`), then killed.
+fn watch_until(f: &Fixture, want: &str, within: Duration) -> String {
+    use std::io::Read;
+    let mut child = Command::new(dualarm())
+        .args(["status", "--watch", "--lcm-url", &f.url])
+        .env_remove("RUST_LOG")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut stdout = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let reader = std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n) = stdout.read(&mut buf) {
+            if n == 0 || tx.send(buf[..n].to_vec()).is_err() {
+                break;
+            }
+        }
+    });
+    let end = Instant::now() + within;
+    let mut text = String::new();
+    while !text.contains(want) && Instant::now() < end {
+        if let Ok(bytes) = rx.recv_timeout(Duration::from_millis(100)) {
+            text.push_str(&String::from_utf8_lossy(&bytes));
+        }
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let _ = reader.join();
+    text
+}
+
+#[test]
+fn status_watch_shows_the_planner_and_record_channels_keeps_only_those() {
+    let _s = serial();
+    let f = Fixture::new();
+    f.write(
+        "fake.ron",
+        "(planner: (rate: 100.0, dt: 0.01, goal_at: 3.0),\n \
+         arms: (names: [\"left_arm\", \"right_arm\"], rate: 100.0, \
+         speeds: [0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]))\n",
+    );
+    let procs = [entry("fake", TEST_MODULE, "fake.ron", "")];
+    let launch = f.write(
+        "l.ron",
+        &launch_text(
+            "fake",
+            &f.url,
+            &procs,
+            "    exit_when: [GoalReached, Fault],\n",
+        ),
+    );
+    // An invalid regex is a usage error naming the flag; --channels needs --record.
+    let out = f.dualarm(&[
+        "launch",
+        "l.ron",
+        "--record",
+        "x.lcmlog",
+        "--channels",
+        "EE_(STATE",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--channels <REGEX>"), "{err}");
+    let out = f.dualarm(&["launch", "l.ron", "--channels", "EE_STATE"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--record"));
+
+    let bus = Bus::new(&f.url);
+    let mut l = f.launch(
+        &launch,
+        &[
+            "--record",
+            "fake.lcmlog",
+            "--channels",
+            "PLANNER_STATUS|LEFT_ARM_.*",
+        ],
+    );
+    let text = watch_until(&f, "planner: Running", Duration::from_secs(10));
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("planner: Running run 0, t "))
+        .unwrap_or_else(|| panic!("no planner line:\n{text}\n{}", l.output()));
+    // The fake planner: goal distances d and d/2, e = (0.001, -0.002), margin 0.5 - 0.2 t/3.
+    assert!(line.contains(" s | goal distance 0."), "{line}");
+    assert!(
+        line.contains("| formation error 2.000e-3 m | margin 0."),
+        "{line}"
+    );
+    assert_eq!(l.wait(&bus, Duration::from_secs(20)), 0, "{}", l.output());
+    assert!(
+        l.stderr().contains(
+            "recording the channels matching `PLANNER_STATUS|LEFT_ARM_.*` (and LAUNCH_CONFIG, \
+             LAUNCH_STATUS, MODULE_STATUS, STACK_CONTROL)"
+        ),
+        "{}",
+        l.stderr()
+    );
+    // A receive buffer capped by net.core.rmem_max is noted once (in the summary), not twice.
+    let all = format!("{}{}", l.stdout(), l.stderr());
+    assert!(all.matches("the kernel caps socket receive buffers").count() <= 1, "{all}");
+    let channels: std::collections::BTreeSet<String> = lcm::read_log(f.path("fake.lcmlog"))
+        .unwrap()
+        .events
+        .into_iter()
+        .map(|e| e.channel)
+        .collect();
+    let channels: Vec<&str> = channels.iter().map(String::as_str).collect();
+    assert_eq!(
+        channels,
+        [
+            "LAUNCH_CONFIG",
+            "LAUNCH_STATUS",
+            "LEFT_ARM_STATUS",
+            "MODULE_STATUS",
+            "PLANNER_STATUS"
+        ],
+        "RIGHT_ARM_STATUS is not recorded"
+    );
+    // The run is over: nothing runs on the bus, status says so with exit 1.
+    let out = f.dualarm(&["status", "--lcm-url", &f.url]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{text}");
+    assert!(text.contains("nothing runs"), "{text}");
+}
+
 #[test]
 fn a_time_limit_without_the_goal_exits_3_and_faults_exit_1() {
     let _s = serial();

@@ -2,7 +2,9 @@
 //! its own `Lcm` instance (its own socket and kernel receive buffer), started before the
 //! modules. Each message is written as it arrives (liblcm's buffered eventlog writer), and
 //! checked on the way: messages of a stack type that fail to decode are counted, and
-//! seq-carrying channels go through [`GapTracker`].
+//! seq-carrying channels go through [`GapTracker`]. `--channels REGEX` ([`ChannelFilter`])
+//! records only the channels whose whole name matches, plus [`ALWAYS_RECORDED`] (what makes a
+//! log describe its own stack: replay, summary, export and config-diff read them).
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -20,8 +22,51 @@ use module_kit::{channels, signals};
 
 use crate::gaps::{GapTracker, peek_seq};
 
-/// The receive buffer the recorder asks for (bytes).
+/// The receive buffer the recorder asks for (bytes; `scripts/setup.sh` raises
+/// `net.core.rmem_max` to it).
 pub const RECEIVE_BUFFER: u64 = 8 * 1024 * 1024;
+
+/// The channels every recording keeps, whatever `--channels` says: the launch's configuration
+/// and processes, the modules' states, and the operator's commands (a replay feeds holds and
+/// resets at their place; a reset starts new gap baselines). All of them are low-rate.
+pub const ALWAYS_RECORDED: [&str; 4] = [
+    channels::LAUNCH_CONFIG,
+    channels::LAUNCH_STATUS,
+    channels::MODULE_STATUS,
+    channels::STACK_CONTROL,
+];
+
+/// `--channels REGEX`: the channels recorded besides [`ALWAYS_RECORDED`], matched against
+/// the whole channel name (as liblcm's subscriptions and `dualarm export --channels` match).
+#[derive(Debug, Clone)]
+pub struct ChannelFilter {
+    /// As given on the command line.
+    pub text: String,
+    whole: regex::Regex,
+}
+
+impl ChannelFilter {
+    /// Parses `--channels`' value (clap's value parser: an invalid one is a usage error
+    /// naming the flag, exit 2).
+    pub fn parse(text: &str) -> Result<ChannelFilter, String> {
+        regex::Regex::new(text).map_err(|e| e.to_string())?;
+        let whole = regex::Regex::new(&format!("^(?:{text})$")).map_err(|e| e.to_string())?;
+        Ok(ChannelFilter {
+            text: text.to_string(),
+            whole,
+        })
+    }
+
+    /// Whether `channel` is recorded.
+    pub fn keeps(&self, channel: &str) -> bool {
+        ALWAYS_RECORDED.contains(&channel) || self.whole.is_match(channel)
+    }
+}
+
+/// Whether `filter` (none: every channel) records `channel`.
+pub fn recorded(filter: Option<&ChannelFilter>, channel: &str) -> bool {
+    filter.is_none_or(|f| f.keeps(channel))
+}
 
 /// Per-channel counts of a recording.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
@@ -199,7 +244,13 @@ const QUIET: Duration = Duration::from_millis(30);
 impl Recorder {
     /// Opens `path`, subscribes to every channel on `url` and on every URL of `routes`
     /// (each with a large receive buffer) and returns once the subscriptions are in place.
-    pub fn start(url: &str, routes: &Routes, path: &Path) -> anyhow::Result<Recorder> {
+    /// With `filter`, only the channels it keeps are written and checked.
+    pub fn start(
+        url: &str,
+        routes: &Routes,
+        path: &Path,
+        filter: Option<ChannelFilter>,
+    ) -> anyhow::Result<Recorder> {
         let routed: Vec<String> = routes
             .urls()
             .into_iter()
@@ -212,7 +263,7 @@ impl Recorder {
         let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
         let join = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || record(&url, &routed, &path, &ready_tx, &stop_rx))
+            .spawn(move || record(&url, &routed, &path, filter.as_ref(), &ready_tx, &stop_rx))
             .context("starting the recorder thread")?;
         match ready_rx.recv_timeout(Duration::from_secs(10)) {
             Ok(Ok(())) => Ok(Recorder {
@@ -247,6 +298,7 @@ fn record(
     url: &str,
     routed: &[String],
     path: &Path,
+    filter: Option<&ChannelFilter>,
     ready: &Sender<anyhow::Result<()>>,
     stop: &Receiver<()>,
 ) -> anyhow::Result<RecordReport> {
@@ -269,8 +321,11 @@ fn record(
         }
         let mut subs = Vec::new();
         for lcm in &instances {
-            let (r, l) = (report.clone(), log.clone());
+            let (r, l, filter) = (report.clone(), log.clone(), filter.cloned());
             let sub = lcm.subscribe_raw(".*", move |m| {
+                if !recorded(filter.as_ref(), m.channel) {
+                    return;
+                }
                 let mut report = r.borrow_mut();
                 if let Err(e) = l.borrow_mut().write(m.recv_utime, m.channel, m.data) {
                     report.write_errors += 1;
@@ -344,6 +399,82 @@ mod tests {
             "udpm://x:1?recv_buf_size=100"
         );
         assert_eq!(with_receive_buffer("memq://"), "memq://");
+    }
+
+    #[test]
+    fn channels_match_whole_names_and_the_stacks_own_are_always_kept() {
+        let f = ChannelFilter::parse("PLANNER_STATUS|.*_ARM_STATUS").unwrap();
+        for kept in [
+            "PLANNER_STATUS",
+            "LEFT_ARM_STATUS",
+            "LAUNCH_CONFIG",
+            "LAUNCH_STATUS",
+            "MODULE_STATUS",
+            "STACK_CONTROL",
+        ] {
+            assert!(f.keeps(kept), "{kept}");
+        }
+        // Whole names: a match inside a name is no match.
+        for dropped in [
+            "EE_STATE",
+            "PLANNER_STATUS_2",
+            "X_PLANNER_STATUS",
+            "LEFT_ARM_COMMAND",
+        ] {
+            assert!(!f.keeps(dropped), "{dropped}");
+        }
+        assert!(recorded(None, "EE_STATE"));
+        assert!(!recorded(Some(&f), "EE_STATE"));
+        let bad = ChannelFilter::parse("EE_(STATE").unwrap_err();
+        assert!(bad.contains("unclosed group"), "{bad}");
+        // A regex that only reads as one once wrapped is refused too.
+        assert!(ChannelFilter::parse("A)|(B").is_err());
+    }
+
+    /// `scripts/rmem-max.sh` (run by setup) on `file`: its stderr.
+    fn raise_rmem_max(file: &Path) -> String {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/rmem-max.sh");
+        let out = std::process::Command::new("bash")
+            .arg(&script)
+            .arg(file)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{out:?}");
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    }
+
+    #[test]
+    fn setup_raises_rmem_max_to_the_receive_buffer_once_and_never_lowers_it() {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/rmem-max.sh");
+        let text = std::fs::read_to_string(&script).unwrap();
+        assert!(
+            text.lines()
+                .any(|l| l == format!("WANTED={RECEIVE_BUFFER}")),
+            "the script asks for RECEIVE_BUFFER"
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("rmem_max");
+        std::fs::write(&file, "4194304\n").unwrap();
+        let said = raise_rmem_max(&file);
+        assert!(
+            said.contains("raised net.core.rmem_max from 4194304 to 8388608 bytes"),
+            "{said}"
+        );
+        assert_eq!(std::fs::read_to_string(&file).unwrap().trim(), "8388608");
+        // Idempotent: the second run finds it high enough and says nothing.
+        assert_eq!(raise_rmem_max(&file), "");
+        std::fs::write(&file, "16777216\n").unwrap();
+        assert_eq!(raise_rmem_max(&file), "");
+        assert_eq!(std::fs::read_to_string(&file).unwrap().trim(), "16777216");
+        // A value nobody may write (read-only even for root): said, not fatal.
+        let fixed = Path::new("/proc/sys/kernel/ngroups_max");
+        let said = raise_rmem_max(fixed);
+        assert!(said.contains("cannot be raised here"), "{said}");
+        assert!(
+            said.contains("sysctl -w net.core.rmem_max=8388608"),
+            "{said}"
+        );
+        assert!(raise_rmem_max(&dir.path().join("none")).contains("cannot read"));
     }
 
     #[test]

@@ -105,6 +105,22 @@ impl OtherStacks {
     }
 }
 
+/// A launcher that has not finished.
+pub fn launcher_live(l: &LaunchStatus) -> bool {
+    l.state != LaunchStatus::STATE_FINISHED
+}
+
+/// A module starting, running, stopping or faulted (the runtime's notion of a live instance).
+pub fn module_live(m: &ModuleStatus) -> bool {
+    matches!(
+        m.state,
+        ModuleStatus::STATE_STARTING
+            | ModuleStatus::STATE_RUNNING
+            | ModuleStatus::STATE_STOPPING
+            | ModuleStatus::STATE_FAULTED
+    )
+}
+
 /// What one stack said on the bus during a survey: each launcher's and each module's latest
 /// status (by instance), and the URLs it was heard on.
 #[derive(Debug, Clone, Default)]
@@ -122,21 +138,9 @@ impl HeardStack {
         }
     }
 
-    /// A launcher that has not finished, or a module starting, running, stopping or faulted
-    /// (the runtime's notion of a live instance).
+    /// A launcher that has not finished, or a live module ([`launcher_live`], [`module_live`]).
     pub fn is_live(&self) -> bool {
-        self.launchers
-            .values()
-            .any(|l| l.state != LaunchStatus::STATE_FINISHED)
-            || self.modules.values().any(|m| {
-                matches!(
-                    m.state,
-                    ModuleStatus::STATE_STARTING
-                        | ModuleStatus::STATE_RUNNING
-                        | ModuleStatus::STATE_STOPPING
-                        | ModuleStatus::STATE_FAULTED
-                )
-            })
+        self.launchers.values().any(launcher_live) || self.modules.values().any(module_live)
     }
 
     /// Names the stack: its launch (name, file, host, launcher pid) from LAUNCH_STATUS, else

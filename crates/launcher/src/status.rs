@@ -1,7 +1,10 @@
 //! `dualarm status`: what the bus says about a run, procman-style: each launched process
 //! (LAUNCH_STATUS) joined with its latest MODULE_STATUS; modules running without a launcher
 //! are listed too. Per stack: every stack heard on the bus is shown apart under its stack id
-//! (`--stack-id` shows one), a launch's processes joined only with its own stack's modules.
+//! (`--stack-id` shows one), a launch's processes joined only with its own stack's modules,
+//! with the planner's latest PLANNER_STATUS (planner time, goal distance, formation error,
+//! bound margin). Exit 0 when a shown stack runs (a launcher not finished or a live module),
+//! else 1 ([`NOTHING_RUNS`], as `dualarm hold` exits when no module answers).
 
 use std::cell::RefCell;
 use std::collections::BTreeMap;
@@ -12,8 +15,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use lcm::Lcm;
-use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, ProcessStatus};
+use lcmtypes::dualarm::{LaunchStatus, ModuleStatus, PlannerStatus, ProcessStatus};
 use module_kit::channels;
+
+use crate::stack::{launcher_live, module_live};
+
+/// `dualarm status`'s exit code when no stack it shows runs.
+pub const NOTHING_RUNS: i32 = 1;
 
 /// How long a one-shot `dualarm status` listens (every status is published at 1 Hz)...
 pub const LISTEN: Duration = Duration::from_millis(1500);
@@ -63,6 +71,15 @@ pub struct Heard {
     pub stack_id: Option<i64>,
     pub launch: Option<LaunchStatus>,
     pub modules: BTreeMap<String, ModuleStatus>,
+    /// The latest PLANNER_STATUS ([`listen_stacks`] only).
+    pub planner: Option<PlannerStatus>,
+}
+
+impl Heard {
+    /// A launcher that has not finished, or a module starting, running, stopping or faulted.
+    pub fn runs(&self) -> bool {
+        self.launch.as_ref().is_some_and(launcher_live) || self.modules.values().any(module_live)
+    }
 }
 
 /// Every stack heard, by stack id.
@@ -75,7 +92,7 @@ fn stack_entry(stacks: &mut Stacks, id: i64) -> &mut Heard {
     })
 }
 
-/// Subscribes to LAUNCH_STATUS and MODULE_STATUS, each filed under its stack id.
+/// Subscribes to LAUNCH_STATUS, MODULE_STATUS and PLANNER_STATUS, each filed under its stack id.
 pub fn listen_stacks(lcm: &Lcm) -> anyhow::Result<(Rc<RefCell<Stacks>>, Vec<lcm::Subscription>)> {
     let stacks = Rc::new(RefCell::new(Stacks::new()));
     let s = stacks.clone();
@@ -89,7 +106,15 @@ pub fn listen_stacks(lcm: &Lcm) -> anyhow::Result<(Rc<RefCell<Stacks>>, Vec<lcm:
             .modules
             .insert(m.name.clone(), m);
     })?;
-    Ok((stacks, vec![launch, modules]))
+    let s = stacks.clone();
+    let planner = lcm.subscribe(
+        channels::PLANNER_STATUS,
+        move |_: &str, p: PlannerStatus| {
+            let id = p.stack_id;
+            stack_entry(&mut s.borrow_mut(), id).planner = Some(p);
+        },
+    )?;
+    Ok((stacks, vec![launch, modules, planner]))
 }
 
 /// Subscribes to LAUNCH_STATUS and MODULE_STATUS; the returned subscriptions keep it alive.
@@ -161,6 +186,55 @@ fn module_details(out: &mut String, m: &ModuleStatus) {
     if !m.last_error.is_empty() {
         let _ = writeln!(out, "    last error: {}", m.last_error);
     }
+}
+
+fn planner_state_name(code: i8) -> &'static str {
+    match code {
+        PlannerStatus::STATE_WAITING => "Waiting",
+        PlannerStatus::STATE_RUNNING => "Running",
+        PlannerStatus::STATE_HELD => "Held",
+        PlannerStatus::STATE_FAULTED => "Faulted",
+        _ => "?",
+    }
+}
+
+/// The largest of `values` (NaN ignored), `None` for none.
+fn largest(values: impl Iterator<Item = f64>) -> Option<f64> {
+    values.filter(|v| !v.is_nan()).reduce(f64::max)
+}
+
+/// The planner's line: planner time, the largest goal distance, the largest |e| of the
+/// formation error and the smallest bound margin of one PLANNER_STATUS.
+pub fn planner_line(p: &PlannerStatus) -> String {
+    let mut line = format!(
+        "planner: {} run {}, t {:.3} s",
+        planner_state_name(p.state),
+        p.run,
+        p.t
+    );
+    match largest(p.goal_distance.iter().copied()) {
+        Some(d) => {
+            let _ = write!(line, " | goal distance {d:.4} m");
+            if p.goal_reached {
+                let _ = write!(line, " (reached, tolerance {:.4} m)", p.goal_tolerance);
+            }
+        }
+        None => line.push_str(" | goal distance -"),
+    }
+    match largest(p.e.iter().map(|e| e.abs())) {
+        Some(e) => {
+            let _ = write!(
+                line,
+                " | formation error {e:.3e} m | margin {:.4} ({:.3e} m)",
+                p.min_margin, p.min_margin_m
+            );
+        }
+        None => line.push_str(" | formation error - | margin -"),
+    }
+    if !p.fault.is_empty() {
+        let _ = write!(line, " | fault: {}", p.fault);
+    }
+    line
 }
 
 /// The table `dualarm status` prints.
@@ -250,7 +324,19 @@ pub fn render(heard: &Heard) -> String {
     } else if heard.launch.is_none() {
         let _ = writeln!(out, "no module seen (MODULE_STATUS)");
     }
+    if let Some(p) = &heard.planner {
+        let _ = writeln!(out, "{}", planner_line(p));
+    }
     out
+}
+
+/// `dualarm status`'s exit code: 0 when a stack it shows (`only`: that one) runs, else
+/// [`NOTHING_RUNS`].
+pub fn exit_code(stacks: &Stacks, only: Option<i64>) -> i32 {
+    let runs = stacks
+        .iter()
+        .any(|(id, h)| only.is_none_or(|o| o == *id) && h.runs());
+    if runs { 0 } else { NOTHING_RUNS }
 }
 
 /// Every stack heard, each as [`render`] shows it (`only`: that stack alone).
@@ -298,8 +384,13 @@ pub fn run(lcm_url: Option<&str>, watch: bool, stack_id: Option<i64>) -> anyhow:
         while waiting(&stacks.borrow()) && start.elapsed() < LISTEN_MAX {
             pump(&lcm, Instant::now() + Duration::from_millis(100))?;
         }
-        print!("{}", render_stacks(&stacks.borrow(), stack_id));
-        return Ok(0);
+        let stacks = stacks.borrow();
+        print!("{}", render_stacks(&stacks, stack_id));
+        let code = exit_code(&stacks, stack_id);
+        if code == NOTHING_RUNS {
+            println!("nothing runs (no launcher that has not finished, no live module)");
+        }
+        return Ok(code);
     }
     let tty = std::io::stdout().is_terminal();
     loop {
@@ -351,6 +442,7 @@ mod tests {
                 ..Default::default()
             }),
             modules: BTreeMap::new(),
+            planner: None,
         };
         for (name, held, err) in [("kinematics", true, ""), ("spy", false, "oops")] {
             heard.modules.insert(
@@ -432,6 +524,86 @@ mod tests {
         let only = render_stacks(&stacks, Some(9));
         assert!(!only.contains("exp1") && only.contains("stack 9"), "{only}");
         assert!(render_stacks(&stacks, Some(8)).contains("stack 8: nothing heard"));
+    }
+
+    #[test]
+    fn the_planner_line_has_time_goal_distance_formation_error_and_margin() {
+        let p = PlannerStatus {
+            state: PlannerStatus::STATE_RUNNING,
+            run: 1,
+            t: 8.6049,
+            num_agents: 2,
+            goal_distance: vec![0.0093, 0.012],
+            goal_tolerance: 0.01,
+            num_components: 4,
+            e: vec![0.001, -0.0021, 0.0, f64::NAN],
+            min_margin: 0.1193,
+            min_margin_m: 0.002,
+            ..Default::default()
+        };
+        assert_eq!(
+            planner_line(&p),
+            "planner: Running run 1, t 8.605 s | goal distance 0.0120 m | formation error \
+             2.100e-3 m | margin 0.1193 (2.000e-3 m)"
+        );
+        let reached = PlannerStatus {
+            goal_reached: true,
+            goal_distance: vec![0.009, 0.008],
+            ..p.clone()
+        };
+        assert!(
+            planner_line(&reached).contains("goal distance 0.0090 m (reached, tolerance 0.0100 m)"),
+            "{}",
+            planner_line(&reached)
+        );
+        let waiting = PlannerStatus {
+            fault: "bad input".into(),
+            state: PlannerStatus::STATE_FAULTED,
+            ..Default::default()
+        };
+        assert_eq!(
+            planner_line(&waiting),
+            "planner: Faulted run 0, t 0.000 s | goal distance - | formation error - | \
+             margin - | fault: bad input"
+        );
+        let mut stacks = Stacks::new();
+        stack_entry(&mut stacks, 3).planner = Some(p);
+        let text = render_stacks(&stacks, None);
+        assert!(
+            text.contains("\nplanner: Running run 1, t 8.605 s"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn nothing_running_is_exit_1() {
+        let mut stacks = Stacks::new();
+        assert_eq!(exit_code(&stacks, None), NOTHING_RUNS);
+        let module = |state| ModuleStatus {
+            name: "planner".into(),
+            state,
+            ..Default::default()
+        };
+        // A finished launch and its stopped modules: nothing runs.
+        stack_entry(&mut stacks, 7).launch = Some(LaunchStatus {
+            state: LaunchStatus::STATE_FINISHED,
+            ..Default::default()
+        });
+        stack_entry(&mut stacks, 7)
+            .modules
+            .insert("planner".into(), module(ModuleStatus::STATE_STOPPED));
+        assert_eq!(exit_code(&stacks, None), NOTHING_RUNS);
+        // A faulted module of another stack runs (it holds the arms).
+        stack_entry(&mut stacks, 9)
+            .modules
+            .insert("planner".into(), module(ModuleStatus::STATE_FAULTED));
+        assert_eq!(exit_code(&stacks, None), 0);
+        assert_eq!(exit_code(&stacks, Some(9)), 0);
+        assert_eq!(exit_code(&stacks, Some(7)), NOTHING_RUNS);
+        assert_eq!(exit_code(&stacks, Some(8)), NOTHING_RUNS);
+        // A launcher still running runs, whatever its modules say.
+        stack_entry(&mut stacks, 7).launch.as_mut().unwrap().state = LaunchStatus::STATE_RUNNING;
+        assert_eq!(exit_code(&stacks, Some(7)), 0);
     }
 
     #[test]

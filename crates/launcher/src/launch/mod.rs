@@ -47,6 +47,8 @@ pub struct LaunchOptions {
     pub lcm_url: Option<String>,
     pub mode: Option<RunMode>,
     pub record: Option<PathBuf>,
+    /// `--record --channels REGEX`: only these channels (and the stack's own) recorded.
+    pub record_channels: Option<crate::record::ChannelFilter>,
     pub quiet: bool,
     /// Parent of the per-run log folders.
     pub log_dir: PathBuf,
@@ -298,6 +300,7 @@ pub fn main(opts: &LaunchOptions) -> anyhow::Result<i32> {
         env,
         run_dir: run_dir.clone(),
         record: opts.record.clone(),
+        record_channels: opts.record_channels.clone(),
         quiet: opts.quiet,
         files,
         speed_limits,

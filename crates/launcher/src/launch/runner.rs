@@ -47,6 +47,7 @@ pub struct RunSetup {
     pub env: RunEnv,
     pub run_dir: PathBuf,
     pub record: Option<PathBuf>,
+    pub record_channels: Option<crate::record::ChannelFilter>,
     pub quiet: bool,
     pub files: Vec<ConfigFile>,
     pub speed_limits: Option<SpeedLimits>,
@@ -123,13 +124,18 @@ impl<'a> Runner<'a> {
         }
         let recorder = match &setup.record {
             Some(path) => {
-                let r = Recorder::start(&setup.env.lcm_url, &setup.env.routes, path)
+                let filter = setup.record_channels.clone();
+                let r = Recorder::start(&setup.env.lcm_url, &setup.env.routes, path, filter)
                     .with_context(|| format!("starting the recorder on {}", path.display()))?;
-                tracing::info!("recording every channel to {}", path.display());
-                if setup.env.lcm_url.starts_with("udpm://")
-                    && let Some(note) = crate::record::receive_buffer_note()
-                {
-                    tracing::warn!("recorder: {note}");
+                // A capped receive buffer is noted once, in the summary (RecordReport).
+                match &setup.record_channels {
+                    Some(f) => tracing::info!(
+                        "recording the channels matching `{}` (and {}) to {}",
+                        f.text,
+                        crate::record::ALWAYS_RECORDED.join(", "),
+                        path.display()
+                    ),
+                    None => tracing::info!("recording every channel to {}", path.display()),
                 }
                 Some(r)
             }
