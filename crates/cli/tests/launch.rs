@@ -1309,7 +1309,12 @@ fn status_watch_shows_the_planner_and_record_channels_keeps_only_those() {
     );
     // A receive buffer capped by net.core.rmem_max is noted once (in the summary), not twice.
     let all = format!("{}{}", l.stdout(), l.stderr());
-    assert!(all.matches("the kernel caps socket receive buffers").count() <= 1, "{all}");
+    assert!(
+        all.matches("the kernel caps socket receive buffers")
+            .count()
+            <= 1,
+        "{all}"
+    );
     let channels: std::collections::BTreeSet<String> = lcm::read_log(f.path("fake.lcmlog"))
         .unwrap()
         .events
