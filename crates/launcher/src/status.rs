@@ -70,12 +70,29 @@ pub struct Heard {
     /// The stack heard ([`listen_stacks`]; `None` from [`listen`], which mixes them).
     pub stack_id: Option<i64>,
     pub launch: Option<LaunchStatus>,
+    /// The same stack's launchers of other hosts (a launch across hosts), by host; each lists
+    /// its own host's processes.
+    pub other_hosts: BTreeMap<String, LaunchStatus>,
     pub modules: BTreeMap<String, ModuleStatus>,
     /// The latest PLANNER_STATUS ([`listen_stacks`] only).
     pub planner: Option<PlannerStatus>,
 }
 
 impl Heard {
+    /// A LAUNCH_STATUS heard: the first launcher's host is the one shown first; a launcher of
+    /// the same stack on another host is kept beside it (its claim while it listens, Starting
+    /// with no processes, only until its run's status comes).
+    pub fn add_launch(&mut self, l: LaunchStatus) {
+        match &self.launch {
+            Some(first) if first.host != l.host && first.stack_id == l.stack_id => {
+                if !crate::stack::is_claim(&l) || !self.other_hosts.contains_key(&l.host) {
+                    self.other_hosts.insert(l.host.clone(), l);
+                }
+            }
+            _ => self.launch = Some(l),
+        }
+    }
+
     /// A launcher that has not finished, or a module starting, running, stopping or faulted.
     pub fn runs(&self) -> bool {
         self.launch.as_ref().is_some_and(launcher_live) || self.modules.values().any(module_live)
@@ -98,7 +115,7 @@ pub fn listen_stacks(lcm: &Lcm) -> anyhow::Result<(Rc<RefCell<Stacks>>, Vec<lcm:
     let s = stacks.clone();
     let launch = lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, l: LaunchStatus| {
         let id = l.stack_id;
-        stack_entry(&mut s.borrow_mut(), id).launch = Some(l);
+        stack_entry(&mut s.borrow_mut(), id).add_launch(l);
     })?;
     let s = stacks.clone();
     let modules = lcm.subscribe(channels::MODULE_STATUS, move |_: &str, m: ModuleStatus| {
@@ -135,7 +152,7 @@ pub fn listen_stack(
     let h = heard.clone();
     let launch = lcm.subscribe(channels::LAUNCH_STATUS, move |_: &str, s: LaunchStatus| {
         if ours(s.stack_id) {
-            h.borrow_mut().launch = Some(s)
+            h.borrow_mut().add_launch(s)
         }
     })?;
     let h = heard.clone();
@@ -237,6 +254,65 @@ pub fn planner_line(p: &PlannerStatus) -> String {
     line
 }
 
+/// One launcher's header line and its processes (with their modules) into `out`.
+fn render_launcher<'a>(
+    out: &mut String,
+    l: &'a LaunchStatus,
+    heard: &Heard,
+    header_module: &str,
+    listed: &mut Vec<&'a str>,
+) {
+    let host = if l.host.is_empty() {
+        String::new()
+    } else {
+        format!(" on {}", l.host)
+    };
+    let _ = write!(
+        out,
+        "launch {} (stack {}, launcher pid {}{host}): {}",
+        l.launch_name,
+        l.stack_id,
+        l.pid,
+        launch_state_name(l.state)
+    );
+    if !l.stop_reason.is_empty() {
+        let _ = write!(out, ": {}", l.stop_reason);
+    }
+    let _ = writeln!(out, "\n  logs: {}", l.run_dir);
+    let _ = writeln!(
+        out,
+        "{:<18} {:<10} {:>7} {:>4} {:>4}  | {header_module}",
+        "NAME", "PROCESS", "PID", "RST", "EXIT"
+    );
+    for p in &l.processes {
+        listed.push(&p.name);
+        let exit = if p.exit_code < 0 {
+            "-".to_string()
+        } else {
+            p.exit_code.to_string()
+        };
+        let module = heard
+            .modules
+            .get(&p.name)
+            .map_or_else(|| "(no MODULE_STATUS)".to_string(), module_columns);
+        let _ = writeln!(
+            out,
+            "{:<18} {:<10} {:>7} {:>4} {:>4}  | {module}",
+            p.name,
+            process_state_name(p.state),
+            p.pid,
+            p.restarts,
+            exit
+        );
+        if !p.last_error.is_empty() {
+            let _ = writeln!(out, "    process: {}", p.last_error);
+        }
+        if let Some(m) = heard.modules.get(&p.name) {
+            module_details(out, m);
+        }
+    }
+}
+
 /// The table `dualarm status` prints.
 pub fn render(heard: &Heard) -> String {
     let mut out = String::new();
@@ -247,54 +323,8 @@ pub fn render(heard: &Heard) -> String {
     let mut listed: Vec<&str> = Vec::new();
     match &heard.launch {
         Some(l) => {
-            let host = if l.host.is_empty() {
-                String::new()
-            } else {
-                format!(" on {}", l.host)
-            };
-            let _ = write!(
-                out,
-                "launch {} (stack {}, launcher pid {}{host}): {}",
-                l.launch_name,
-                l.stack_id,
-                l.pid,
-                launch_state_name(l.state)
-            );
-            if !l.stop_reason.is_empty() {
-                let _ = write!(out, ": {}", l.stop_reason);
-            }
-            let _ = writeln!(out, "\n  logs: {}", l.run_dir);
-            let _ = writeln!(
-                out,
-                "{:<18} {:<10} {:>7} {:>4} {:>4}  | {header_module}",
-                "NAME", "PROCESS", "PID", "RST", "EXIT"
-            );
-            for p in &l.processes {
-                listed.push(&p.name);
-                let exit = if p.exit_code < 0 {
-                    "-".to_string()
-                } else {
-                    p.exit_code.to_string()
-                };
-                let module = heard
-                    .modules
-                    .get(&p.name)
-                    .map_or_else(|| "(no MODULE_STATUS)".to_string(), module_columns);
-                let _ = writeln!(
-                    out,
-                    "{:<18} {:<10} {:>7} {:>4} {:>4}  | {module}",
-                    p.name,
-                    process_state_name(p.state),
-                    p.pid,
-                    p.restarts,
-                    exit
-                );
-                if !p.last_error.is_empty() {
-                    let _ = writeln!(out, "    process: {}", p.last_error);
-                }
-                if let Some(m) = heard.modules.get(&p.name) {
-                    module_details(&mut out, m);
-                }
+            for l in std::iter::once(l).chain(heard.other_hosts.values()) {
+                render_launcher(&mut out, l, heard, &header_module, &mut listed);
             }
         }
         None => {
@@ -443,6 +473,7 @@ mod tests {
             }),
             modules: BTreeMap::new(),
             planner: None,
+            ..Default::default()
         };
         for (name, held, err) in [("kinematics", true, ""), ("spy", false, "oops")] {
             heard.modules.insert(
@@ -611,5 +642,59 @@ mod tests {
         let text = render(&Heard::default());
         assert!(text.contains("no launcher seen"));
         assert!(text.contains("no module seen"));
+    }
+
+    #[test]
+    fn the_launchers_of_every_host_of_a_stack_are_shown_with_their_processes() {
+        let launcher = |host: &str, pid: i32, processes: &[&str]| LaunchStatus {
+            launch_name: "two".into(),
+            stack_id: 9,
+            host: host.into(),
+            pid,
+            state: LaunchStatus::STATE_RUNNING,
+            num_processes: processes.len() as i32,
+            processes: processes
+                .iter()
+                .map(|n| ProcessStatus {
+                    name: n.to_string(),
+                    state: ProcessStatus::STATE_RUNNING,
+                    exit_code: -1,
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        };
+        let mut heard = Heard::default();
+        heard.add_launch(launcher("robot", 10, &["sim-arm"]));
+        // The station's claim, then its run; then a newer robot status.
+        heard.add_launch(LaunchStatus {
+            state: LaunchStatus::STATE_STARTING,
+            ..launcher("station", 20, &[])
+        });
+        heard.add_launch(launcher("station", 20, &["planner"]));
+        heard.add_launch(launcher("robot", 10, &["sim-arm"]));
+        for (name, host) in [("sim-arm", "robot"), ("planner", "station")] {
+            heard.modules.insert(
+                name.into(),
+                ModuleStatus {
+                    name: name.into(),
+                    host: host.into(),
+                    state: ModuleStatus::STATE_RUNNING,
+                    ..Default::default()
+                },
+            );
+        }
+        let text = render(&heard);
+        assert!(
+            text.contains("launch two (stack 9, launcher pid 10 on robot): Running")
+                && text.contains("launch two (stack 9, launcher pid 20 on station): Running"),
+            "{text}"
+        );
+        assert!(
+            text.lines()
+                .any(|l| l.starts_with("planner") && l.contains("Running")),
+            "{text}"
+        );
+        assert!(!text.contains("modules not in the launch"), "{text}");
     }
 }
