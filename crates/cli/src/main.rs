@@ -215,6 +215,17 @@ enum Command {
         /// Output folder [default: <log stem>-plots beside the log].
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+        /// The planner run to plot (PLANNER_STATUS run: 0 for the first, +1 at every reset)
+        /// [default: the last].
+        #[arg(long, value_name = "N", value_parser = plot::parse_run, allow_hyphen_values = true)]
+        run: Option<i32>,
+        /// Only these figures, comma-separated: paths, formation, joints, planner, links,
+        /// timing [default: every one the run has].
+        #[arg(long, value_name = "LIST", value_parser = plot::parse_figures)]
+        figures: Option<plot::FigureList>,
+        /// Every figure's size in pixels, e.g. 1600x1200 [default: each figure's own].
+        #[arg(long, value_name = "WxH", value_parser = plot::parse_size, allow_hyphen_values = true)]
+        size: Option<(u32, u32)>,
     },
     /// Feed a log's EE_STATEs through the planner and joint-resolution with the recorded
     /// configuration and compare with the recorded commands (exit 1 on a mismatch).
@@ -680,7 +691,13 @@ fn main() -> std::process::ExitCode {
             seconds: seconds.map(|s| s.as_secs_f64()),
             stack_id: bus.stack_id,
         }),
-        Command::Plot { log, out } => plot::run(&log, out.as_deref()),
+        Command::Plot {
+            log,
+            out,
+            run,
+            figures,
+            size,
+        } => plot::run(&log, out.as_deref(), &plot::Options { run, figures, size }),
         Command::Replay {
             log,
             tolerance,

@@ -682,6 +682,35 @@ fn plot_writes_every_figure_as_valid_png_and_svg_with_the_bound_curves() {
         .count();
     assert!(red > 2000, "{red} bound-coloured pixels");
 
+    // No trace in a colour near the bounds' red: every stroke is that red or far from it.
+    for name in ["formation", "joints", "planner"] {
+        let svg = std::fs::read_to_string(out.path().join(format!("{name}.svg"))).unwrap();
+        for colour in stroke_colours(&svg) {
+            let far = colour
+                .iter()
+                .zip(BOUND_RGB)
+                .map(|(a, b)| (f64::from(*a) - f64::from(b)).powi(2))
+                .sum::<f64>()
+                .sqrt()
+                > 100.0;
+            assert!(
+                colour == BOUND_RGB || far,
+                "{name}.svg: a line in {colour:?}, too near the bounds' red"
+            );
+        }
+    }
+    // exp1's joint speeds reach 48 % of their limit (the launch summary's figure): the
+    // panels are scaled to the speeds and name the limit instead of drawing it.
+    let joints = std::fs::read_to_string(out.path().join("joints.svg")).unwrap();
+    assert!(
+        joints.contains("(joint 4), 48 % of its limit ±0.349 rad/s (off scale)"),
+        "joints.svg names the off-scale limit"
+    );
+    assert!(
+        joints.contains("measured joint velocity (rad/s)"),
+        "joints.svg"
+    );
+
     // The path figure names the obstacle with its radius and the workspace boundary.
     let paths = std::fs::read_to_string(out.path().join("paths.svg")).unwrap();
     assert!(paths.contains("obstacle (r = 0.05 m)"), "paths.svg");
@@ -689,6 +718,253 @@ fn plot_writes_every_figure_as_valid_png_and_svg_with_the_bound_curves() {
         paths.contains("workspace boundary (r = 1.3 m)"),
         "paths.svg"
     );
+}
+
+/// The bounds' colour (#C81E1E).
+const BOUND_RGB: [u8; 3] = [200, 30, 30];
+/// The hold bands' fill (#5A82C8).
+const HOLD_FILL: &str = "fill=\"#5A82C8\"";
+
+/// Every distinct stroke colour of an SVG's polylines.
+fn stroke_colours(svg: &str) -> std::collections::BTreeSet<[u8; 3]> {
+    svg.lines()
+        .filter(|l| l.contains("<polyline"))
+        .filter_map(|l| {
+            let at = l.find("stroke=\"#")? + 9;
+            let hex = l.get(at..at + 6)?;
+            let byte = |k: usize| u8::from_str_radix(&hex[k..k + 2], 16).unwrap();
+            Some([byte(0), byte(2), byte(4)])
+        })
+        .collect()
+}
+
+/// The files a folder holds, by name.
+fn file_names(dir: &Path) -> std::collections::BTreeSet<String> {
+    std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn plot_options_pick_the_figures_and_their_size_and_a_bad_value_names_its_flag() {
+    let log = exp1_log();
+    let log_name = log.file_name().unwrap().to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("picked");
+    let (code, stdout, stderr) = run(
+        &[
+            "plot",
+            log.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--figures",
+            "joints,formation",
+            "--size",
+            "1200x1000",
+        ],
+        Duration::from_secs(120),
+    );
+    assert_eq!(code, 0, "{stdout}\n{stderr}");
+    let expected: std::collections::BTreeSet<String> =
+        ["formation.png", "formation.svg", "joints.png", "joints.svg"]
+            .map(String::from)
+            .into();
+    assert_eq!(file_names(&out), expected, "only the figures asked for");
+    assert_eq!(stdout.lines().count(), 4, "{stdout}");
+    let last_t = events(&log)
+        .iter()
+        .filter(|e| e.channel == "PLANNER_STATUS")
+        .filter_map(|e| PlannerStatus::decode(&e.data).ok())
+        .filter(|p| p.seq >= 0)
+        .map(|p| p.t)
+        .fold(f64::MIN, f64::max);
+    for name in ["formation", "joints"] {
+        let png = std::fs::read(out.join(format!("{name}.png"))).unwrap();
+        assert_eq!(png_size(&png), (1200, 1000), "{name}.png");
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
+        assert_eq!(
+            (svg_attribute(&svg, "width"), svg_attribute(&svg, "height")),
+            (1200, 1000),
+            "{name}.svg"
+        );
+        // The title says which log and what stretch of planner time (one run: no run number).
+        let source = format!("[{log_name}, planner t 0–{last_t:.2} s]");
+        assert!(svg.contains(&source), "{name}.svg lacks `{source}`");
+    }
+    let formation = std::fs::read_to_string(out.join("formation.svg")).unwrap();
+    for text in [
+        "on a log scale: the tail reads like the start",
+        "Own branch bound (grey dashed): the component&apos;s own Tb domain, (−Mρ, ρ) on branch s = +1",
+    ] {
+        assert!(formation.contains(text), "formation.svg lacks `{text}`");
+    }
+
+    // Bad values: exit 2, the flag named, nothing written.
+    let bad = dir.path().join("bad");
+    for (args, says) in [
+        (vec!["--figures", "formation,bogus"], "--figures"),
+        (vec!["--size", "1200"], "--size"),
+        (vec!["--size", "100x800"], "--size"),
+        (vec!["--run", "-1"], "--run"),
+        (
+            vec!["--size", "400x300", "--figures", "formation"],
+            "--size 400x300: the `formation` figure",
+        ),
+        (vec!["--run", "1"], "--run 1: the log has run 0"),
+    ] {
+        let mut all = vec![
+            "plot",
+            log.to_str().unwrap(),
+            "--out",
+            bad.to_str().unwrap(),
+        ];
+        all.extend(&args);
+        let (code, stdout, stderr) = run(&all, Duration::from_secs(120));
+        assert_eq!(code, 2, "{args:?}\n{stdout}\n{stderr}");
+        assert!(stderr.contains(says), "{args:?}: `{says}` in\n{stderr}");
+        assert!(
+            file_names(&bad).is_empty(),
+            "{args:?} wrote {:?}",
+            file_names(&bad)
+        );
+    }
+}
+
+/// Records exp1 with a hold of at least half a second and then a reset in its first run; the
+/// second run goes on to the goal.
+fn record_exp1_with_a_hold_and_a_reset(path: &Path) {
+    ensure_modules();
+    let url = unique_url();
+    let logs = tempfile::tempdir().unwrap();
+    let launch = repo().join("launch/exp1.ron");
+    let mut stack = Guarded::spawn(
+        Command::new(dualarm())
+            .args([
+                "launch",
+                launch.to_str().unwrap(),
+                "--record",
+                path.to_str().unwrap(),
+                "--lcm-url",
+                &url,
+                "--quiet",
+                "--log-dir",
+                logs.path().to_str().unwrap(),
+            ])
+            .env_remove("RUST_LOG")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+    );
+    // Returns once the planner answers a state.
+    let (code, out, err) = run(
+        &["echo", "PLANNER_STATUS", "--count", "1", "--lcm-url", &url],
+        Duration::from_secs(60),
+    );
+    assert_eq!(code, 0, "{out}\n{err}");
+    // `hold` returns once every module says it is held.
+    for command in ["hold", "resume", "reset"] {
+        let (code, out, err) = run(
+            &[command, "--lcm-url", &url, "--reason", "plot test"],
+            Duration::from_secs(30),
+        );
+        assert_eq!(code, 0, "{command}\n{out}\n{err}");
+        if command == "hold" {
+            std::thread::sleep(Duration::from_millis(500));
+        }
+    }
+    assert_eq!(stack.wait(Duration::from_secs(180), "the launch"), 0);
+}
+
+#[test]
+fn plot_shows_the_run_asked_for_with_its_hold_shaded_and_the_last_run_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("held-reset.lcmlog");
+    record_exp1_with_a_hold_and_a_reset(&log);
+    // From the log itself: each run's last planner time, and where run 0 was held (the last
+    // t answered before the first held status).
+    let planner: Vec<PlannerStatus> = events(&log)
+        .iter()
+        .filter(|e| e.channel == "PLANNER_STATUS")
+        .filter_map(|e| PlannerStatus::decode(&e.data).ok())
+        .filter(|p| p.seq >= 0)
+        .collect();
+    let last_t = |run: i32| {
+        planner
+            .iter()
+            .filter(|p| p.run == run)
+            .map(|p| p.t)
+            .fold(f64::MIN, f64::max)
+    };
+    let first_held = planner
+        .iter()
+        .position(|p| p.state == PlannerStatus::STATE_HELD)
+        .expect("held planner statuses");
+    assert_eq!(planner[first_held].run, 0, "the hold was in the first run");
+    let held_at = planner[..first_held]
+        .iter()
+        .map(|p| p.t)
+        .fold(f64::MIN, f64::max);
+    assert!(planner.iter().any(|p| p.run == 1), "a second run");
+
+    let plot = |extra: &[&str]| -> (i32, String, PathBuf) {
+        let out = dir.path().join(format!("plots{}", extra.join("")));
+        let mut args = vec![
+            "plot",
+            log.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--figures",
+            "formation,joints,planner",
+        ];
+        args.extend(extra);
+        let (code, stdout, stderr) = run(&args, Duration::from_secs(120));
+        (code, format!("{stdout}\n{stderr}"), out)
+    };
+    // Default: the last run, no hold in it.
+    let (code, text, out) = plot(&[]);
+    assert_eq!(code, 0, "{text}");
+    for name in ["formation", "joints", "planner"] {
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
+        let source = format!(
+            "[held-reset.lcmlog, run 1 of runs 0–1, planner t 0–{:.2} s]",
+            last_t(1)
+        );
+        assert!(svg.contains(&source), "{name}.svg lacks `{source}`");
+        assert!(!svg.contains(HOLD_FILL), "{name}.svg: no hold in run 1");
+    }
+    // --run 0: the first run, its hold shaded where it happened, with its wall time.
+    let (code, text, out) = plot(&["--run", "0"]);
+    assert_eq!(code, 0, "{text}");
+    for name in ["formation", "joints", "planner"] {
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
+        let source = format!(
+            "[held-reset.lcmlog, run 0 of runs 0–1, planner t 0–{:.2} s]",
+            last_t(0)
+        );
+        assert!(svg.contains(&source), "{name}.svg lacks `{source}`");
+        assert!(svg.contains(HOLD_FILL), "{name}.svg: the hold's band");
+        let label = svg
+            .lines()
+            .find(|l| l.starts_with("held "))
+            .unwrap_or_else(|| panic!("{name}.svg: no hold label"));
+        // "held 0.62 s (wall) at t = 40.52 s"
+        let words: Vec<&str> = label.split_whitespace().collect();
+        let wall: f64 = words[1].parse().unwrap();
+        let at: f64 = words[words.len() - 2].parse().unwrap();
+        assert!((0.5..30.0).contains(&wall), "{name}: {label}");
+        assert!(
+            (at - held_at).abs() < 0.1,
+            "{name}: {label}; held at t = {held_at}"
+        );
+    }
+    let (code, text, _) = plot(&["--run", "2"]);
+    assert_eq!(code, 2, "{text}");
+    assert!(text.contains("--run 2: the log has runs 0–1"), "{text}");
 }
 
 // ---------------------------------------------------------------------------------------

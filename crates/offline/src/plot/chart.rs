@@ -29,9 +29,21 @@ pub const PALETTE: [RGBColor; 10] = [
     RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
 ];
+/// Bounds and limits: a red that no trace uses ([`TRACES`] has no red).
 pub const BOUND: RGBColor = RGBColor(200, 30, 30);
 pub const GREY: RGBColor = RGBColor(110, 110, 110);
 pub const DARK: RGBColor = RGBColor(30, 30, 30);
+/// Hold spans, filled translucent under the lines.
+pub const HOLD: RGBColor = RGBColor(90, 130, 200);
+/// How opaque a hold span is.
+pub const HOLD_OPACITY: f64 = 0.35;
+
+/// Colours of the traces in a panel that also shows bounds or limits: [`PALETTE`] without
+/// its red (the bounds' colour), its brown (too near that red) and its grey (the own-branch
+/// bound, ρ). Seven: one per joint of a 7-joint arm.
+pub const TRACES: [RGBColor; 7] = [
+    PALETTE[0], PALETTE[2], PALETTE[3], PALETTE[4], PALETTE[6], PALETTE[8], PALETTE[9],
+];
 
 /// Most points a line keeps (pairs of per-bucket extremes).
 const MAX_POINTS: usize = 4000;
@@ -105,6 +117,14 @@ pub enum Shape {
         color: RGBColor,
         size: u32,
     },
+    /// A span of x over the whole height (a hold), filled at `opacity` under everything else.
+    Band {
+        label: Option<String>,
+        from: f64,
+        to: f64,
+        color: RGBColor,
+        opacity: f64,
+    },
 }
 
 /// One set of axes.
@@ -121,6 +141,8 @@ pub struct Panel {
     pub y_categories: Option<Vec<String>>,
     /// Tick labels of x when the data is not plain (e.g. log10 of a duration).
     pub x_format: Option<fn(f64) -> String>,
+    /// Tick labels of y when the data is not plain (e.g. log10 of a length).
+    pub y_format: Option<fn(f64) -> String>,
     /// Pixels left of the axes for the y tick labels and description.
     pub y_label_area: u32,
     pub shapes: Vec<Shape>,
@@ -139,6 +161,7 @@ impl Panel {
             equal_aspect: false,
             y_categories: None,
             x_format: None,
+            y_format: None,
             y_label_area: Y_LABEL_AREA,
             shapes: Vec::new(),
             lines: Vec::new(),
@@ -172,6 +195,10 @@ impl Panel {
                     xs.add(at.0);
                     ys.add(at.1);
                 }
+                Shape::Band { from, to, .. } => {
+                    xs.add(*from);
+                    xs.add(*to);
+                }
             }
         }
         self.x_range = xs.range(margin);
@@ -187,6 +214,33 @@ pub struct Figure {
     pub title: String,
     pub size: (u32, u32),
     pub rows: Vec<Vec<Panel>>,
+    /// Lines of small text under the panels (what a line means, how to read a panel).
+    pub notes: Vec<String>,
+}
+
+/// The smallest panel that still has room for its axes and some data (pixels).
+pub const MIN_PANEL: (u32, u32) = (220, 150);
+const TITLE_AREA: u32 = 40;
+const NOTE_LINE: u32 = 18;
+
+impl Figure {
+    /// The smallest size at which every panel gets [`MIN_PANEL`].
+    pub fn min_size(&self) -> (u32, u32) {
+        let cols = self.rows.iter().map(Vec::len).max().unwrap_or(1).max(1) as u32;
+        let rows = self.rows.len().max(1) as u32;
+        (
+            cols * MIN_PANEL.0,
+            rows * MIN_PANEL.1 + TITLE_AREA + self.notes_height(),
+        )
+    }
+
+    fn notes_height(&self) -> u32 {
+        if self.notes.is_empty() {
+            0
+        } else {
+            self.notes.len() as u32 * NOTE_LINE + 10
+        }
+    }
 }
 
 /// The smallest and largest finite values seen.
@@ -495,6 +549,13 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
             Some(f) => f(*v),
             None => format_tick(if v.abs() < 1e-9 * x_span { 0.0 } else { *v }),
         };
+        let y_format = panel.y_format;
+        let formatter = move |v: &f64| -> String {
+            match y_format {
+                Some(f) => f(*v),
+                None => formatter(v),
+            }
+        };
         if let Some(names) = &panel.y_categories {
             mesh.y_labels(names.len() * 2 + 1);
         }
@@ -504,8 +565,34 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
         mesh.draw()?;
     }
 
+    // Bands first: everything else is drawn over them.
+    for s in &panel.shapes {
+        if let Shape::Band {
+            label,
+            from,
+            to,
+            color,
+            opacity,
+        } = s
+        {
+            let (a, b) = (from.clamp(x.0, x.1), to.clamp(x.0, x.1));
+            if a >= b {
+                continue;
+            }
+            let fill = color.mix(*opacity).filled();
+            let series =
+                chart.draw_series(std::iter::once(Rectangle::new([(a, y.0), (b, y.1)], fill)))?;
+            if let Some(label) = label {
+                let (c, o) = (*color, *opacity);
+                series.label(label).legend(move |(lx, ly)| {
+                    Rectangle::new([(lx, ly - 5), (lx + 18, ly + 5)], c.mix(o).filled())
+                });
+            }
+        }
+    }
     for s in &panel.shapes {
         match s {
+            Shape::Band { .. } => {}
             Shape::Polygon {
                 label,
                 points,
@@ -611,7 +698,9 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, panel: &Panel) 
             || panel.shapes.iter().any(|s| {
                 matches!(
                     s,
-                    Shape::Polygon { label: Some(_), .. } | Shape::Marker { label: Some(_), .. }
+                    Shape::Polygon { label: Some(_), .. }
+                        | Shape::Marker { label: Some(_), .. }
+                        | Shape::Band { label: Some(_), .. }
                 )
             });
         if has_labels {
@@ -648,6 +737,15 @@ pub fn format_tick(v: f64) -> String {
 fn draw_figure<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<DB> {
     root.fill(&WHITE)?;
     let body = root.titled(&fig.title, ("sans-serif", 22))?;
+    let notes = fig.notes_height();
+    let (body, foot) = body.split_vertically(body.dim_in_pixel().1.saturating_sub(notes));
+    for (k, note) in fig.notes.iter().enumerate() {
+        foot.draw_text(
+            note,
+            &("sans-serif", 14).into_text_style(&foot),
+            (MARGIN as i32 + 6, 4 + k as i32 * NOTE_LINE as i32),
+        )?;
+    }
     let rows = body.split_evenly((fig.rows.len().max(1), 1));
     for (row, area) in fig.rows.iter().zip(rows) {
         let cells = area.split_evenly((1, row.len().max(1)));

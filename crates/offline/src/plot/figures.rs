@@ -27,25 +27,43 @@ use plotters::prelude::SeriesLabelPosition;
 use plotters::style::RGBColor;
 
 use super::chart::{
-    BOUND, DARK, Extent, Figure, GREY, Line, MarkerKind, PALETTE, Panel, Shape, circle,
+    BOUND, DARK, Extent, Figure, GREY, HOLD, HOLD_OPACITY, Line, MarkerKind, PALETTE, Panel, Shape,
+    TRACES, circle,
 };
-use super::data::RunData;
-use crate::recorded::seconds;
+use super::data::{Hold, RunData};
+
+/// The figures, in the order they are written.
+pub const NAMES: [&str; 6] = ["paths", "formation", "joints", "planner", "links", "timing"];
+
+/// One figure by name (one of [`NAMES`]); `None` when the run has nothing for it (no planner
+/// status: no formation or planner figure; no link distance: no links figure).
+pub fn build(d: &RunData, name: &str) -> anyhow::Result<Option<Figure>> {
+    Ok(match name {
+        "paths" => Some(paths(d)),
+        "formation" => formation(d)?,
+        "joints" => Some(joints(d)),
+        "planner" => planner(d)?,
+        "links" => links(d),
+        "timing" => Some(timing(d)),
+        other => anyhow::bail!("no figure named `{other}`"),
+    })
+}
+
+/// Why a figure the run has nothing for is missing.
+pub fn missing_reason(name: &str) -> &'static str {
+    match name {
+        "formation" | "planner" => "the run has no PLANNER_STATUS of a state",
+        "links" => "the run reported no link distance (RESOLUTION_STATUS min_distance)",
+        _ => "the run has no data for it",
+    }
+}
 
 /// Every figure of the run, in a fixed order.
 pub fn all(d: &RunData) -> anyhow::Result<Vec<Figure>> {
-    let mut out = vec![paths(d)];
-    if let Some(f) = formation(d)? {
-        out.push(f);
+    let mut out = Vec::new();
+    for name in NAMES {
+        out.extend(build(d, name)?);
     }
-    out.push(joints(d));
-    if let Some(f) = planner(d)? {
-        out.push(f);
-    }
-    if let Some(f) = links(d) {
-        out.push(f);
-    }
-    out.push(timing(d));
     Ok(out)
 }
 
@@ -191,32 +209,102 @@ pub fn paths(d: &RunData) -> Figure {
     Figure {
         name: "paths".into(),
         title: format!(
-            "{}: end-effector paths in the task plane{axes}",
-            d.config.launch_name
+            "{}: end-effector paths in the task plane{axes}{}",
+            d.config.launch_name,
+            source_note(d)
         ),
         size: (1500, 760),
         rows: vec![vec![whole, zoom]],
+        notes: Vec::new(),
     }
 }
 
-/// The planner statuses of the run with the most of them (a reset starts a new run).
-fn main_run(d: &RunData) -> Vec<&PlannerStatus> {
-    let mut by_run: BTreeMap<i32, Vec<&PlannerStatus>> = BTreeMap::new();
-    for p in &d.planner {
-        by_run.entry(p.run).or_default().push(p);
-    }
-    by_run
-        .into_values()
-        .max_by_key(|v| v.len())
-        .unwrap_or_default()
+/// The planner statuses of the run shown (the data keeps one run: [`RunData::keep_run`]).
+fn run_statuses(d: &RunData) -> Vec<&PlannerStatus> {
+    d.planner.iter().collect()
 }
 
-fn run_note(d: &RunData, statuses: &[&PlannerStatus]) -> String {
-    let runs: std::collections::BTreeSet<i32> = d.planner.iter().map(|p| p.run).collect();
-    match (runs.len(), statuses.first()) {
-        (n, Some(s)) if n > 1 => format!(" (run {} of {n})", s.run),
+/// What every title ends with: the log, the run when the log has several, and the planner
+/// time it spans: `[run.lcmlog, run 0 of runs 0–1, planner t 0–52.31 s]`.
+pub fn source_note(d: &RunData) -> String {
+    let run = match &d.run {
+        Some(run) if run.all.len() > 1 => format!(
+            ", run {} of {}",
+            run.number,
+            super::data::runs_text(&run.all)
+        ),
         _ => String::new(),
+    };
+    let span = match (d.planner.first(), d.planner.last()) {
+        (Some(a), Some(b)) => format!(", planner t {}–{:.2} s", format_bound(a.t), b.t),
+        _ => String::new(),
+    };
+    format!("  [{}{run}{span}]", d.log_name)
+}
+
+/// The time axis of the run's figures: the run's clock, which is the planner's t unless a
+/// hold let the arms' clock run on while the planner's stood still.
+fn time_desc(holds: &[Hold]) -> &'static str {
+    if holds.iter().any(|h| h.to > h.from) {
+        "run time (s): planner t plus the time held"
+    } else {
+        "t (s)"
     }
+}
+
+/// The narrowest hold band, as a fraction of the time axis: a lockstep hold of the arms
+/// stops the simulated clock, and a band of zero width would not show.
+pub const HOLD_MIN_WIDTH: f64 = 0.006;
+
+/// The hold spans of the run as shaded bands (at least [`HOLD_MIN_WIDTH`] of an axis to
+/// `t_end` wide), each labelled with how long it lasted.
+fn hold_bands(d: &RunData, holds: &[Hold], t_end: f64) -> Vec<Shape> {
+    let min_width = t_end * HOLD_MIN_WIDTH;
+    let lockstep = d.mode() == module_kit::RunMode::Lockstep;
+    holds
+        .iter()
+        .enumerate()
+        .map(|(k, h)| {
+            let stood = lockstep && h.to - h.from < min_width;
+            let end = if h.open { " to the end of the log" } else { "" };
+            let label = if stood {
+                format!("held {:.2} s (wall) at t = {:.2} s{end}", h.wall, h.from)
+            } else {
+                format!("held {:.2} s, t = {:.2}–{:.2} s{end}", h.wall, h.from, h.to)
+            };
+            Shape::Band {
+                label: (k < 3).then_some(label),
+                from: h.from,
+                to: h.to.max(h.from + min_width),
+                color: HOLD,
+                opacity: HOLD_OPACITY,
+            }
+        })
+        .collect()
+}
+
+/// The figure note on holds, when the run has any.
+fn hold_note(d: &RunData, holds: &[Hold]) -> Option<String> {
+    let first = holds.first()?;
+    let every = d
+        .config
+        .processes
+        .iter()
+        .all(|p| holds.iter().any(|h| h.modules.contains(&p.name)));
+    let who = if every {
+        "the whole stack".to_string()
+    } else {
+        first.modules.join(", ")
+    };
+    let clock = match d.mode() {
+        module_kit::RunMode::Lockstep => {
+            "; in lockstep a hold of the arms stops the simulated clock, so it is a sliver at its time"
+        }
+        module_kit::RunMode::Realtime => "; the planner's t and ρ stand still inside it",
+    };
+    Some(format!(
+        "Shaded blue: held ({who}; MODULE_STATUS `held`){clock}."
+    ))
 }
 
 /// A (t, value) series.
@@ -235,7 +323,8 @@ pub struct Bounds {
     pub normalised: (f64, f64),
 }
 
-/// Bounds of every component at the statuses' times, from the scenario and the run's e0.
+/// Bounds of every component at the statuses' times (x on the run's clock, ρ at the planner's
+/// t), from the scenario and the run's e0.
 pub fn bounds(d: &RunData, statuses: &[&PlannerStatus]) -> anyhow::Result<Option<Vec<Bounds>>> {
     let Some(first) = statuses.first() else {
         return Ok(None);
@@ -265,7 +354,7 @@ pub fn bounds(d: &RunData, statuses: &[&PlannerStatus]) -> anyhow::Result<Option
         let curve = |factor: f64| -> Vec<(f64, f64)> {
             statuses
                 .iter()
-                .map(|st| (st.t, factor * perf.rho(rho0, st.t).0))
+                .map(|st| (d.run_time(st.utime), factor * perf.rho(rho0, st.t).0))
                 .collect()
         };
         let wider = own_lo < lower[k] - 1e-12 || own_hi > upper[k] + 1e-12;
@@ -280,8 +369,97 @@ pub fn bounds(d: &RunData, statuses: &[&PlannerStatus]) -> anyhow::Result<Option
     Ok(Some(out))
 }
 
+/// Decades shown below the smallest bound on a log panel: the error converges far inside
+/// its bound, and below this it is only noise.
+const LOG_DECADES_BELOW_BOUND: f64 = 4.0;
+
+/// The log-scale panel of one component: log10 |e| against log10 of the bound on e's side
+/// (upper·ρ for e ≥ 0, |lower|·ρ for e < 0) and log10 ρ. Values below the panel's floor are
+/// drawn on it (|e| passes through 0 at a sign change).
+pub fn log_panel(name: &str, color: RGBColor, e: &[(f64, f64)], b: &Bounds, x_desc: &str) -> Panel {
+    let (lo, hi) = b.normalised;
+    let side: Series = e
+        .iter()
+        .zip(&b.rho)
+        .map(|(&(t, v), &rho)| (t, if v >= 0.0 { hi * rho } else { -lo * rho }))
+        .collect();
+    let rho: Series = e.iter().zip(&b.rho).map(|(&(t, _), &r)| (t, r)).collect();
+    let mut top = Extent::default();
+    let mut bottom = Extent::default();
+    for &(_, v) in side.iter().chain(&rho) {
+        if v > 0.0 {
+            top.add(v.log10());
+            bottom.add(v.log10());
+        }
+    }
+    for &(_, v) in e {
+        if v != 0.0 {
+            top.add(v.abs().log10());
+            bottom.add(v.abs().log10());
+        }
+    }
+    let floor = if bottom.lo <= bottom.hi {
+        let smallest_bound = side
+            .iter()
+            .chain(&rho)
+            .filter(|p| p.1 > 0.0)
+            .map(|p| p.1.log10())
+            .fold(f64::INFINITY, f64::min);
+        bottom.lo.max(smallest_bound - LOG_DECADES_BELOW_BOUND) - 0.1
+    } else {
+        -6.0
+    };
+    let ceiling = if top.lo <= top.hi { top.hi + 0.1 } else { 0.0 };
+    let log = |points: &[(f64, f64)]| -> Series {
+        points
+            .iter()
+            .map(|&(t, v)| {
+                let v = v.abs();
+                (t, if v > 0.0 { v.log10().max(floor) } else { floor })
+            })
+            .collect()
+    };
+    let mut p = Panel::new(
+        format!("|{name}| on a log scale: the tail reads like the start"),
+        x_desc,
+        &format!("|{name}| (log scale)"),
+    );
+    p.lines
+        .push(Line::new("bound on e's side", BOUND, log(&side)));
+    p.lines.push(Line::new("ρ(t)", GREY, log(&rho)).width(1));
+    p.lines.push(Line::new(format!("|{name}|"), color, log(e)));
+    p.fit(0.03);
+    p.y_range = (floor, ceiling.max(floor + 1.0));
+    p.y_format = Some(log_length_tick);
+    p.legend = Some(SeriesLabelPosition::UpperRight);
+    p
+}
+
+/// Tick label of a log10(m) axis position, two significant digits (3.2 mm, 10 µm).
+pub fn log_length_tick(v: f64) -> String {
+    let m = 10f64.powf(v);
+    let (value, unit) = if m >= 1.0 {
+        (m, "m")
+    } else if m >= 1e-3 {
+        (m * 1e3, "mm")
+    } else if m >= 1e-6 {
+        (m * 1e6, "µm")
+    } else {
+        (m * 1e9, "nm")
+    };
+    format!("{} {unit}", two_digits(value))
+}
+
+/// A positive value with two significant digits (1.0, 3.2, 32, 320).
+fn two_digits(value: f64) -> String {
+    let digits = if value >= 10.0 { 0 } else { 1 };
+    let magnitude = 10f64.powi(value.log10().floor() as i32 - 1);
+    let rounded = (value / magnitude).round() * magnitude;
+    format!("{rounded:.digits$}")
+}
+
 pub fn formation(d: &RunData) -> anyhow::Result<Option<Figure>> {
-    let statuses = main_run(d);
+    let statuses = run_statuses(d);
     let Some(bounds) = bounds(d, &statuses)? else {
         return Ok(None);
     };
@@ -290,23 +468,35 @@ pub fn formation(d: &RunData) -> anyhow::Result<Option<Figure>> {
         .planner()
         .context("the recorded scenario's planner")?;
     let component_names = names::component_names(&planner);
-    let cols = if bounds.len() >= 2 { 2 } else { 1 };
+    let holds = d.holds();
+    let x_desc = time_desc(&holds);
+    let t_end = statuses
+        .last()
+        .map_or(1.0, |s| d.run_time(s.utime))
+        .max(1e-3);
+    let bands = hold_bands(d, &holds, t_end);
     let mut rows: Vec<Vec<Panel>> = Vec::new();
     let mut normalised = Panel::new(
         "normalised error e/ρ(t) of every component, inside (lower, upper)",
-        "t (s)",
+        x_desc,
         "e / ρ",
     );
     let mut bound_values: Vec<f64> = Vec::new();
+    let mut any_own = false;
     for (k, b) in bounds.into_iter().enumerate() {
         let name = component_names
             .get(k)
             .cloned()
             .unwrap_or_else(|| format!("e{k}"));
-        let mut p = Panel::new(name.clone(), "t (s)", &format!("{name} (m)"));
+        let color = TRACES[k % TRACES.len()];
+        let mut p = Panel::new(
+            format!("{name}: e in its prescribed bounds"),
+            x_desc,
+            &format!("{name} (m)"),
+        );
         let e: Vec<(f64, f64)> = statuses
             .iter()
-            .filter_map(|s| s.e.get(k).map(|&v| (s.t, v)))
+            .filter_map(|s| s.e.get(k).map(|&v| (d.run_time(s.utime), v)))
             .collect();
         let e_hat: Vec<(f64, f64)> = e
             .iter()
@@ -317,30 +507,32 @@ pub fn formation(d: &RunData) -> anyhow::Result<Option<Figure>> {
         normalised.lines.push(
             Line::new(
                 format!("{name} in ({}, {})", format_bound(lo), format_bound(hi)),
-                PALETTE[k % PALETTE.len()],
+                color,
                 e_hat,
             )
             .width(1),
         );
         bound_values.extend([lo, hi]);
+        let log = log_panel(&name, color, &e, &b, x_desc);
         p.lines.push(Line::new("prescribed bounds", BOUND, b.upper));
         p.lines.push(Line::new("", BOUND, b.lower).unlabelled());
         if let Some((lo, hi)) = b.own {
-            p.lines
-                .push(Line::new("own branch bound", GREY, hi).dashed().width(1));
+            any_own = true;
+            p.lines.push(
+                Line::new("own branch bound (see below)", GREY, hi)
+                    .dashed()
+                    .width(1),
+            );
             p.lines
                 .push(Line::new("", GREY, lo).dashed().width(1).unlabelled());
         }
-        p.lines.push(Line::new(name, PALETTE[0], e));
+        p.lines.push(Line::new(name, color, e));
         p.fit(0.05);
-        if k % cols == 0 {
-            rows.push(Vec::new());
-        }
-        if let Some(row) = rows.last_mut() {
-            row.push(p);
-        }
+        let mut log = log;
+        p.shapes.extend(bands.iter().cloned());
+        log.shapes.extend(bands.iter().cloned());
+        rows.push(vec![p, log]);
     }
-    let t_end = statuses.last().map_or(1.0, |s| s.t);
     for (k, v) in distinct(bound_values).into_iter().enumerate() {
         let line = Line::new("bounds", BOUND, vec![(0.0, v), (t_end, v)])
             .dashed()
@@ -350,8 +542,21 @@ pub fn formation(d: &RunData) -> anyhow::Result<Option<Figure>> {
             .push(if k == 0 { line } else { line.unlabelled() });
     }
     normalised.fit(0.05);
+    normalised.shapes.extend(bands.iter().cloned());
     rows.push(vec![normalised]);
     let perf = &d.scenario.spec.planner.performance;
+    let mut notes = vec![
+        "Left: e (m) inside its prescribed bounds lower·ρ(t), upper·ρ(t) (red). Right: |e| on a log scale against the bound on e's side (upper·ρ for e ≥ 0,".to_string(),
+        format!(
+            "|lower|·ρ for e < 0) and ρ(t) (grey): ρ shrinks from ρ0 to ρ∞ = {} m, and on the log scale the last second reads as well as the first.",
+            perf.rho_inf
+        ),
+    ];
+    if any_own {
+        notes.push("Own branch bound (grey dashed): the component's own Tb domain, (−Mρ, ρ) on branch s = +1 or (−ρ, Mρ) on s = −1, s from e(0); the prescribed".into());
+        notes.push("bound is its intersection with the reverse component's negated domain (e21 = −e12 shares ρ), docs/nfppc.md#margins.".into());
+    }
+    notes.extend(hold_note(d, &holds));
     Ok(Some(Figure {
         name: "formation".into(),
         title: format!(
@@ -360,10 +565,11 @@ pub fn formation(d: &RunData) -> anyhow::Result<Option<Figure>> {
             perf.overshoot_m,
             perf.rho_inf,
             perf.decay_l,
-            run_note(d, &statuses)
+            source_note(d)
         ),
-        size: (1400, 360 * rows.len() as u32 + 60),
+        size: (1500, 280 * rows.len() as u32 + 60 + 18 * notes.len() as u32),
         rows,
+        notes,
     }))
 }
 
@@ -386,20 +592,84 @@ fn distinct(values: impl IntoIterator<Item = f64>) -> Vec<f64> {
     out
 }
 
-pub fn joints(d: &RunData) -> Figure {
-    let t0 = d
-        .arms
+/// How far past the data's range a limit may lie and still be drawn (fraction of the span):
+/// within it the data keeps at least half of the panel's height (a symmetric limit is drawn
+/// from half of it up); further out it would flatten the data, and the caption names it.
+pub const LIMIT_REACH: f64 = 0.5;
+
+/// The limits near a range `(lo, hi)` (within [`LIMIT_REACH`] of its span past either end),
+/// and the others.
+pub fn limits_in_view(range: (f64, f64), limits: &[f64]) -> (Vec<f64>, Vec<f64>) {
+    let reach = (range.1 - range.0) * LIMIT_REACH;
+    limits
         .iter()
-        .filter_map(|a| a.statuses.first().map(|s| s.0))
-        .min()
-        .unwrap_or(d.states[0].utime);
+        .partition(|&&v| v >= range.0 - reach && v <= range.1 + reach)
+}
+
+/// Adds the limit lines near the panel's data (widening its range to them) and returns the
+/// text naming those left out (`±100 rad/s`), empty when none is.
+fn add_limits(p: &mut Panel, limits: &[f64], t_end: f64, unit: &str) -> String {
+    let (shown, off) = limits_in_view(p.y_range, limits);
+    for (k, v) in shown.iter().enumerate() {
+        let l = Line::new("limit", BOUND, vec![(0.0, *v), (t_end, *v)])
+            .dashed()
+            .width(1);
+        p.lines.push(if k == 0 { l } else { l.unlabelled() });
+        p.y_range.0 = p.y_range.0.min(*v);
+        p.y_range.1 = p.y_range.1.max(*v);
+    }
+    if !shown.is_empty() {
+        let pad = (p.y_range.1 - p.y_range.0) * 0.03;
+        p.y_range = (p.y_range.0 - pad, p.y_range.1 + pad);
+    }
+    if off.is_empty() {
+        return String::new();
+    }
+    let magnitudes = distinct(off.iter().map(|v| v.abs()));
+    let symmetric = magnitudes.iter().all(|m| {
+        off.iter().any(|v| (*v + m).abs() < 1e-12) && off.iter().any(|v| (*v - m).abs() < 1e-12)
+    });
+    let text: Vec<String> = if symmetric {
+        magnitudes
+            .iter()
+            .map(|m| format!("±{}", three_digits(*m)))
+            .collect()
+    } else {
+        off.iter().map(|v| three_digits(*v)).collect()
+    };
+    format!("{} {unit}", text.join(", "))
+}
+
+/// A value with three significant digits, without float noise (6.28, 100, 0.349).
+fn three_digits(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format_bound(v);
+    }
+    let magnitude = 10f64.powi(v.abs().log10().floor() as i32 - 2);
+    format_bound((v / magnitude).round() * magnitude)
+}
+
+/// The largest |value| of a joint's series, with the joint.
+fn peak(series: &[(usize, Vec<(f64, f64)>)]) -> Option<(usize, f64)> {
+    series
+        .iter()
+        .flat_map(|(j, s)| s.iter().map(move |p| (*j, p.1.abs())))
+        .filter(|p| p.1.is_finite())
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+pub fn joints(d: &RunData) -> Figure {
+    let holds = d.holds();
+    let x_desc = time_desc(&holds);
     let t_end = d
         .arms
         .iter()
-        .filter_map(|a| a.statuses.last().map(|s| seconds(s.0 - t0)))
+        .filter_map(|a| a.statuses.last().map(|s| d.run_time(s.utime)))
         .fold(0.0f64, f64::max)
         .max(1e-3);
-    let mut velocity_row = Vec::new();
+    let bands = hold_bands(d, &holds, t_end);
+    let mut commanded_row = Vec::new();
+    let mut measured_row = Vec::new();
     let mut position_row = Vec::new();
     for (i, arm) in d.arms.iter().enumerate() {
         let Some(robot_arm) = d.scenario.robot.arms().get(i) else {
@@ -418,76 +688,132 @@ pub fn joints(d: &RunData) -> Figure {
             .collect();
         let braked = robot_arm.joint_count() - actuated.len();
         let note = if braked > 0 {
-            format!(", {braked} braked joints left out")
+            format!(", {braked} braked left out")
         } else {
             String::new()
         };
-        let mut vel = Panel::new(
-            format!("{}: commanded joint velocities{note}", arm.name),
-            "t (s)",
-            "joint velocity (rad/s)",
-        );
-        let mut pos = Panel::new(
-            format!("{}: joint positions{note}", arm.name),
-            "t (s)",
-            "joint position (rad)",
-        );
-        for (c, &j) in actuated.iter().enumerate() {
-            let color = PALETTE[c % PALETTE.len()];
-            let v: Vec<(f64, f64)> = arm
-                .commands
-                .iter()
-                .filter_map(|cmd| cmd.4.get(j).map(|&x| (seconds(cmd.0 - t0), x)))
-                .collect();
-            let q: Vec<(f64, f64)> = arm
-                .statuses
-                .iter()
-                .filter_map(|s| s.3.get(j).map(|&x| (seconds(s.0 - t0), x)))
-                .collect();
-            vel.lines
-                .push(Line::new(format!("joint {}", j + 1), color, v));
-            pos.lines
-                .push(Line::new(format!("joint {}", j + 1), color, q));
-        }
-        let limit_line = |value: f64, label: bool| {
-            let l = Line::new("limit", BOUND, vec![(0.0, value), (t_end, value)])
-                .dashed()
-                .width(1);
-            if label { l } else { l.unlabelled() }
+        let commanded: Vec<(usize, Series)> = actuated
+            .iter()
+            .map(|&j| {
+                let v = arm
+                    .commands
+                    .iter()
+                    .filter_map(|c| c.velocity.get(j).map(|&x| (d.run_time(c.utime), x)))
+                    .collect();
+                (j, v)
+            })
+            .collect();
+        let measured: Vec<(usize, Series)> = actuated
+            .iter()
+            .map(|&j| {
+                let v = arm
+                    .statuses
+                    .iter()
+                    .filter_map(|s| s.velocity.get(j).map(|&x| (d.run_time(s.utime), x)))
+                    .collect();
+                (j, v)
+            })
+            .collect();
+        let positions: Vec<(usize, Series)> = actuated
+            .iter()
+            .map(|&j| {
+                let q = arm
+                    .statuses
+                    .iter()
+                    .filter_map(|s| s.position.get(j).map(|&x| (d.run_time(s.utime), x)))
+                    .collect();
+                (j, q)
+            })
+            .collect();
+        let panel = |what: &str, y: &str, series: &[(usize, Series)]| {
+            let mut p = Panel::new(format!("{}: {what}", arm.name), x_desc, y);
+            for (c, (j, s)) in series.iter().enumerate() {
+                p.lines.push(Line::new(
+                    format!("joint {}", j + 1),
+                    TRACES[c % TRACES.len()],
+                    s.clone(),
+                ));
+            }
+            p.fit(0.04);
+            p.x_range = (0.0, t_end);
+            p
         };
+        let mut cmd = panel("commanded joint velocities", "rad/s", &commanded);
+        let mut meas = panel("measured joint velocities", "rad/s", &measured);
+        // One scale for both, so commanded and measured compare by eye.
+        let both = (
+            cmd.y_range.0.min(meas.y_range.0),
+            cmd.y_range.1.max(meas.y_range.1),
+        );
+        cmd.y_range = both;
+        meas.y_range = both;
         let vmax = distinct(actuated.iter().map(|&j| lim.velocity_max()[j]));
-        for (k, v) in vmax.iter().enumerate() {
-            vel.lines.push(limit_line(*v, k == 0));
-            vel.lines.push(limit_line(-*v, false));
-        }
-        let qs = distinct(
+        let v_limits: Vec<f64> = vmax.iter().flat_map(|v| [*v, -*v]).collect();
+        // "peak 40.4 rad/s (joint 4), 40 % of its limit ±100 rad/s (off scale)"
+        let caption = |what: &str, series: &[(usize, Series)], off: &str| -> String {
+            let off = if off.is_empty() {
+                String::new()
+            } else {
+                format!(" {off} (off scale)")
+            };
+            match peak(series) {
+                Some((j, v)) if lim.velocity_max()[j] > 0.0 => format!(
+                    "{} {what}: peak {} rad/s (joint {}), {:.0} % of its limit{off}{note}",
+                    arm.name,
+                    three_digits(v),
+                    j + 1,
+                    100.0 * v / lim.velocity_max()[j]
+                ),
+                _ => format!("{} {what}{note}", arm.name),
+            }
+        };
+        let cmd_off = add_limits(&mut cmd, &v_limits, t_end, "rad/s");
+        let meas_off = add_limits(&mut meas, &v_limits, t_end, "rad/s");
+        cmd.caption = caption("commanded", &commanded, &cmd_off);
+        meas.caption = caption("measured", &measured, &meas_off);
+        cmd.y_desc = "commanded joint velocity (rad/s)".into();
+        meas.y_desc = "measured joint velocity (rad/s)".into();
+        let mut pos = panel("joint positions", "joint position (rad)", &positions);
+        let q_limits = distinct(
             actuated
                 .iter()
                 .flat_map(|&j| [lim.position_min()[j], lim.position_max()[j]]),
         );
-        for (k, q) in qs.iter().enumerate() {
-            pos.lines.push(limit_line(*q, k == 0));
+        let pos_off = add_limits(&mut pos, &q_limits, t_end, "rad");
+        pos.caption = if pos_off.is_empty() {
+            format!("{} joint positions{note}", arm.name)
+        } else {
+            format!(
+                "{} joint positions; limits {pos_off} (off scale){note}",
+                arm.name
+            )
+        };
+        for p in [&mut cmd, &mut meas, &mut pos] {
+            p.shapes.extend(bands.iter().cloned());
+            if i > 0 {
+                p.legend = None;
+            }
         }
-        vel.fit(0.04);
-        pos.fit(0.04);
-        vel.x_range = (0.0, t_end);
-        pos.x_range = (0.0, t_end);
-        if i > 0 {
-            vel.legend = None;
-            pos.legend = None;
-        }
-        velocity_row.push(vel);
+        commanded_row.push(cmd);
+        measured_row.push(meas);
         position_row.push(pos);
     }
+    let mut notes = vec![
+        "Joint velocities as commanded (<ARM>_COMMAND, joint-resolution) and as measured (<ARM>_STATUS velocity, applied by the driver), on one scale per arm.".to_string(),
+        "Limits (red dashed) are drawn where they are near the data, else named in the panel's caption, so they never flatten the speeds.".to_string(),
+    ];
+    notes.extend(hold_note(d, &holds));
     Figure {
         name: "joints".into(),
         title: format!(
-            "{}: joint velocities and positions with the robot's limits ({})",
+            "{}: joint velocities and positions with the robot's limits ({}){}",
             d.config.launch_name,
-            d.scenario.robot.name()
+            d.scenario.robot.name(),
+            source_note(d)
         ),
-        size: (1500, 900),
-        rows: vec![velocity_row, position_row],
+        size: (1500, 1200 + 18 * notes.len() as u32),
+        rows: vec![commanded_row, measured_row, position_row],
+        notes,
     }
 }
 
@@ -503,7 +829,7 @@ fn flag_color(bit: i32) -> RGBColor {
 }
 
 pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
-    let statuses = main_run(d);
+    let statuses = run_statuses(d);
     if statuses.is_empty() {
         return Ok(None);
     }
@@ -511,25 +837,29 @@ pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
         .scenario
         .planner()
         .context("the recorded scenario's planner")?;
+    let holds = d.holds();
+    let x_desc = time_desc(&holds);
+    let x = |s: &PlannerStatus| d.run_time(s.utime);
     // A little past the last status, so a flag set only at the end shows.
-    let t_end = statuses.last().map_or(1.0, |s| s.t).max(1e-3) * 1.01;
-    let mut phi = Panel::new("navigation function φ", "t (s)", "φ");
+    let t_end = statuses.last().map_or(1.0, |s| x(s)).max(1e-3) * 1.01;
+    let bands = hold_bands(d, &holds, t_end);
+    let mut phi = Panel::new("navigation function φ", x_desc, "φ");
     phi.lines.push(Line::new(
         "φ",
-        PALETTE[0],
-        statuses.iter().map(|s| (s.t, s.phi)).collect(),
+        TRACES[0],
+        statuses.iter().map(|s| (x(s), s.phi)).collect(),
     ));
     phi.fit(0.05);
     phi.x_range = (0.0, t_end);
 
-    let mut clear = Panel::new("clearances (surface to surface)", "t (s)", "clearance (m)");
+    let mut clear = Panel::new("clearances (surface to surface)", x_desc, "clearance (m)");
     for (k, name) in names::edge_names(&planner).iter().enumerate() {
         clear.lines.push(Line::new(
             name.clone(),
-            PALETTE[(k + 1) % PALETTE.len()],
+            TRACES[(k + 1) % TRACES.len()],
             statuses
                 .iter()
-                .filter_map(|s| s.clearance.get(k).map(|&c| (s.t, c)))
+                .filter_map(|s| s.clearance.get(k).map(|&c| (x(s), c)))
                 .collect(),
         ));
     }
@@ -541,7 +871,7 @@ pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
     clear.fit(0.05);
     clear.x_range = (0.0, t_end);
 
-    let mut flags = Panel::new("guard flags (bars where set)", "t (s)", "");
+    let mut flags = Panel::new("guard flags (bars where set)", x_desc, "");
     let categories: Vec<String> = names::FLAG_NAMES
         .iter()
         .map(|(_, n)| n.to_string())
@@ -552,13 +882,13 @@ pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
         let y = row as f64;
         for (i, s) in statuses.iter().enumerate() {
             let set = s.flags & bit != 0;
-            let next_t = statuses.get(i + 1).map_or(s.t + period, |n| n.t);
+            let next_t = statuses.get(i + 1).map_or(x(s) + period, |n| x(n));
             match (set, start) {
-                (true, None) => start = Some(s.t),
+                (true, None) => start = Some(x(s)),
                 (false, Some(t0)) => {
                     flags.shapes.push(Shape::Rect {
                         from: (t0, y - 0.35),
-                        to: (s.t, y + 0.35),
+                        to: (x(s), y + 0.35),
                         color: flag_color(*bit),
                     });
                     start = None;
@@ -585,15 +915,20 @@ pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
     flags.x_range = (0.0, t_end);
     flags.y_range = (-0.6, categories.len() as f64 - 0.4);
     flags.legend = None;
+    for p in [&mut phi, &mut clear, &mut flags] {
+        p.shapes.extend(bands.iter().cloned());
+    }
+    let notes: Vec<String> = hold_note(d, &holds).into_iter().collect();
     Ok(Some(Figure {
         name: "planner".into(),
         title: format!(
             "{}: the planner over time{}",
             d.config.launch_name,
-            run_note(d, &statuses)
+            source_note(d)
         ),
-        size: (1400, 1100),
+        size: (1400, 1100 + 18 * notes.len() as u32),
         rows: vec![vec![phi], vec![clear], vec![flags]],
+        notes,
     }))
 }
 
@@ -602,14 +937,17 @@ pub fn planner(d: &RunData) -> anyhow::Result<Option<Figure>> {
 /// distance d_i and contact; the steps with a clearance constraint active as bars. `None`
 /// when the run reported no link distance.
 pub fn links(d: &RunData) -> Option<Figure> {
-    let t0 = d.links.first()?.0;
-    let t = |utime: i64| (utime - t0) as f64 * 1e-6;
+    let t = |utime: i64| d.run_time(utime);
     let t_end = t(d.links.last()?.0).max(1e-3) * 1.01;
-    let mut p = Panel::new("smallest link distance", "t (s)", "distance (m)");
+    let holds = d.holds();
+    let mut p = Panel::new("smallest link distance", time_desc(&holds), "distance (m)");
     p.lines.push(Line::new(
         "smallest link distance",
-        PALETTE[0],
-        d.links.iter().map(|&(u, dist, _)| (t(u), dist)).collect(),
+        TRACES[0],
+        d.links
+            .iter()
+            .map(|&(u, dist, _, _)| (t(u), dist))
+            .collect(),
     ));
     if let Some((safety, influence)) = d.clearance {
         p.lines.push(
@@ -642,7 +980,7 @@ pub fn links(d: &RunData) -> Option<Figure> {
     let (lo, hi) = p.y_range;
     let bar = (lo, lo + (hi - lo) * 0.03);
     let mut start: Option<f64> = None;
-    for (i, &(u, _, flags)) in d.links.iter().enumerate() {
+    for (i, &(u, _, flags, _)) in d.links.iter().enumerate() {
         let set = flags & active != 0;
         let last = i + 1 == d.links.len();
         match (set, start) {
@@ -666,14 +1004,18 @@ pub fn links(d: &RunData) -> Option<Figure> {
         }
     }
     p.y_label_area = 120;
+    p.shapes.extend(hold_bands(d, &holds, t_end));
+    let notes: Vec<String> = hold_note(d, &holds).into_iter().collect();
     Some(Figure {
         name: "links".into(),
         title: format!(
-            "{}: link clearance (bars: a constraint active)",
-            d.config.launch_name
+            "{}: link clearance (bars: a constraint active){}",
+            d.config.launch_name,
+            source_note(d)
         ),
-        size: (1400, 600),
+        size: (1400, 600 + 18 * notes.len() as u32),
         rows: vec![vec![p]],
+        notes,
     })
 }
 
@@ -738,10 +1080,7 @@ fn log_duration_tick(v: f64) -> String {
     } else {
         (us, "µs")
     };
-    let digits = if value >= 10.0 { 0 } else { 1 };
-    let magnitude = 10f64.powi(value.log10().floor() as i32 - 1);
-    let rounded = (value / magnitude).round() * magnitude;
-    format!("{rounded:.digits$} {unit}")
+    format!("{} {unit}", two_digits(value))
 }
 
 /// A histogram panel of one sample (µs) on a log time axis.
@@ -801,7 +1140,7 @@ pub fn latencies(d: &RunData) -> Latencies {
         .map(|a| {
             let mut m = BTreeMap::new();
             for s in &a.statuses {
-                m.entry(s.1).or_insert(s.2);
+                m.entry(s.seq).or_insert(s.host_utime);
             }
             m
         })
@@ -833,13 +1172,13 @@ pub fn latencies(d: &RunData) -> Latencies {
     for (i, a) in d.arms.iter().enumerate() {
         for c in &a.commands {
             if i == 0
-                && let Some(&e) = d.ee_command_host.get(&c.1)
-                && let Some(v) = ok(c.3 - e)
+                && let Some(&e) = d.ee_command_host.get(&c.seq)
+                && let Some(v) = ok(c.host_utime - e)
             {
                 l.resolution.push(v);
             }
-            if let Some(&h) = status_host.get(i).and_then(|m| m.get(&c.2))
-                && let Some(v) = ok(c.3 - h)
+            if let Some(&h) = status_host.get(i).and_then(|m| m.get(&c.arm_seq))
+                && let Some(v) = ok(c.host_utime - h)
             {
                 l.end_to_end.push(v);
             }
@@ -865,7 +1204,7 @@ pub fn timing(d: &RunData) -> Figure {
     let periods: Vec<f64> = d
         .state_receipts
         .windows(2)
-        .map(|w| (w[1] - w[0]) as f64)
+        .map(|w| (w[1].1 - w[0].1) as f64)
         .filter(|v| *v >= 0.0)
         .collect();
     let l = latencies(d);
@@ -927,15 +1266,115 @@ pub fn timing(d: &RunData) -> Figure {
     };
     Figure {
         name: "timing".into(),
-        title: format!("{}: loop timing ({mode})", d.config.launch_name),
+        title: format!(
+            "{}: loop timing ({mode}){}",
+            d.config.launch_name,
+            source_note(d)
+        ),
         size: (1500, 900),
         rows: vec![vec![period, total], vec![per_stage]],
+        notes: Vec::new(),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn no_trace_is_drawn_in_the_bounds_colour_or_near_it() {
+        let distance = |a: RGBColor, b: RGBColor| {
+            let d = |x: u8, y: u8| (f64::from(x) - f64::from(y)).powi(2);
+            (d(a.0, b.0) + d(a.1, b.1) + d(a.2, b.2)).sqrt()
+        };
+        for c in TRACES {
+            assert!(
+                distance(c, BOUND) > 100.0,
+                "{c:?} is too close to the bounds' red"
+            );
+            assert!(
+                distance(c, GREY) > 60.0,
+                "{c:?} is too close to the own-branch grey"
+            );
+        }
+    }
+
+    #[test]
+    fn limits_far_from_the_data_are_left_out() {
+        // Speeds up to ±40 with limits ±100 (thesis-sim): drawn, they would flatten them.
+        assert_eq!(
+            limits_in_view((-40.0, 40.0), &[100.0, -100.0]),
+            (vec![], vec![100.0, -100.0])
+        );
+        // Up to ±60 of ±100: drawn, the data keeps more than half the height.
+        assert_eq!(
+            limits_in_view((-60.0, 60.0), &[100.0, -100.0]),
+            (vec![100.0, -100.0], vec![])
+        );
+        // One side near, one far (positions between 0 and 2.5 rad, limits −0.5 and 6.3).
+        assert_eq!(
+            limits_in_view((0.0, 2.5), &[-0.5, 6.3]),
+            (vec![-0.5], vec![6.3])
+        );
+        let mut p = Panel::new("", "", "");
+        p.y_range = (-40.0, 40.0);
+        assert_eq!(
+            add_limits(&mut p, &[100.0, -100.0], 1.0, "rad/s"),
+            "±100 rad/s"
+        );
+        assert!(p.lines.is_empty() && p.y_range == (-40.0, 40.0));
+        p.y_range = (-60.0, 60.0);
+        assert_eq!(add_limits(&mut p, &[100.0, -100.0], 1.0, "rad/s"), "");
+        assert_eq!(p.lines.len(), 2);
+        assert!(
+            p.y_range.0 < -100.0 && p.y_range.1 > 100.0,
+            "{:?}",
+            p.y_range
+        );
+        assert_eq!(three_digits(6.283185307179586), "6.28");
+        assert_eq!(three_digits(0.3490658503988659), "0.349");
+    }
+
+    #[test]
+    fn the_log_panel_bounds_e_on_its_own_side_and_floors_zero() {
+        // e crosses zero: the bound on its side is upper·ρ for e ≥ 0, |lower|·ρ for e < 0.
+        let b = Bounds {
+            lower: vec![],
+            upper: vec![],
+            own: None,
+            rho: vec![1.0, 0.5, 0.1, 0.1],
+            normalised: (-0.2, 1.0),
+        };
+        let e = [(0.0, 0.5), (1.0, -0.01), (2.0, 0.0), (3.0, 1e-12)];
+        let p = log_panel("e12_x", TRACES[0], &e, &b, "t (s)");
+        let side = &p.lines[0].points;
+        let expect = [1.0f64, 0.1, 0.1, 0.1].map(f64::log10);
+        for (got, want) in side.iter().zip(expect) {
+            assert!((got.1 - want).abs() < 1e-12, "{side:?}");
+        }
+        let floor = p.y_range.0;
+        assert!(
+            (floor - (-1.0 - LOG_DECADES_BELOW_BOUND - 0.1)).abs() < 1e-12,
+            "{LOG_DECADES_BELOW_BOUND} decades under the smallest bound: {floor}"
+        );
+        let abs_e = &p.lines[2].points;
+        assert!((abs_e[0].1 - 0.5f64.log10()).abs() < 1e-12);
+        assert!((abs_e[1].1 + 2.0).abs() < 1e-12);
+        assert_eq!(
+            (abs_e[2].1, abs_e[3].1),
+            (floor, floor),
+            "0 and noise on the floor"
+        );
+        assert!(p.y_range.1 >= 0.0, "the largest bound shows");
+    }
+
+    #[test]
+    fn log_length_ticks_read_in_their_unit() {
+        assert_eq!(log_length_tick(0.0), "1.0 m");
+        assert_eq!(log_length_tick(-2.5), "3.2 mm");
+        assert_eq!(log_length_tick(-1.0), "100 mm");
+        assert_eq!(log_length_tick(-6.0), "1.0 µm");
+    }
 
     #[test]
     fn log_bins_count_everything_once() {
