@@ -548,8 +548,11 @@ pub fn formation(d: &RunData) -> anyhow::Result<Option<Figure>> {
     let mut notes = vec![
         "Left: e (m) inside its prescribed bounds lower·ρ(t), upper·ρ(t) (red). Right: |e| on a log scale against the bound on e's side (upper·ρ for e ≥ 0,".to_string(),
         format!(
-            "|lower|·ρ for e < 0) and ρ(t) (grey): ρ shrinks from ρ0 to ρ∞ = {} m, and on the log scale the last second reads as well as the first.",
+            "|lower|·ρ for e < 0) and ρ(t) (grey): ρ shrinks from ρ0 to ρ∞ = {} m, and on the log scale the last second reads as well as the first",
             perf.rho_inf
+        ),
+        format!(
+            "(an |e| more than {LOG_DECADES_BELOW_BOUND} decades under the smallest bound is drawn on the panel's floor)."
         ),
     ];
     if any_own {
