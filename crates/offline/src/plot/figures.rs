@@ -1334,7 +1334,7 @@ mod tests {
             "{:?}",
             p.y_range
         );
-        assert_eq!(three_digits(6.283185307179586), "6.28");
+        assert_eq!(three_digits(std::f64::consts::TAU), "6.28");
         assert_eq!(three_digits(0.3490658503988659), "0.349");
     }
 
