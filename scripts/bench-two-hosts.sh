@@ -7,7 +7,8 @@
 #   launch/bench/two-host-realtime.ron  exp1 at 1 kHz in real time, 20 s: sim-arm's round trip
 #                                       (status published -> each arm's command received)
 # Usage: scripts/bench-two-hosts.sh [RUNS (3)] [--no-one-host]
-# Prints each run and the medians; then `dualarm bench --runs RUNS --latency` for one host.
+# Prints each run and the medians; then `dualarm bench --runs RUNS --transport one-url` (the same
+# two figures on one host, beside the relay graph) unless --no-one-host.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 runs=${1:-3}
@@ -69,6 +70,6 @@ echo "two hosts, medians: lockstep $(field "$work/lock" ticks_per_s) ticks/s;" \
      "1 kHz round trip p50 $(field "$work/rt" rt_p50_us) us, p99 $(field "$work/rt" rt_p99_us) us," \
      "max $(field "$work/rt" rt_max_us) us, lost $(field "$work/rt" rt_lost)"
 if [ "${2:-}" != "--no-one-host" ]; then
-    echo "one host (dualarm bench --runs $runs --latency --latency-seconds 20):"
-    "$bin/dualarm" bench --runs "$runs" --latency --latency-seconds 20
+    echo "one host (dualarm bench --runs $runs --transport one-url --latency-seconds 20):"
+    "$bin/dualarm" bench --runs "$runs" --transport one-url --latency-seconds 20
 fi
