@@ -600,6 +600,18 @@ fn validate(
     })
 }
 
+/// A URL a launch across hosts can share: `udpm://` with `ttl` ≥ 1 (the file's `lcm_url` and
+/// `--lcm-url` alike); `Err` says why not.
+pub fn across_hosts_url(url: &str) -> Result<(), &'static str> {
+    match lcm::url::multicast_ttl(url) {
+        None => Err("a launch across hosts shares a udpm:// (multicast) URL"),
+        Some(0) => {
+            Err("ttl 0 never leaves this machine; a launch across hosts needs ttl=1 or more")
+        }
+        Some(_) => Ok(()),
+    }
+}
+
 /// `hosts`, each process's `host`, the shared URL and the remote timeouts of a launch across
 /// hosts (docs/architecture.md#across-hosts).
 fn validate_hosts(file: &LaunchFile, v: &mut Validator<'_>) -> (Duration, Duration) {
@@ -679,20 +691,11 @@ fn validate_hosts(file: &LaunchFile, v: &mut Validator<'_>) -> (Duration, Durati
                 "hosts",
                 "a launch across hosts names the bus they share: `lcm_url` (udpm://GROUP:PORT?ttl=1)",
             ),
-            Some(url) if lcm::check_url(url).is_ok() => match lcm::url::multicast_ttl(url) {
-                None => v.error(
-                    "lcm_url",
-                    format!("`{url}`: a launch across hosts shares a udpm:// (multicast) URL"),
-                ),
-                Some(0) => v.error(
-                    "lcm_url",
-                    format!(
-                        "`{url}`: ttl 0 never leaves this machine; a launch across hosts \
-                         needs ttl=1 or more"
-                    ),
-                ),
-                Some(_) => {}
-            },
+            Some(url) if lcm::check_url(url).is_ok() => {
+                if let Err(why) = across_hosts_url(url) {
+                    v.error("lcm_url", format!("`{url}`: {why}"));
+                }
+            }
             Some(_) => {}
         }
         for (channel, url) in &file.lcm_routes {

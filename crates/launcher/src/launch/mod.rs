@@ -111,18 +111,9 @@ fn lcm_url(opts: &LaunchOptions, launch: &Launch) -> Result<String, String> {
         // The file's own is checked with the file (located at its key).
         (None, Some(u)) => Ok(u.clone()),
         // Across hosts the bus must leave the machine (the file's URL is checked so too).
-        (Some(u), _) if !launch.hosts.is_empty() && lcm::url::multicast_ttl(u) != Some(0) => {
-            match lcm::url::multicast_ttl(u) {
-                Some(_) => Ok(u.clone()),
-                None => Err(format!(
-                    "--lcm-url {u}: a launch across hosts shares a udpm:// (multicast) URL"
-                )),
-            }
-        }
-        (Some(u), _) if !launch.hosts.is_empty() => Err(format!(
-            "--lcm-url {u}: ttl 0 never leaves this machine; a launch across hosts needs ttl=1 \
-             or more"
-        )),
+        (Some(u), _) if !launch.hosts.is_empty() => file::across_hosts_url(u)
+            .map(|()| u.clone())
+            .map_err(|why| format!("--lcm-url {u}: {why}")),
         (flag, _) => crate::control::resolve_url(flag.as_deref()),
     }
 }
