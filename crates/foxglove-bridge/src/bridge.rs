@@ -1,9 +1,9 @@
 //! `dualarm foxglove`: the live bridge. An LCM thread listens on the launch URL and on every
 //! `lcm_routes` URL of the launch (learnt from LAUNCH_CONFIG, and `$DUALARM_LCM_ROUTES`'s, as
-//! the recorder listens), takes what liblcm queued every [`DRAIN_PERIOD`] (not a wake-up per
-//! message) and hands each message's bytes to the bounded [`Newest`] store without waiting
-//! on anything but a copy: the stack is never slowed, what does not fit is dropped and
-//! counted. The publisher, `rate` times a second, takes the newest message of every channel
+//! the recorder listens), takes what each socket queued every [`DRAIN_PERIOD`] in one batch
+//! (`lcm::udpm::BatchReceiver`: no wake-up per message, as liblcm's receive thread has) and
+//! hands each message's bytes to the bounded [`Newest`] store without waiting on anything
+//! but a copy: the stack is never slowed, what does not fit is dropped and counted. The publisher, `rate` times a second, takes the newest message of every channel
 //! and decodes and JSON-encodes only those of channels a viewer subscribed to; the scene
 //! (`/tf`, `/scene`, `/formation`) is built then too, only while a viewer subscribes to one of
 //! them, from the newest EE_STATE and the arm statuses it answered. The Foxglove WebSocket
@@ -83,6 +83,8 @@ pub struct BridgeReport {
     pub scenes: u64,
     /// Decodes of stack messages (channels sent, and the scene's inputs).
     pub decoded: u64,
+    /// Datagrams the kernel dropped for a full receive buffer (the bridge fell behind).
+    pub kernel_drops: u64,
     /// CPU time of the bridge process (every thread), s.
     pub cpu_s: f64,
 }
@@ -101,9 +103,25 @@ fn routed_urls(config: &LaunchConfig) -> Vec<String> {
 /// scheduler prefers the stack's processes: a viewer waits, the stack does not.
 pub const NICENESS: i32 = 10;
 
-/// How often the LCM thread takes what liblcm's receive thread queued: batches instead of a
-/// wake-up per message (liblcm queues up to 2000 messages, some 0.1 s of a lockstep run).
+/// How often the LCM thread takes what the sockets queued: batches instead of a wake-up per
+/// message (a lockstep run sends some 250 messages in that time).
 pub const DRAIN_PERIOD: Duration = Duration::from_millis(10);
+
+/// Receive buffer asked for each `udpm://` socket, bytes: 10 ms of a lockstep run is some
+/// 0.6 MB as the kernel counts it; the rest is slack for a bridge the scheduler (at
+/// [`NICENESS`]) lets wait. What still does not fit is dropped by the kernel and counted.
+pub const RECEIVE_BUFFER: usize = 8 << 20;
+
+/// One bus the bridge listens to: a `udpm://` URL read in batches, or (any other provider)
+/// through liblcm.
+enum Source {
+    Batch(lcm::udpm::BatchReceiver),
+    Liblcm {
+        lcm: Lcm,
+        /// Kept: dropping it unsubscribes.
+        _subscription: lcm::Subscription,
+    },
+}
 
 /// Listens until `stop` is dropped or sent to, handing every message to `store`; learns
 /// routed URLs from LAUNCH_CONFIG.
@@ -113,27 +131,45 @@ fn listen(
     store: Arc<Mutex<Newest>>,
     ready: Sender<anyhow::Result<()>>,
     stop: Receiver<()>,
+    kernel_drops: Arc<std::sync::atomic::AtomicU64>,
 ) -> anyhow::Result<()> {
     let (urls_tx, urls_rx) = crossbeam_channel::unbounded::<String>();
-    let open = |u: Option<&str>| -> anyhow::Result<(Lcm, lcm::Subscription)> {
+    // A LAUNCH_CONFIG of the stack shown names the launch's routed URLs.
+    let routes_of = move |channel: &str, data: &[u8]| {
+        if channel == channels::LAUNCH_CONFIG
+            && let Ok(c) = LaunchConfig::decode(data)
+            && stack_id.is_none_or(|s| s == c.stack_id)
+        {
+            for u in routed_urls(&c) {
+                let _ = urls_tx.send(u);
+            }
+        }
+    };
+    let open = |u: Option<&str>| -> anyhow::Result<Source> {
+        let named = u
+            .map(str::to_string)
+            .or_else(|| std::env::var("LCM_DEFAULT_URL").ok())
+            .unwrap_or_else(|| lcm::DEFAULT_URL.to_string());
+        if lcm::url::udpm_endpoint(&named)?.is_some() {
+            return Ok(Source::Batch(lcm::udpm::BatchReceiver::open(
+                &named,
+                RECEIVE_BUFFER,
+            )?));
+        }
         let lcm =
             Lcm::new(u).with_context(|| format!("LCM on {}", u.unwrap_or("the default URL")))?;
-        let (store, urls) = (store.clone(), urls_tx.clone());
+        let (store, routes_of) = (store.clone(), routes_of.clone());
         let sub = lcm.subscribe_raw(".*", move |m| {
-            if m.channel == channels::LAUNCH_CONFIG
-                && let Ok(c) = LaunchConfig::decode(m.data)
-                && stack_id.is_none_or(|s| s == c.stack_id)
-            {
-                for u in routed_urls(&c) {
-                    let _ = urls.send(u);
-                }
-            }
+            routes_of(m.channel, m.data);
             lock(&store).offer(m.channel, m.data);
         })?;
         sub.set_queue_capacity(0)?;
-        Ok((lcm, sub))
+        Ok(Source::Liblcm {
+            lcm,
+            _subscription: sub,
+        })
     };
-    let mut instances = match open(url.as_deref()) {
+    let mut sources = match open(url.as_deref()) {
         Ok(i) => vec![i],
         Err(e) => {
             let _ = ready.send(Err(anyhow!("{e:#}")));
@@ -146,7 +182,7 @@ fn listen(
     for u in routes.urls() {
         if listening.insert(u.to_string()) {
             match open(Some(u)) {
-                Ok(i) => instances.push(i),
+                Ok(i) => sources.push(i),
                 Err(e) => {
                     let _ = ready.send(Err(anyhow!("{e:#}")));
                     return Err(e);
@@ -160,13 +196,28 @@ fn listen(
             Err(RecvTimeoutError::Timeout) => {}
             _ => return Ok(()),
         }
-        for (l, _) in &instances {
-            l.drain()?;
+        let mut drops = 0;
+        for source in &mut sources {
+            match source {
+                Source::Batch(rx) => {
+                    // One hold of the store for the whole batch.
+                    let mut store = lock(&store);
+                    rx.drain(|channel, data| {
+                        routes_of(channel, data);
+                        store.offer(channel, data);
+                    })?;
+                    drops += rx.stats().kernel_drops;
+                }
+                Source::Liblcm { lcm, .. } => {
+                    lcm.drain()?;
+                }
+            }
         }
+        kernel_drops.store(drops, std::sync::atomic::Ordering::Relaxed);
         for u in urls_rx.try_iter() {
             if listening.insert(u.clone()) {
                 match open(Some(&u)) {
-                    Ok(i) => instances.push(i),
+                    Ok(i) => sources.push(i),
                     Err(e) => eprintln!("foxglove: warning: routed URL {u}: {e:#}"),
                 }
             }
@@ -186,13 +237,15 @@ pub fn command(opts: &Options) -> anyhow::Result<i32> {
     let h = &r.heard;
     eprintln!(
         "foxglove: {} messages heard ({} replaced by a newer one before a tick, {} of other \
-         stacks, {} undecodable, {} dropped: too many channels); {} sent, {} scenes, {} not \
-         decoded (no viewer subscribed), {} decodes; {:.3} s CPU",
+         stacks, {} undecodable, {} dropped: too many channels, {} dropped by the kernel: \
+         receive buffer full); {} sent, {} scenes, {} not decoded (no viewer subscribed), {} \
+         decodes; {:.3} s CPU",
         h.received,
         h.replaced,
         h.other_stacks,
         h.undecodable + r.undecodable,
         h.dropped,
+        r.kernel_drops,
         r.published,
         r.scenes,
         r.unsubscribed,
@@ -391,11 +444,13 @@ pub fn run(opts: &Options) -> anyhow::Result<BridgeReport> {
     let store = Arc::new(Mutex::new(Newest::new(opts.stack_id)));
     let (ready_tx, ready_rx) = crossbeam_channel::bounded(1);
     let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
+    let kernel_drops = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let listener = {
         let (url, stack, store) = (opts.lcm_url.clone(), opts.stack_id, store.clone());
+        let drops = kernel_drops.clone();
         std::thread::Builder::new()
             .name("foxglove-lcm".into())
-            .spawn(move || listen(url, stack, store, ready_tx, stop_rx))?
+            .spawn(move || listen(url, stack, store, ready_tx, stop_rx, drops))?
     };
     ready_rx
         .recv_timeout(Duration::from_secs(10))
@@ -439,6 +494,7 @@ pub fn run(opts: &Options) -> anyhow::Result<BridgeReport> {
     let _ = listener.join();
     server.stop().wait_blocking();
     report.heard = lock(&store).counts().clone();
+    report.kernel_drops = kernel_drops.load(std::sync::atomic::Ordering::Relaxed);
     report.cpu_s = process_cpu_s();
     Ok(report)
 }

@@ -1139,8 +1139,12 @@ fn throughput_with_foxglove(
     let n = opts.transports.len();
     let mut ticks = vec![vec![Vec::new(); variants.len()]; n];
     let mut cpu = vec![vec![Vec::new(); variants.len()]; n];
+    // Per run, each case's ticks/s over the same run's alone: the machine's slow drift (other
+    // tenants of a VM's host) cancels in the ratio of neighbouring windows.
+    let mut ratios = vec![vec![Vec::new(); variants.len()]; n];
     for run in 1..=opts.runs {
         for (k, &routed) in opts.transports.iter().enumerate() {
+            let mut this_run = vec![f64::NAN; variants.len()];
             for beside in rotation(&variants, run) {
                 let v = variants.iter().position(|x| *x == beside).unwrap_or(0);
                 let (m, bridge_line, viewed) =
@@ -1177,6 +1181,12 @@ fn throughput_with_foxglove(
                     println!("                                          {line}");
                 }
                 ticks[k][v].push(m.ticks_per_s);
+                this_run[v] = m.ticks_per_s;
+            }
+            for v in 1..variants.len() {
+                if this_run[0] > 0.0 && this_run[v].is_finite() {
+                    ratios[k][v].push(this_run[v] / this_run[0]);
+                }
             }
         }
     }
@@ -1192,11 +1202,13 @@ fn throughput_with_foxglove(
             let with = median(&mut ticks[k][v]);
             println!(
                 "  med  {:<9}   {:<13}   {with:>7.0}   bridge CPU {:.1} % of one CPU; cost of \
-                 the bridge {:.1} % of the ticks/s alone (goal <= 5 %)",
+                 the bridge {:.1} % of the ticks/s alone (goal <= 5 %); paired (median of \
+                 each run's ratio to its own alone): {:.1} %",
                 transport_name(routed),
                 beside.name(),
                 100.0 * median(&mut cpu[k][v]),
-                100.0 * (1.0 - with / alone)
+                100.0 * (1.0 - with / alone),
+                100.0 * (1.0 - median(&mut ratios[k][v]))
             );
         }
     }

@@ -7,7 +7,9 @@
 //! instead of calling the handler; [`eventlog`] writes LCM log files through liblcm's
 //! eventlog API and [`logreader`] reads them in pure Rust, bounded against any damage
 //! (liblcm's reader crashes on some lengths); [`url`] checks an LCM URL's provider and
-//! options without opening it ([`check_url`]). One [`Error`] type for the crate.
+//! options without opening it ([`check_url`]); [`udpm`] is a receive-only reader of the
+//! `udpm://` wire protocol that takes datagrams in batches, for observers that must not wake
+//! for every message (the Foxglove bridge). One [`Error`] type for the crate.
 //!
 //! Threading: an [`Lcm`] and its subscriptions belong to the thread that created them (the
 //! type is neither `Send` nor `Sync`); handlers run on that thread inside
@@ -20,6 +22,7 @@
 pub mod eventlog;
 mod lcm;
 pub mod logreader;
+pub mod udpm;
 pub mod url;
 
 pub use crate::lcm::{DEFAULT_URL, Lcm, RawMessage, Subscription, SubscriptionStats};
@@ -57,6 +60,12 @@ pub enum Error {
     HandlerPanicked { channel: String, message: String },
     #[error("event log {path:?}: {reason}")]
     EventLog { path: String, reason: String },
+    #[error("{url}: {what}: {source}")]
+    Socket {
+        url: String,
+        what: &'static str,
+        source: std::io::Error,
+    },
 }
 
 pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -38,6 +38,52 @@ pub fn multicast_ttl(url: &str) -> Option<u32> {
     Some(ttl.unwrap_or(0))
 }
 
+/// liblcm's default multicast group and port for a `udpm://` URL that names none.
+pub const DEFAULT_UDPM_GROUP: std::net::Ipv4Addr = std::net::Ipv4Addr::new(239, 255, 76, 67);
+pub const DEFAULT_UDPM_PORT: u16 = 7667;
+
+/// Where a `udpm://` URL's messages go: its group, port and receive buffer option.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UdpmEndpoint {
+    pub group: std::net::Ipv4Addr,
+    pub port: u16,
+    /// `recv_buf_size`, bytes, when the URL gives it.
+    pub recv_buf_size: Option<usize>,
+}
+
+/// The endpoint of a `udpm://` URL (checked with [`check_url`] first); `None` for any other
+/// provider.
+pub fn udpm_endpoint(url: &str) -> Result<Option<UdpmEndpoint>, Error> {
+    check_url(url)?;
+    let Some(rest) = url.strip_prefix("udpm://") else {
+        return Ok(None);
+    };
+    let (network, query) = rest.split_once('?').unwrap_or((rest, ""));
+    let (group, port) = match network.split_once(':') {
+        Some((g, p)) => (g, Some(p)),
+        None => (network, None),
+    };
+    // check_url accepted both: they parse.
+    let group = if group.is_empty() {
+        DEFAULT_UDPM_GROUP
+    } else {
+        group.parse().map_err(|_| invalid(url, "group"))?
+    };
+    let port = match port {
+        Some(p) => p.parse().map_err(|_| invalid(url, "port"))?,
+        None => DEFAULT_UDPM_PORT,
+    };
+    let recv_buf_size = query
+        .split('&')
+        .find_map(|pair| pair.strip_prefix("recv_buf_size="))
+        .and_then(|v| v.parse().ok());
+    Ok(Some(UdpmEndpoint {
+        group,
+        port,
+        recv_buf_size,
+    }))
+}
+
 /// Checks the form of `url` (provider, network, options); opens nothing.
 pub fn check_url(url: &str) -> Result<(), Error> {
     if url.is_empty() {
@@ -207,6 +253,28 @@ mod tests {
             Err(Error::InvalidUrl { reason, .. }) => reason,
             other => panic!("{url}: {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_udpm_url_names_its_group_port_and_buffer_with_liblcms_defaults() {
+        assert_eq!(
+            udpm_endpoint("udpm://239.255.76.68:7700?ttl=1&recv_buf_size=4096").unwrap(),
+            Some(UdpmEndpoint {
+                group: std::net::Ipv4Addr::new(239, 255, 76, 68),
+                port: 7700,
+                recv_buf_size: Some(4096)
+            })
+        );
+        assert_eq!(
+            udpm_endpoint("udpm://").unwrap(),
+            Some(UdpmEndpoint {
+                group: DEFAULT_UDPM_GROUP,
+                port: DEFAULT_UDPM_PORT,
+                recv_buf_size: None
+            })
+        );
+        assert_eq!(udpm_endpoint("memq://").unwrap(), None);
+        assert!(udpm_endpoint("udpm://10.0.0.1:7667").is_err());
     }
 
     #[test]

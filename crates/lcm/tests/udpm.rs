@@ -89,3 +89,93 @@ fn lcm_default_url_is_used_when_no_url_is_given() {
     let lcm = Lcm::new(None).unwrap();
     assert_eq!(lcm.url(), url);
 }
+
+/// Drains `rx` until `n` messages arrived or 5 s passed.
+fn drain_until(rx: &mut lcm::udpm::BatchReceiver, n: usize) -> Vec<(String, Vec<u8>)> {
+    let mut got = Vec::new();
+    let end = Instant::now() + Duration::from_secs(5);
+    while got.len() < n && Instant::now() < end {
+        rx.drain(|c, d| got.push((c.to_string(), d.to_vec())))
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    got
+}
+
+#[test]
+fn the_batch_receiver_reads_what_liblcm_sends_short_and_fragmented() {
+    let url = unique_udpm_url();
+    let mut rx = lcm::udpm::BatchReceiver::open(&url, 1 << 22).unwrap();
+    let tx = Lcm::new(Some(&url)).unwrap();
+    // 200 kB: liblcm sends it in fragments (a datagram carries at most 65,499 bytes).
+    let big: Vec<u8> = (0..200_000u32).map(|i| (i % 251) as u8).collect();
+    let mut sent = Vec::new();
+    for i in 0..300u32 {
+        let (channel, data) = if i % 100 == 50 {
+            ("LAUNCH_CONFIG", big.clone())
+        } else {
+            ("EE_STATE", i.to_be_bytes().repeat(100))
+        };
+        tx.publish_raw(channel, &data).unwrap();
+        sent.push((channel.to_string(), data));
+    }
+    let got = drain_until(&mut rx, sent.len());
+    assert_eq!(got.len(), sent.len(), "{:?}", rx.stats());
+    assert!(got == sent, "every message whole and in order");
+    let stats = rx.stats();
+    assert_eq!(
+        (stats.malformed, stats.incomplete, stats.kernel_drops),
+        (0, 0, 0)
+    );
+    assert_eq!(stats.messages, 300);
+    assert!(
+        stats.datagrams > 300,
+        "the large ones came in fragments: {stats:?}"
+    );
+}
+
+#[test]
+fn the_batch_receiver_counts_what_the_kernel_dropped_for_a_full_buffer() {
+    let url = format!("{}&recv_buf_size=16384", unique_udpm_url());
+    let mut rx = lcm::udpm::BatchReceiver::open(&url, 1 << 22).unwrap();
+    assert!(rx.receive_buffer() <= 1 << 16, "the URL's size wins");
+    let tx = Lcm::new(Some(&url)).unwrap();
+    let published = 2000u64;
+    for i in 0..published {
+        tx.publish_raw("FLOOD", &i.to_be_bytes().repeat(64))
+            .unwrap();
+    }
+    let mut got = 0;
+    rx.drain(|_, _| got += 1).unwrap();
+    // The kernel stamps its drop count on the next datagram it queues.
+    tx.publish_raw("LAST", b"x").unwrap();
+    let end = Instant::now() + Duration::from_secs(5);
+    let mut last = false;
+    while !last && Instant::now() < end {
+        rx.drain(|c, _| {
+            got += 1;
+            last |= c == "LAST";
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let stats = rx.stats();
+    assert!(last, "{stats:?}");
+    assert!(
+        stats.kernel_drops > 0,
+        "a 16 kB buffer overflows: {stats:?}"
+    );
+    assert_eq!(
+        got + stats.kernel_drops,
+        published + 1,
+        "every message either delivered or counted as dropped: {stats:?}"
+    );
+}
+
+#[test]
+fn the_batch_receiver_refuses_what_is_not_udpm() {
+    let e = lcm::udpm::BatchReceiver::open("memq://", 1 << 20)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("udpm:// URLs only"), "{e}");
+}
