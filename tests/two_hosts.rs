@@ -75,7 +75,8 @@ struct Sides {
     _station_dir: tempfile::TempDir,
 }
 
-fn start_both(hosts: &TwoHosts, extra: &[&str]) -> Sides {
+/// `extra` for both launchers, `station_extra` for the station's only.
+fn start_both(hosts: &TwoHosts, extra: &[&str], station_extra: &[&str]) -> Sides {
     let robot_dir = tempfile::tempdir().unwrap();
     let station_dir = tempfile::tempdir().unwrap();
     let mut robot = launch_on(hosts, "robot", robot_dir.path(), extra);
@@ -84,7 +85,8 @@ fn start_both(hosts: &TwoHosts, extra: &[&str]) -> Sides {
         "the robot side did not start:\n{}",
         robot.output_so_far()
     );
-    let mut station = launch_on(hosts, "station", station_dir.path(), extra);
+    let station_args = [extra, station_extra].concat();
+    let mut station = launch_on(hosts, "station", station_dir.path(), &station_args);
     for (side, r) in [("robot", &mut robot), ("station", &mut station)] {
         assert!(
             r.wait_for_output("4 of 4 processes Running", Duration::from_secs(40)),
@@ -153,13 +155,18 @@ fn two_hosts_in_lockstep_reach_the_goals_with_the_one_host_runs_messages() {
     let Some(hosts) = hosts_or_skip("two_hosts_in_lockstep", false) else {
         return;
     };
-    let sides = start_both(&hosts, &[]);
+    let sides = start_both(&hosts, &[], &[]);
     let (robot, station, dir) = wait_both(sides, Duration::from_secs(180));
     assert_code(&robot, "robot", 0);
     assert_code(&station, "station", 0);
     assert_says(&station, "station", &["joining stack", "running on robot"]);
     for f in [&robot, &station] {
         assert_says(f, "", &["stopping: goal reached"]);
+        assert!(
+            !f.output().contains("other configuration files"),
+            "one checkout, one configuration:\n{}",
+            f.output()
+        );
     }
     let run = RunLog::read(recorded_log(dir.path())).unwrap();
     checks::assert_properties(&run, "two-host lockstep");
@@ -217,7 +224,7 @@ fn a_short_partition_in_real_time_stops_the_arms_and_the_run_goes_on_to_its_goal
     let Some(mut hosts) = hosts_or_skip("a_short_partition", true) else {
         return;
     };
-    let sides = start_both(&hosts, &["--mode", "realtime"]);
+    let sides = start_both(&hosts, &["--mode", "realtime"], &[]);
     std::thread::sleep(Duration::from_secs(10));
     hosts.partition().unwrap();
     std::thread::sleep(Duration::from_secs(3));
@@ -265,7 +272,7 @@ fn a_partition_longer_than_remote_timeout_ends_both_sides_naming_what_was_lost()
     let Some(mut hosts) = hosts_or_skip("a_long_partition", true) else {
         return;
     };
-    let sides = start_both(&hosts, &["--mode", "realtime"]);
+    let sides = start_both(&hosts, &["--mode", "realtime"], &[]);
     std::thread::sleep(Duration::from_secs(2));
     hosts.partition().unwrap();
     let (robot, station, dir) = wait_both(sides, Duration::from_secs(60));
@@ -301,8 +308,13 @@ fn a_stop_from_one_host_stops_both_and_a_killed_planner_ends_both() {
     let Some(hosts) = hosts_or_skip("stop_and_kill", false) else {
         return;
     };
-    // `dualarm stop` on the station: both launchers stop (exit 4).
-    let sides = start_both(&hosts, &[]);
+    // `dualarm stop` on the station: both launchers stop (exit 4). The station runs with a
+    // gain of its own (as from a checkout that differs): each launcher names the file.
+    let sides = start_both(
+        &hosts,
+        &[],
+        &["--set", "planner.scenario.planner.gains.gain_k=0.06"],
+    );
     let stop_dir = tempfile::tempdir().unwrap();
     let stop = hosts
         .dualarm(
@@ -321,12 +333,20 @@ fn a_stop_from_one_host_stops_both_and_a_killed_planner_ends_both() {
     let (robot, station, _dir) = wait_both(sides, Duration::from_secs(30));
     assert_code(&robot, "robot", 4);
     assert_code(&station, "station", 4);
-    for (f, side) in [(&robot, "robot"), (&station, "station")] {
+    for (f, side, other) in [(&robot, "robot", "station"), (&station, "station", "robot")] {
         assert_says(f, side, &["stopped by operator", "two-host test"]);
+        assert_says(
+            f,
+            side,
+            &[
+                &format!("host {other}'s launcher of this stack read other configuration"),
+                "dumbo-exp1.ron differs",
+            ],
+        );
     }
 
     // SIGKILL to the station's planner: both end with exit 1 naming it (and its host).
-    let sides = start_both(&hosts, &[]);
+    let sides = start_both(&hosts, &[], &[]);
     let out = sides.station.output_so_far();
     let pid: i32 = out
         .lines()

@@ -10,7 +10,8 @@ use std::time::Instant;
 
 use lcm::Message;
 use lcmtypes::dualarm::{
-    ArmStatus, LaunchStatus, ModuleStatus, PlannerStatus, ResolutionStatus, StackControl,
+    ArmStatus, ConfigFile, LaunchConfig, LaunchStatus, ModuleStatus, PlannerStatus,
+    ResolutionStatus, StackControl,
 };
 use lcmtypes::header;
 use module_kit::channels;
@@ -21,7 +22,7 @@ use crate::stack::OtherStacks;
 
 /// The channels the launcher listens to (one subscription; arm statuses by fingerprint).
 pub const MONITOR_CHANNELS: &str =
-    "(MODULE_STATUS|PLANNER_STATUS|EE_STATE|STACK_CONTROL|.*_STATUS)";
+    "(MODULE_STATUS|PLANNER_STATUS|EE_STATE|STACK_CONTROL|LAUNCH_CONFIG|.*_STATUS)";
 
 /// Whether `channel` is one of [`MONITOR_CHANNELS`] (the launcher listens on a routed URL
 /// only if it carries one).
@@ -31,6 +32,7 @@ pub fn monitored(channel: &str) -> bool {
         channels::PLANNER_STATUS,
         channels::EE_STATE,
         channels::STACK_CONTROL,
+        channels::LAUNCH_CONFIG,
     ]
     .contains(&channel)
         || channel.ends_with("_STATUS")
@@ -222,6 +224,15 @@ pub struct BusStats {
     pub launchers: BTreeMap<String, LauncherSeen>,
     /// This launcher's own instance: its LAUNCH_STATUS is not another's.
     pub own_launcher: i64,
+    /// This launcher's host and the configuration files it read (LAUNCH_CONFIG's), to
+    /// compare with another host's launcher of the stack.
+    pub own_host: String,
+    pub own_files: Vec<ConfigFile>,
+    /// Hosts whose LAUNCH_CONFIG was compared with this launcher's (once each).
+    configs_compared: std::collections::BTreeSet<String>,
+    /// Hosts whose configuration files differ from this launcher's, with what differs, since
+    /// the launcher last took them (to warn once).
+    pub new_config_differences: Vec<(String, Vec<String>)>,
 }
 
 impl BusStats {
@@ -280,6 +291,19 @@ impl BusStats {
                 Err(_) => self.decode_errors += 1,
             },
             channels::EE_STATE => self.ee_state_messages += 1,
+            channels::LAUNCH_CONFIG => match LaunchConfig::decode(data) {
+                Ok(c) if c.host != self.own_host && !self.configs_compared.contains(&c.host) => {
+                    let differences =
+                        crate::stack::config_differences(&self.own_files, &c.files, &c.host);
+                    if !differences.is_empty() {
+                        self.new_config_differences
+                            .push((c.host.clone(), differences));
+                    }
+                    self.configs_compared.insert(c.host);
+                }
+                Ok(_) => {}
+                Err(_) => self.decode_errors += 1,
+            },
             channels::LAUNCH_STATUS => match LaunchStatus::decode(data) {
                 Ok(l) if l.instance != self.own_launcher => {
                     self.launchers.insert(
@@ -422,6 +446,49 @@ mod tests {
         assert_eq!(p.max_abs_error(), Some(0.02));
         assert_eq!(p.min_margin, Some(0.3));
         assert!(p.fault.is_none());
+    }
+
+    #[test]
+    fn another_hosts_launcher_with_other_configuration_texts_is_named_once() {
+        let file = |text: &str| ConfigFile {
+            path: "../config/planner/exp1.ron".into(),
+            text: text.into(),
+        };
+        let mut b = BusStats {
+            stack_id: 7,
+            own_host: "robot".into(),
+            own_files: vec![file("(k: 1.0)")],
+            ..Default::default()
+        };
+        let config = |host: &str, stack_id: i64, text: &str| {
+            LaunchConfig {
+                stack_id,
+                host: host.into(),
+                num_files: 1,
+                files: vec![file(text)],
+                ..Default::default()
+            }
+            .encode()
+            .unwrap()
+        };
+        let now = Instant::now();
+        // Its own (the bus loops it back), a host with the same texts, another stack's.
+        b.observe("LAUNCH_CONFIG", &config("robot", 7, "(k: 2.0)"), now);
+        b.observe("LAUNCH_CONFIG", &config("station", 7, "(k: 1.0)"), now);
+        b.observe("LAUNCH_CONFIG", &config("lab", 8, "(k: 2.0)"), now);
+        assert!(b.new_config_differences.is_empty());
+        // A host whose texts differ: named once, however often it publishes.
+        for _ in 0..3 {
+            b.observe("LAUNCH_CONFIG", &config("cart", 7, "(k: 2.0)"), now);
+        }
+        assert_eq!(
+            b.new_config_differences,
+            [(
+                "cart".to_string(),
+                vec!["../config/planner/exp1.ron differs".to_string()]
+            )]
+        );
+        assert_eq!(b.decode_errors, 0);
     }
 
     #[test]

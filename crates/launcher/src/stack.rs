@@ -9,7 +9,7 @@ use std::path::Path;
 
 use anyhow::{Context as _, anyhow};
 use lcm::LogReader;
-use lcmtypes::dualarm::{LaunchConfig, LaunchStatus, ModuleStatus};
+use lcmtypes::dualarm::{ConfigFile, LaunchConfig, LaunchStatus, ModuleStatus};
 use lcmtypes::{Message, header, legacy};
 use module_kit::identity::random_id;
 use sha2::{Digest, Sha256};
@@ -329,9 +329,71 @@ pub fn join_across_hosts(survey: &BusSurvey, me: &HostLaunch<'_>) -> Join {
     }
 }
 
+/// What differs between the configuration files this launcher read and another host's
+/// (LAUNCH_CONFIG `files`, paths relative to the launch file's folder): a launch across hosts
+/// from checkouts that differ runs each host with its own texts, and each records its own.
+/// Empty when they are the same.
+pub fn config_differences(
+    own: &[ConfigFile],
+    other: &[ConfigFile],
+    other_host: &str,
+) -> Vec<String> {
+    let texts = |files: &[ConfigFile]| -> BTreeMap<String, String> {
+        files
+            .iter()
+            .map(|f| (f.path.clone(), f.text.clone()))
+            .collect()
+    };
+    let (mine, theirs) = (texts(own), texts(other));
+    let mut differences = Vec::new();
+    for (path, text) in &mine {
+        match theirs.get(path) {
+            Some(t) if t == text => {}
+            Some(_) => differences.push(format!("{path} differs")),
+            None => differences.push(format!("{path} is not read on {other_host}")),
+        }
+    }
+    for path in theirs.keys().filter(|p| !mine.contains_key(*p)) {
+        differences.push(format!("{path} is read only on {other_host}"));
+    }
+    differences
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn configuration_files_that_differ_between_hosts_are_named() {
+        let file = |path: &str, text: &str| ConfigFile {
+            path: path.into(),
+            text: text.into(),
+        };
+        let own = [
+            file("../config/planner/exp1.ron", "(a: 1)"),
+            file("../config/robots/dumbo.ron", "(r)"),
+        ];
+        assert!(config_differences(&own, &own, "station").is_empty());
+        let other = [
+            file("../config/robots/dumbo.ron", "(r)"),
+            file("../config/planner/exp1.ron", "(a: 2)"),
+            file("../config/scenarios/exp1.ron", "(s)"),
+        ];
+        assert_eq!(
+            config_differences(&own, &other, "station"),
+            [
+                "../config/planner/exp1.ron differs",
+                "../config/scenarios/exp1.ron is read only on station"
+            ]
+        );
+        assert_eq!(
+            config_differences(&other, &own, "robot"),
+            [
+                "../config/planner/exp1.ron differs",
+                "../config/scenarios/exp1.ron is not read on robot"
+            ]
+        );
+    }
     use lcmtypes::dualarm::{ArmStatus, ModuleStatus};
 
     #[test]

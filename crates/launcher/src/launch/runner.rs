@@ -146,7 +146,12 @@ impl<'a> Runner<'a> {
         if let Some(h) = &launch.here {
             identity.host = h.clone();
         }
-        bus.borrow_mut().own_launcher = identity.instance;
+        {
+            let mut b = bus.borrow_mut();
+            b.own_launcher = identity.instance;
+            b.own_host = identity.host.clone();
+            b.own_files = setup.files.clone();
+        }
         let launch_config = LaunchConfig {
             utime: 0,
             stack_id: setup.env.stack_id,
@@ -277,6 +282,7 @@ impl<'a> Runner<'a> {
                 }
             }
             self.warn_other_stacks();
+            self.warn_config_differences();
             let mut events = Vec::new();
             while let Some(sig) = self.signals.read() {
                 if sig != libc::SIGCHLD {
@@ -315,6 +321,21 @@ impl<'a> Runner<'a> {
             tracing::warn!(
                 "another stack (stack id {id}) is on the bus: its messages are ignored, but \
                  two stacks on one URL load each other's processes (`dualarm status` shows it)"
+            );
+        }
+    }
+
+    /// Another host's launcher of this stack read other configuration texts (a launch across
+    /// hosts from checkouts that differ): the run goes on, each host with its own, and each
+    /// host's recording holds its own.
+    fn warn_config_differences(&mut self) {
+        let fresh = std::mem::take(&mut self.bus.borrow_mut().new_config_differences);
+        for (host, differences) in fresh {
+            tracing::warn!(
+                "host {host}'s launcher of this stack read other configuration files than this \
+                 one: {} (each host's modules run with their own host's texts; compare the \
+                 checkouts)",
+                differences.join("; ")
             );
         }
     }
