@@ -120,6 +120,10 @@ pub struct Measured {
     /// CPU time (user + system, every thread) of a process beside the run over about the
     /// throughput window, s (`--with-foxglove`: the bridge's).
     pub beside_cpu_s: Option<f64>,
+    /// CPU time of the pipeline's processes over the same window, s (`--with-foxglove`):
+    /// with the ticks of the window, the stack's CPU per tick, which a VM's stolen time
+    /// hardly moves (ticks/s it does).
+    pub stack_cpu_s: Option<f64>,
 }
 
 /// One process's own time per wake-up (module_kit measures it).
@@ -589,6 +593,15 @@ fn measure_beside(
         )?;
         let first = bus.driver.borrow().last().map(|d| d.1.clone());
         let cpu_before = beside.map(process_cpu_s);
+        let pipeline: Option<Vec<u32>> = {
+            let heard = bus.heard.borrow();
+            PIPELINE
+                .iter()
+                .map(|n| heard.modules.get(*n).map(|s| s.pid as u32))
+                .collect()
+        };
+        let cpu_of = |pids: &[u32]| -> Option<f64> { pids.iter().map(|&p| process_cpu_s(p)).sum() };
+        let stack_before = pipeline.as_deref().and_then(cpu_of);
         drop(bus);
         pause(&mut launcher, seconds("--seconds", opts.seconds)?)?;
         let bus = Bus::new(&opts.lcm_url)?;
@@ -601,6 +614,9 @@ fn measure_beside(
         let last = bus.driver.borrow().last().map(|d| d.1.clone());
         if let (Some(pid), Some(Some(before))) = (beside, cpu_before) {
             m.beside_cpu_s = process_cpu_s(pid).map(|after| after - before);
+        }
+        if let (Some(pids), Some(before)) = (&pipeline, stack_before) {
+            m.stack_cpu_s = cpu_of(pids).map(|after| after - before);
         }
         m.window_s = first
             .as_ref()
@@ -1142,6 +1158,13 @@ fn throughput_with_foxglove(
     // Per run, each case's ticks/s over the same run's alone: the machine's slow drift (other
     // tenants of a VM's host) cancels in the ratio of neighbouring windows.
     let mut ratios = vec![vec![Vec::new(); variants.len()]; n];
+    // The stack's own work per tick (sum of the pipeline's busy p50s, µs): what a listener
+    // more on the group costs the senders (the kernel's copy to one more socket), a median
+    // that the machine's stalls hardly move.
+    let mut busy = vec![vec![Vec::new(); variants.len()]; n];
+    // CPU per tick, µs: the stack's processes, and theirs with the bridge's (user + system
+    // time, which a VM's stolen time is not: the steadiest figure on a shared host).
+    let mut cpu_per_tick = vec![vec![Vec::<(f64, f64)>::new(); variants.len()]; n];
     for run in 1..=opts.runs {
         for (k, &routed) in opts.transports.iter().enumerate() {
             let mut this_run = vec![f64::NAN; variants.len()];
@@ -1182,6 +1205,15 @@ fn throughput_with_foxglove(
                 }
                 ticks[k][v].push(m.ticks_per_s);
                 this_run[v] = m.ticks_per_s;
+                if m.busy.len() == PIPELINE.len() {
+                    busy[k][v].push(busy_sum_us(&m.busy));
+                }
+                let window_ticks = m.ticks_per_s * m.window_s;
+                if let Some(stack) = m.stack_cpu_s.filter(|_| window_ticks > 0.0) {
+                    let with = stack + m.beside_cpu_s.unwrap_or(0.0);
+                    cpu_per_tick[k][v]
+                        .push((1e6 * stack / window_ticks, 1e6 * with / window_ticks));
+                }
             }
             for v in 1..variants.len() {
                 if this_run[0] > 0.0 && this_run[v].is_finite() {
@@ -1193,8 +1225,18 @@ fn throughput_with_foxglove(
     println!("  machine at the end: {}", machine_line());
     for (k, &routed) in opts.transports.iter().enumerate() {
         let alone = median(&mut ticks[k][0]);
+        let busy_alone = median(&mut busy[k][0]);
+        let cpu_median = |runs: &[(f64, f64)], total: bool| {
+            let mut v: Vec<f64> = runs
+                .iter()
+                .map(|&(s, t)| if total { t } else { s })
+                .collect();
+            median(&mut v)
+        };
+        let cpu_alone = cpu_median(&cpu_per_tick[k][0], false);
         println!(
-            "  med  {:<9}   {:<13}   {alone:>7.0}",
+            "  med  {:<9}   {:<13}   {alone:>7.0}   the stack's busy time per tick (sum of \
+             p50s) {busy_alone:.1} µs; CPU per tick {cpu_alone:.1} µs",
             transport_name(routed),
             Beside::Nothing.name()
         );
@@ -1209,6 +1251,19 @@ fn throughput_with_foxglove(
                 100.0 * median(&mut cpu[k][v]),
                 100.0 * (1.0 - with / alone),
                 100.0 * (1.0 - median(&mut ratios[k][v]))
+            );
+            let busy_with = median(&mut busy[k][v]);
+            let (stack, total) = (
+                cpu_median(&cpu_per_tick[k][v], false),
+                cpu_median(&cpu_per_tick[k][v], true),
+            );
+            println!(
+                "                                          the stack's busy time per tick \
+                 {busy_with:.1} µs ({:+.1} %); CPU per tick: the stack's {stack:.1} µs \
+                 ({:+.1} %), with the bridge's {total:.1} µs ({:+.1} %)",
+                100.0 * (busy_with / busy_alone - 1.0),
+                100.0 * (stack / cpu_alone - 1.0),
+                100.0 * (total / cpu_alone - 1.0)
             );
         }
     }
