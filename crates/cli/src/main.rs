@@ -479,6 +479,12 @@ struct BenchArgs {
     /// WebSocket client, subscribed to every channel): the bridge then decodes and sends.
     #[arg(long, requires = "with_foxglove")]
     foxglove_viewer: bool,
+    /// With --with-foxglove: one stack run per transport, the cases taking turns in its
+    /// windows (the bridge started and stopped for each of its windows) instead of a stack
+    /// per window: neighbouring windows share the machine's state, steadier on a shared VM.
+    /// Every window must fit in the bench stack's 600 s.
+    #[arg(long, requires = "with_foxglove")]
+    interleave: bool,
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -504,7 +510,7 @@ fn bench_command(a: BenchArgs) -> anyhow::Result<i32> {
         (None | Some(BenchTransport::OneUrl), _) => vec![false],
         (Some(BenchTransport::PerLink), _) => vec![true],
     };
-    bench::run(&bench::BenchOptions {
+    let opts = bench::BenchOptions {
         runs: a.runs,
         seconds: a.seconds.as_secs_f64(),
         latency_seconds: a.latency_seconds.as_secs_f64(),
@@ -521,7 +527,13 @@ fn bench_command(a: BenchArgs) -> anyhow::Result<i32> {
         }),
         with_foxglove: a.with_foxglove,
         foxglove_viewer: a.foxglove_viewer,
-    })
+        foxglove_interleave: a.interleave,
+    };
+    if let Err(e) = bench::check_interleave(&opts) {
+        eprintln!("error: {e}");
+        return Ok(2);
+    }
+    bench::run(&opts)
 }
 
 fn control(command: ControlCommand, a: ControlArgs) -> anyhow::Result<i32> {

@@ -90,6 +90,9 @@ pub struct BenchOptions {
     pub with_foxglove: bool,
     /// `with_foxglove`, and also beside the bridge with a viewer subscribed to every channel.
     pub foxglove_viewer: bool,
+    /// `with_foxglove` in one stack run per transport, the cases taking turns in its windows
+    /// (neighbouring windows share the machine's state: steadier on a shared VM).
+    pub foxglove_interleave: bool,
 }
 
 /// `--soak`, `--soak-window`.
@@ -584,48 +587,8 @@ fn measure_beside(
         )?;
         Bus::new(&opts.lcm_url)?
     } else {
-        let from = Instant::now() + seconds("--warmup", opts.warmup)?;
-        bus.until(
-            &mut launcher,
-            from + Duration::from_secs(30),
-            "a status after the warm-up",
-            |_, d| d.last().is_some_and(|(at, _)| *at >= from),
-        )?;
-        let first = bus.driver.borrow().last().map(|d| d.1.clone());
-        let cpu_before = beside.map(process_cpu_s);
-        let pipeline: Option<Vec<u32>> = {
-            let heard = bus.heard.borrow();
-            PIPELINE
-                .iter()
-                .map(|n| heard.modules.get(*n).map(|s| s.pid as u32))
-                .collect()
-        };
-        let cpu_of = |pids: &[u32]| -> Option<f64> { pids.iter().map(|&p| process_cpu_s(p)).sum() };
-        let stack_before = pipeline.as_deref().and_then(cpu_of);
-        drop(bus);
-        pause(&mut launcher, seconds("--seconds", opts.seconds)?)?;
-        let bus = Bus::new(&opts.lcm_url)?;
-        bus.until(
-            &mut launcher,
-            Instant::now() + Duration::from_secs(30),
-            "a status after the window",
-            |_, d| !d.is_empty(),
-        )?;
-        let last = bus.driver.borrow().last().map(|d| d.1.clone());
-        if let (Some(pid), Some(Some(before))) = (beside, cpu_before) {
-            m.beside_cpu_s = process_cpu_s(pid).map(|after| after - before);
-        }
-        if let (Some(pids), Some(before)) = (&pipeline, stack_before) {
-            m.stack_cpu_s = cpu_of(pids).map(|after| after - before);
-        }
-        m.window_s = first
-            .as_ref()
-            .zip(last.as_ref())
-            .map_or(0.0, |(a, b)| b.uptime - a.uptime);
-        m.ticks_per_s = first
-            .zip(last)
-            .and_then(|(a, b)| ticks_per_second(&a, &b))
-            .with_context(|| format!("{DRIVER}'s MODULE_STATUS has no counter seq"))?;
+        let (window, bus) = throughput_window(opts, &mut launcher, bus, beside)?;
+        m = window;
         bus
     };
     let end = finish(bus, &mut launcher, file, &output)?;
@@ -637,6 +600,61 @@ fn measure_beside(
     }
     m.busy = end.busy;
     Ok(m)
+}
+
+/// The throughput window of a running stack: from sim-arm's first status after the warm-up
+/// to its first after `--seconds` more (the bench not listening between), with the CPU time
+/// of the pipeline's processes and of `beside` over it. Returns the bus listening again.
+fn throughput_window(
+    opts: &BenchOptions,
+    launcher: &mut Launcher,
+    bus: Bus,
+    beside: Option<u32>,
+) -> anyhow::Result<(Measured, Bus)> {
+    let mut m = Measured::default();
+    let from = Instant::now() + seconds("--warmup", opts.warmup)?;
+    bus.until(
+        launcher,
+        from + Duration::from_secs(30),
+        "a status after the warm-up",
+        |_, d| d.last().is_some_and(|(at, _)| *at >= from),
+    )?;
+    let first = bus.driver.borrow().last().map(|d| d.1.clone());
+    let cpu_before = beside.map(process_cpu_s);
+    let pipeline: Option<Vec<u32>> = {
+        let heard = bus.heard.borrow();
+        PIPELINE
+            .iter()
+            .map(|n| heard.modules.get(*n).map(|s| s.pid as u32))
+            .collect()
+    };
+    let cpu_of = |pids: &[u32]| -> Option<f64> { pids.iter().map(|&p| process_cpu_s(p)).sum() };
+    let stack_before = pipeline.as_deref().and_then(cpu_of);
+    drop(bus);
+    pause(launcher, seconds("--seconds", opts.seconds)?)?;
+    let bus = Bus::new(&opts.lcm_url)?;
+    bus.until(
+        launcher,
+        Instant::now() + Duration::from_secs(30),
+        "a status after the window",
+        |_, d| !d.is_empty(),
+    )?;
+    let last = bus.driver.borrow().last().map(|d| d.1.clone());
+    if let (Some(pid), Some(Some(before))) = (beside, cpu_before) {
+        m.beside_cpu_s = process_cpu_s(pid).map(|after| after - before);
+    }
+    if let (Some(pids), Some(before)) = (&pipeline, stack_before) {
+        m.stack_cpu_s = cpu_of(pids).map(|after| after - before);
+    }
+    m.window_s = first
+        .as_ref()
+        .zip(last.as_ref())
+        .map_or(0.0, |(a, b)| b.uptime - a.uptime);
+    m.ticks_per_s = first
+        .zip(last)
+        .and_then(|(a, b)| ticks_per_second(&a, &b))
+        .with_context(|| format!("{DRIVER}'s MODULE_STATUS has no counter seq"))?;
+    Ok((m, bus))
 }
 
 pub fn median(values: &mut [f64]) -> f64 {
@@ -1096,6 +1114,51 @@ fn machine_line() -> String {
     format!("{cpus} CPUs, load average {}", load.join(" "))
 }
 
+/// What one stack run of `--interleave` may take, s: the bench stack ends itself at 600 s
+/// (launch/bench/stack-lockstep.ron), less a margin for its start and stop.
+pub const INTERLEAVED_RUN_S: f64 = 540.0;
+
+/// `--interleave`: every window of a transport must fit in one run of the bench stack
+/// (the command line exits 2 with this text).
+pub fn check_interleave(opts: &BenchOptions) -> Result<(), String> {
+    if !(opts.with_foxglove && opts.foxglove_interleave) {
+        return Ok(());
+    }
+    let cases = if opts.foxglove_viewer { 3 } else { 2 };
+    let needed = opts.runs as f64 * f64::from(cases) * (opts.seconds + opts.warmup + 3.0);
+    if needed > INTERLEAVED_RUN_S {
+        return Err(format!(
+            "--interleave: {} runs x {cases} cases x (--seconds {} + --warmup {} + about 3 s to \
+             start and stop the bridge) = {needed:.0} s, more than the {INTERLEAVED_RUN_S:.0} s \
+             one stack run may take: fewer --runs or a shorter --seconds",
+            opts.runs, opts.seconds, opts.warmup
+        ));
+    }
+    Ok(())
+}
+
+/// One window of `--with-foxglove --interleave` inside a running stack: the bridge (and its
+/// viewer) started for it, or none, and stopped after it.
+fn measure_in_run(
+    opts: &BenchOptions,
+    launcher: &mut Launcher,
+    routed: bool,
+    beside: Beside,
+) -> anyhow::Result<(Measured, Option<String>, Option<ViewerStats>)> {
+    let bridge = match beside {
+        Beside::Nothing => None,
+        _ => Some(start_bridge(opts, routed)?),
+    };
+    let viewer = match (&bridge, beside) {
+        (Some(b), Beside::Viewed) => Some(Viewer::connect(b.port)?),
+        _ => None,
+    };
+    let bus = Bus::new(&opts.lcm_url)?;
+    let (m, _bus) = throughput_window(opts, launcher, bus, bridge.as_ref().map(|b| b.child.id()))?;
+    let viewed = viewer.map(Viewer::stop).transpose()?;
+    Ok((m, bridge.and_then(Bridge::stop), viewed))
+}
+
 /// One `--with-foxglove` run: the stack with `beside`.
 fn measure_with(
     opts: &BenchOptions,
@@ -1165,13 +1228,24 @@ fn throughput_with_foxglove(
     // CPU per tick, µs: the stack's processes, and theirs with the bridge's (user + system
     // time, which a VM's stolen time is not: the steadiest figure on a shared host).
     let mut cpu_per_tick = vec![vec![Vec::<(f64, f64)>::new(); variants.len()]; n];
-    for run in 1..=opts.runs {
-        for (k, &routed) in opts.transports.iter().enumerate() {
+    check_interleave(opts).map_err(|e| anyhow::anyhow!(e))?;
+    for (k, &routed) in opts.transports.iter().enumerate() {
+        // --interleave: one stack run for every window of this transport.
+        let mut shared = if opts.foxglove_interleave {
+            let (bus, launcher, output) = start(opts, signals, stack_file, routed, &[])?;
+            drop(bus);
+            Some((launcher, output))
+        } else {
+            None
+        };
+        for run in 1..=opts.runs {
             let mut this_run = vec![f64::NAN; variants.len()];
             for beside in rotation(&variants, run) {
                 let v = variants.iter().position(|x| *x == beside).unwrap_or(0);
-                let (m, bridge_line, viewed) =
-                    measure_with(opts, signals, stack_file, routed, beside)?;
+                let (m, bridge_line, viewed) = match shared.as_mut() {
+                    Some((launcher, _)) => measure_in_run(opts, launcher, routed, beside)?,
+                    None => measure_with(opts, signals, stack_file, routed, beside)?,
+                };
                 let cpu_text = match m.beside_cpu_s {
                     Some(c) if m.window_s > 0.0 => {
                         cpu[k][v].push(c / m.window_s);
@@ -1221,6 +1295,9 @@ fn throughput_with_foxglove(
                 }
             }
         }
+        if let Some((mut launcher, output)) = shared {
+            finish(Bus::new(&opts.lcm_url)?, &mut launcher, stack_file, &output)?;
+        }
     }
     println!("  machine at the end: {}", machine_line());
     for (k, &routed) in opts.transports.iter().enumerate() {
@@ -1234,9 +1311,14 @@ fn throughput_with_foxglove(
             median(&mut v)
         };
         let cpu_alone = cpu_median(&cpu_per_tick[k][0], false);
+        // Busy times come with a run's end: none per window of --interleave.
+        let busy_text = if busy_alone.is_finite() {
+            format!("the stack's busy time per tick (sum of p50s) {busy_alone:.1} µs; ")
+        } else {
+            String::new()
+        };
         println!(
-            "  med  {:<9}   {:<13}   {alone:>7.0}   the stack's busy time per tick (sum of \
-             p50s) {busy_alone:.1} µs; CPU per tick {cpu_alone:.1} µs",
+            "  med  {:<9}   {:<13}   {alone:>7.0}   {busy_text}CPU per tick {cpu_alone:.1} µs",
             transport_name(routed),
             Beside::Nothing.name()
         );
@@ -1257,11 +1339,17 @@ fn throughput_with_foxglove(
                 cpu_median(&cpu_per_tick[k][v], false),
                 cpu_median(&cpu_per_tick[k][v], true),
             );
+            let busy_text = if busy_with.is_finite() && busy_alone.is_finite() {
+                format!(
+                    "the stack's busy time per tick {busy_with:.1} µs ({:+.1} %); ",
+                    100.0 * (busy_with / busy_alone - 1.0)
+                )
+            } else {
+                String::new()
+            };
             println!(
-                "                                          the stack's busy time per tick \
-                 {busy_with:.1} µs ({:+.1} %); CPU per tick: the stack's {stack:.1} µs \
-                 ({:+.1} %), with the bridge's {total:.1} µs ({:+.1} %)",
-                100.0 * (busy_with / busy_alone - 1.0),
+                "                                          {busy_text}CPU per tick: the stack's \
+                 {stack:.1} µs ({:+.1} %), with the bridge's {total:.1} µs ({:+.1} %)",
                 100.0 * (stack / cpu_alone - 1.0),
                 100.0 * (total / cpu_alone - 1.0)
             );
@@ -1635,6 +1723,39 @@ mod tests {
             .collect();
         assert_eq!(unmasked, payload);
         assert_eq!(client_frame(0xA, b"", mask)[..2], [0x8A, 0x80]);
+    }
+
+    #[test]
+    fn interleaved_windows_must_fit_in_one_run_of_the_bench_stack() {
+        let opts = |runs: usize, viewer: bool| BenchOptions {
+            runs,
+            seconds: 10.0,
+            latency_seconds: 60.0,
+            warmup: 1.0,
+            throughput: true,
+            latency: false,
+            launch_dir: PathBuf::from("launch/bench"),
+            lcm_url: "udpm://239.255.76.67:7690?ttl=0".into(),
+            transports: vec![false],
+            log_dir: PathBuf::from("runs/bench"),
+            soak: None,
+            with_foxglove: true,
+            foxglove_viewer: viewer,
+            foxglove_interleave: true,
+        };
+        // 9 x 3 x 14 s = 378 s; 13 x 3 x 14 s = 546 s; without the viewer 19 x 2 x 14 = 532 s.
+        assert_eq!(check_interleave(&opts(9, true)), Ok(()));
+        assert_eq!(check_interleave(&opts(19, false)), Ok(()));
+        let e = check_interleave(&opts(13, true)).unwrap_err();
+        assert!(
+            e.starts_with("--interleave: 13 runs x 3 cases") && e.contains("546 s"),
+            "{e}"
+        );
+        let separate = BenchOptions {
+            foxglove_interleave: false,
+            ..opts(100, true)
+        };
+        assert_eq!(check_interleave(&separate), Ok(()));
     }
 
     #[test]
