@@ -146,10 +146,7 @@ fn listen(
         }
     };
     let open = |u: Option<&str>| -> anyhow::Result<Source> {
-        let named = u
-            .map(str::to_string)
-            .or_else(|| std::env::var("LCM_DEFAULT_URL").ok())
-            .unwrap_or_else(|| lcm::DEFAULT_URL.to_string());
+        let named = lcm::effective_url(u);
         if lcm::url::udpm_endpoint(&named)?.is_some() {
             return Ok(Source::Batch(lcm::udpm::BatchReceiver::open(
                 &named,

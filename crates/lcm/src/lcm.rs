@@ -178,16 +178,22 @@ fn channel_cstring(channel: &str, max_len: Option<usize>) -> Result<CString> {
     })
 }
 
+/// The URL an instance for `url` opens, as liblcm picks it: `url` unless empty, else
+/// `$LCM_DEFAULT_URL` unless empty, else [`DEFAULT_URL`].
+pub fn effective_url(url: Option<&str>) -> String {
+    match url {
+        Some(u) if !u.is_empty() => u.to_string(),
+        _ => std::env::var("LCM_DEFAULT_URL")
+            .ok()
+            .filter(|u| !u.is_empty())
+            .unwrap_or_else(|| DEFAULT_URL.to_string()),
+    }
+}
+
 impl Lcm {
     /// Creates an instance for `url`; `None` means `$LCM_DEFAULT_URL`, else [`DEFAULT_URL`].
     pub fn new(url: Option<&str>) -> Result<Lcm> {
-        let url = match url {
-            Some(u) if !u.is_empty() => u.to_string(),
-            _ => std::env::var("LCM_DEFAULT_URL")
-                .ok()
-                .filter(|u| !u.is_empty())
-                .unwrap_or_else(|| DEFAULT_URL.to_string()),
-        };
+        let url = effective_url(url);
         let c_url = CString::new(url.clone()).map_err(|_| Error::Create {
             url: url.clone(),
             hint: "",

@@ -25,7 +25,9 @@ pub mod logreader;
 pub mod udpm;
 pub mod url;
 
-pub use crate::lcm::{DEFAULT_URL, Lcm, RawMessage, Subscription, SubscriptionStats};
+pub use crate::lcm::{
+    DEFAULT_URL, Lcm, RawMessage, Subscription, SubscriptionStats, effective_url,
+};
 pub use eventlog::{Event, EventLog};
 pub use lcm_codec::{DecodeError, EncodeError, Message};
 pub use logreader::{LogContents, LogProblem, LogReader, LogWarning, read_log};

@@ -631,7 +631,7 @@ mod tests {
         huge[8..12].copy_from_slice(&u32::MAX.to_be_bytes());
         let bad = [
             b"LC0".to_vec(),
-            b"XXXX\0\0\0\0CH\0data".to_vec(),
+            b"LC99\0\0\0\0CH\0data".to_vec(), // an unknown magic
             short("", b"x"),
             {
                 let mut d = MAGIC_SHORT.to_be_bytes().to_vec();

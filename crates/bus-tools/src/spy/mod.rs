@@ -255,14 +255,7 @@ pub fn java_types() -> anyhow::Result<JavaTypes> {
 }
 
 fn url(opts: &SpyOptions) -> String {
-    opts.lcm_url
-        .clone()
-        .or_else(|| {
-            std::env::var("LCM_DEFAULT_URL")
-                .ok()
-                .filter(|u| !u.is_empty())
-        })
-        .unwrap_or_else(|| lcm::DEFAULT_URL.to_string())
+    lcm::effective_url(opts.lcm_url.as_deref())
 }
 
 /// One channel of a `--check`.
